@@ -279,6 +279,7 @@ def sample(
     prediction: Prediction = Prediction.X0,
     clip_x0: float | None = None,
     progress: Callable[[int, int], None] | None = None,
+    guide: Callable[[np.ndarray, int], np.ndarray] | None = None,
 ) -> np.ndarray:
     """Draw samples by iterating the reverse process over :func:`timestep_pairs`.
 
@@ -313,6 +314,10 @@ def sample(
         clip_x0: clip x0_hat to [-clip_x0, clip_x0] before it is used (eps_hat is then
             recomputed from the clipped x0_hat), or None.
         progress: called as ``progress(done, total)`` after every step.
+        guide: called as ``guide(x_prev, t_prev)`` after every step but the last, returning
+            the state to continue from (float, ``shape``): a conditioning hook such as
+            ILVR's low-pass replacement (SinMDM's harmonisation, ``motions_training.sinmdm``).
+            It draws its own random numbers; ``rng``'s order above is unchanged.
 
     Returns:
         float32 array of ``shape``.
@@ -360,6 +365,57 @@ def sample(
             x = np.sqrt(ab_p) * x0 + np.sqrt(max(1.0 - ab_p - sigma * sigma, 0.0)) * eps
             if stochastic:
                 x = x + sigma * rng.standard_normal(shape)
+        if guide is not None and t_prev >= 0:
+            x = np.asarray(guide(x, t_prev), dtype=np.float64)
+            if x.shape != shape:
+                raise MotionsError(f"guide returned shape {x.shape} at t={t_prev}, expected {shape}")
         if progress is not None:
             progress(i + 1, len(pairs))
     return x.astype(np.float32)
+
+
+# ----------------------------------------------------------------------------- ILVR
+
+
+def temporal_lowpass(x: np.ndarray, factor: int) -> np.ndarray:
+    """ILVR's low-pass filter φ_N along time: (..., T, D) → (..., T, D).
+
+    Box-average of ``factor`` consecutive frames (the last block may be shorter), then
+    linear interpolation from the block centres back to every frame (SinMDM's
+    down-sample / up-sample pair). ``factor`` 1 returns x."""
+    x = np.asarray(x, dtype=np.float64)
+    if factor < 1:
+        raise MotionsError(f"low-pass factor must be >= 1, got {factor}")
+    if factor == 1:
+        return x.copy()
+    t = x.shape[-2]
+    nb = -(-t // factor)
+    blocks = np.stack([x[..., i * factor:min((i + 1) * factor, t), :].mean(axis=-2) for i in range(nb)], axis=-2)
+    centres = np.array([(i * factor + min((i + 1) * factor, t) - 1) / 2.0 for i in range(nb)])
+    frames = np.arange(t, dtype=np.float64)
+    lo = np.clip(np.searchsorted(centres, frames, side="right") - 1, 0, max(nb - 2, 0))
+    hi = np.minimum(lo + 1, nb - 1)
+    span = np.where(hi > lo, centres[hi] - centres[lo], 1.0)
+    w = np.clip((frames - centres[lo]) / span, 0.0, 1.0)[:, None]
+    return blocks[..., lo, :] * (1.0 - w) + blocks[..., hi, :] * w
+
+
+def ilvr_guide(reference: np.ndarray, schedule: Schedule, factor: int, rng: np.random.Generator,
+               stop_below: int = 0) -> Callable[[np.ndarray, int], np.ndarray]:
+    """ILVR conditioning (Choi et al. 2021) as a :func:`sample` ``guide``:
+
+        x_{t'} ← x_{t'} − φ_N(x_{t'}) + φ_N(q_sample(y, t'))
+
+    so the sample's low frequencies follow the reference y (B or 1, T, D) (normalised
+    features) while its high frequencies come from the model — SinMDM's harmonisation.
+    Steps with t' < ``stop_below`` are left free (the last details)."""
+    y = np.asarray(reference, dtype=np.float64)
+
+    def guide(x: np.ndarray, t_prev: int) -> np.ndarray:
+        if t_prev < stop_below:
+            return x
+        ab = schedule.alpha_bar(t_prev)
+        y_t = np.sqrt(ab) * y + np.sqrt(1.0 - ab) * rng.standard_normal(np.broadcast_shapes(y.shape, x.shape))
+        return x - temporal_lowpass(x, factor) + temporal_lowpass(y_t, factor)
+
+    return guide

@@ -50,6 +50,7 @@ from motions_runtime import rotations as rot
 from motions_runtime.bodyparts import BodyParts, body_parts, child_lists, longest_path, name_tokens
 from motions_runtime.canonical import CANONICAL_JOINTS, canonical_skeleton, leg_length
 from motions_runtime.errors import FormatError, SkeletonError, read_json_file
+from motions_runtime.kinematics import _orthonormal, fk
 from motions_runtime.motion import Motion
 from motions_runtime.skeleton import Skeleton
 
@@ -409,4 +410,184 @@ def retarget_to_canonical(motion: Motion, joint_map: dict[str, str] | None = Non
     shift = rest_low - float(np.percentile(low, 5))
     root = root + np.array([0.0, shift, 0.0])
     log.debug("retarget %s: scale %.4g, facing rows %s, ground shift %.3g m", motion.name, k, c_mat.round(3).tolist(), shift)
+    return out.replace(root_pos=root)
+
+
+# --------------------------------------------------------------------------- inverse
+#: Bones whose canonical clip-mean direction lies within this angle of the target's rest
+#: bone copy the canonical direction as is; others are re-aimed about the target's rest.
+ABSOLUTE_MAX_DEG = 45.0
+
+
+def _heading(q: np.ndarray) -> np.ndarray:
+    """Yaw-only quaternions (F, 4) about +Y of canonical global rotations ``q`` (F, 4)."""
+    fwd = rot.q_rotate(q, np.broadcast_to(np.array([0.0, 0.0, 1.0]), q.shape[:-1] + (3,)))
+    yaw = np.arctan2(fwd[..., 0], fwd[..., 2])
+    return rot.axis_angle_q(np.array([0.0, 1.0, 0.0]), yaw)
+
+
+def retarget_from_canonical(motion: Motion, skeleton: Skeleton, joint_map: dict[str, str] | None = None, *,
+                            rest_motion: Motion | None = None) -> Motion:
+    """Copy a canonical motion (``canonical_skeleton()``) onto any character ``skeleton``:
+    the inverse of ``retarget_to_canonical`` (bone-direction matching, mirrored).
+
+    ``joint_map`` is canonical name -> target joint name (default ``auto_joint_map``;
+    raises ``SkeletonError`` when none can be built). ``rest_motion``: a motion on
+    ``skeleton`` whose first frame replaces the skeleton's rest pose as the reference
+    (for rigs whose bind pose is not a standing pose); default the skeleton's rest.
+
+    Method, with ``F`` the target facing (rows left, up, forward; ``F^T`` takes canonical
+    vectors to target world) and canonical rest rotations identity, so the canonical
+    global rotation ``G_c(t)`` is the joint's rotation away from its rest:
+
+    * **Facing.** ``F = rest_facing`` of the map's *limbs* (torso joints left out), so up
+      is opposite the hips -> ankles direction; for bipeds this equals ``rest_facing`` of
+      the whole map, for a quadruped it avoids calling the horizontal spine "up".
+    * **Targets.** A mapped target joint ``j`` (canonical ``c``) aims its rest bones
+      towards the nearest mapped joints below it (one per branch, skipping those on top
+      of ``j``) along the canonical bones ``u_k(t)`` (FK positions, ``c -> c_k``). Per
+      bone, if the clip-mean of ``u_k`` (yaw removed with the pelvis heading ``Y(t)``) lies
+      within ``ABSOLUTE_MAX_DEG`` of ``F w_k0`` (the target's rest bone), the bone copies
+      the canonical direction as is (humans, including A-pose vs T-pose rests: the clip,
+      not the T-pose, says where the arms hang); otherwise it is an anatomical analogue
+      with another rest direction (a hoof's cannon bone vs a human foot, a quadruped's
+      spine) and is re-aimed by the constant ``S_k`` taking that mean onto ``F w_k0``:
+      ``w_k(t) = F^T Y S_k Y^-1 u_k(t)``, so it moves about its own rest.
+    * **Rotations.** Two or more non-parallel targets (pelvis: hips + spine): ``G_j(t)`` is
+      the Kabsch rotation taking the local rest bones ``Q0_j^-1 w_k0`` onto ``w_k(t)``. One
+      target: ``G_j = swing(B -> w(t)) B`` with ``B = F^T Y S Y^-1 G_c(t) F R_j`` and
+      ``R_j = between(w_k0, F^T u_k0) Q0_j`` (the target's rest turned onto the canonical
+      rest bone), so the bone points exactly along ``w(t)`` and its twist is the canonical
+      joint's. A mapped joint with no target (ankle without toe, head, hands) carries the
+      canonical rotation relative to its nearest mapped ancestor ``a``:
+      ``G_j = G_a(t) Q0_a^-1 F^T (G_ca^-1 G_c)(t) F Q0_j``. Unmapped joints (tails, ears,
+      wings, props, joints above the pelvis) keep their rest local rotation.
+      Local rotations are ``G_parent^-1 G_j`` (they include the rest rotations).
+    * **Root.** Joint 0's translation is its rest translation plus
+      ``k F^T (root(t) - root_rest)`` (in the file frame under ``base``), with
+      ``k = target leg length / canonical leg length``; then one vertical shift puts the
+      5th percentile over the clip of the lowest mapped foot (``FOOT_JOINTS``) at its rest
+      height. When mapped joints hang from a second root (Wuson's front half is one), which
+      keeps its rest offset since a ``Motion`` translates joint 0 only, the root stays at
+      rest instead (in place, no ground shift), with a warning.
+
+    Returns a ``Motion`` on ``skeleton`` with the canonical motion's frame count, fps and
+    name; ``local_rot`` (F, J, 4) unit and continuous, ``root_pos`` (F, 3) in file units.
+    """
+    can = canonical_skeleton()
+    if tuple(motion.skeleton.names) != tuple(can.names):
+        raise SkeletonError(f"retarget_from_canonical: the motion {motion.name!r} is not on the canonical "
+                            f"skeleton (joints {list(motion.skeleton.names)[:5]}...)")
+    sk = skeleton
+    jm = dict(joint_map) if joint_map is not None else auto_joint_map(sk)
+    cmap = _check_map(sk, jm)  # canonical index -> target index
+    inv = {s: c for c, s in cmap.items()}  # target index -> canonical index
+    torso = {"pelvis", "spine1", "spine2", "spine3", "neck", "head"}
+    c_mat = rest_facing(sk, {k: v for k, v in jm.items() if k not in torso})
+    fq = rot.r_to_q(c_mat)  # target world -> canonical
+    fq_t = rot.q_conj(fq)
+
+    def to_target(q: np.ndarray) -> np.ndarray:  # F^T q F: a canonical-frame rotation in target world
+        return rot.q_mul(fq_t, rot.q_mul(q, fq))
+
+    if rest_motion is not None:
+        if tuple(rest_motion.skeleton.names) != tuple(sk.names):
+            raise SkeletonError("retarget_from_canonical: rest_motion is not on the target skeleton")
+        rest_local, rest_root = rest_motion.local_rot[0], rest_motion.root_pos[0]
+    else:
+        rest_local, rest_root = sk.rest_rot, sk.offsets[0]
+    tpos0, tq0 = (a[0] for a in fk(sk, rest_local[None], rest_root[None]))
+    cpos0, _ = can.rest_global()
+    cpos, cq = motion.fk()  # (F, 24, 3), (F, 24, 4) canonical world
+    f = motion.num_frames
+    scale = max(float(np.ptp(tpos0, axis=0).max()), 1e-9)
+    yaw = _heading(cq[:, 0])  # (F, 4)
+    max_cos = np.cos(np.deg2rad(ABSOLUTE_MAX_DEG))
+
+    def targets(j: int) -> list[int]:
+        out, stack = [], list(sk.children(j))
+        while stack:
+            k = stack.pop(0)
+            if k in inv and not _coincident(tpos0, k, j, scale):
+                out.append(k)
+            else:
+                stack.extend(sk.children(k))
+        return out
+
+    base_q = rot.r_to_q(_orthonormal(sk.base[:3, :3]))
+    g = np.zeros((f, len(sk), 4))  # target global rotations
+    reaimed: list[str] = []
+    for j in range(len(sk)):
+        p = int(sk.parents[j])
+        g_par = g[:, p] if p >= 0 else np.broadcast_to(base_q, (f, 4))
+        if j not in inv:
+            g[:, j] = rot.q_mul(g_par, rest_local[j])
+            continue
+        c = inv[j]
+        tg = targets(j)
+        if not tg:
+            a = p
+            while a >= 0 and a not in inv:
+                a = int(sk.parents[a])
+            if a < 0:
+                g[:, j] = rot.q_mul(g_par, rest_local[j])
+                continue
+            rel = to_target(rot.q_mul(rot.q_conj(cq[:, inv[a]]), cq[:, c]))  # (F, 4)
+            g[:, j] = rot.q_mul(rot.q_mul(g[:, a], rot.q_conj(tq0[a])), rot.q_mul(rel, tq0[j]))
+            continue
+        cks = [inv[k] for k in tg]
+        u_t = _unit(cpos[:, cks] - cpos[:, c][:, None])  # (F, N, 3) canonical bones
+        u_0 = _unit(cpos0[cks] - cpos0[c])  # (N, 3)
+        w_0 = _unit(tpos0[tg] - tpos0[j])  # (N, 3) target rest bones, world
+        fw_0 = w_0 @ c_mat.T  # (N, 3) in canonical axes
+        u_y = rot.q_rotate(rot.q_conj(yaw)[:, None], u_t)  # heading removed
+        mean = u_y.mean(axis=0)
+        ok = np.linalg.norm(mean, axis=-1) > 1e-6
+        mean = np.where(ok[:, None], _unit(mean), u_0)
+        s_k = np.where((np.sum(mean * fw_0, -1) >= max_cos)[:, None], rot.q_identity((len(tg),)),
+                       rot.q_between(mean, fw_0))  # (N, 4)
+        reaimed += [f"{sk.names[j]}->{sk.names[k]}" for k, q in zip(tg, s_k) if q[3] < 1.0 - 1e-12]
+        ys = rot.q_mul(yaw[:, None], rot.q_mul(s_k[None], rot.q_conj(yaw)[:, None]))  # (F, N, 4)
+        w_t = rot.q_rotate(rot.q_mul(fq_t, ys), u_t)  # (F, N, 3) desired, target world
+        v_loc = rot.q_rotate(rot.q_conj(tq0[j]), w_0)  # (N, 3) rest bones, joint frame
+        if len(tg) >= 2 and np.linalg.svd(v_loc, compute_uv=False)[1] > 0.1:
+            g[:, j] = rot.r_to_q(_kabsch(v_loc, w_t))
+        else:
+            v, w = _unit(v_loc.mean(0)), _unit(w_t.mean(1))  # (3,), (F, 3)
+            r_j = rot.q_mul(rot.q_between(_unit(w_0.mean(0)), _unit(u_0.mean(0)) @ c_mat), tq0[j])
+            b = rot.q_mul(to_target(rot.q_mul(ys[:, 0], cq[:, c])), r_j)  # (F, 4)
+            pred = rot.q_rotate(b, np.broadcast_to(v, (f, 3)))
+            g[:, j] = rot.q_mul(rot.q_between(pred, w), b)
+    local = np.zeros_like(g)
+    for j in range(len(sk)):
+        p = int(sk.parents[j])
+        g_par = g[:, p] if p >= 0 else np.broadcast_to(base_q, (f, 4))
+        local[:, j] = rot.q_mul(rot.q_conj(g_par), g[:, j])
+    local = rot.q_continuous(rot.q_normalize(local), axis=0)
+
+    # Root: the rest translation plus the scaled canonical root displacement.
+    k = source_leg_length(sk, jm) / max(leg_length(can), 1e-12)
+    lin_inv = np.linalg.inv(sk.base[:3, :3])
+    disp = k * ((motion.root_pos - can.offsets[0]) @ c_mat)  # (F, 3) target world
+    root = rest_root + disp @ lin_inv.T
+    # A second root carrying mapped joints (Wuson's front half) keeps its rest offset (a
+    # Motion moves joint 0 only): moving joint 0 would tear the body, so stay in place.
+    top = np.arange(len(sk))
+    for j in range(len(sk)):
+        if sk.parents[j] >= 0:
+            top[j] = top[sk.parents[j]]
+    detached = sorted({sk.names[top[j]] for j in inv if top[j] != top[0]})
+    if detached:
+        log.warning("retarget %s: mapped joints hang from other roots %s; the root stays at rest (in place)",
+                    motion.name, detached)
+        return Motion(sk, local, np.tile(rest_root, (f, 1)), motion.fps, motion.name)
+    out = Motion(sk, local, root, motion.fps, motion.name)
+    feet = [cmap[CANONICAL_JOINTS.index(n)] for n in FOOT_JOINTS if n in jm]
+    up = c_mat[1]
+    low = (out.positions()[:, feet] @ up).min(axis=1)
+    rest_low = float((tpos0[feet] @ up).min())
+    shift = rest_low - float(np.percentile(low, 5))
+    root = root + (shift * up) @ lin_inv.T
+    log.debug("retarget %s -> %d joints: scale %.4g, re-aimed bones %s, ground shift %.3g", motion.name, len(sk), k,
+              reaimed, shift)
     return out.replace(root_pos=root)

@@ -1,0 +1,154 @@
+"""The evaluation harness (issue 6): ranking, ILVR, the classifiers, SinMDM, and
+``motions-eval --quick`` end to end."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from motions_runtime import diffusion as dif
+from motions_runtime.errors import MotionsError
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+# ----------------------------------------------------------------------------- ILVR
+def test_temporal_lowpass_keeps_constants_and_removes_alternation():
+    const = np.full((2, 37, 3), 1.5)
+    assert np.allclose(dif.temporal_lowpass(const, 4), 1.5)
+    alt = np.where(np.arange(40) % 2 == 0, 1.0, -1.0)[None, :, None] * np.ones((1, 1, 2))
+    assert np.abs(dif.temporal_lowpass(alt, 4)).max() < 1e-12
+    x = np.random.default_rng(0).standard_normal((1, 20, 2))
+    assert np.array_equal(dif.temporal_lowpass(x, 1), x)
+    with pytest.raises(MotionsError):
+        dif.temporal_lowpass(x, 0)
+
+
+def test_ilvr_guide_replaces_low_frequencies_and_keeps_high_ones():
+    rng = np.random.default_rng(0)
+    sched = dif.cosine_schedule(1000)
+    t = np.arange(64)[None, :, None]
+    ref = np.sin(2 * np.pi * t / 64.0) * np.ones((1, 1, 3))                 # slow
+    x = 3.0 + np.where(t % 2 == 0, 0.5, -0.5) * np.ones((2, 1, 3))          # offset + fast
+    out = dif.ilvr_guide(ref, sched, 8, np.random.default_rng(1))(x, 0)
+    lp = dif.temporal_lowpass
+    # low band now the (almost noise-free at t=0) reference's; high band untouched
+    assert np.abs(lp(out, 8) - lp(ref * np.sqrt(sched.alpha_bar(0)), 8)).max() < 0.1
+    assert np.allclose(out - lp(out, 8), x - lp(x, 8), atol=0.1)
+    # ``stop_below`` leaves the late steps free
+    free = dif.ilvr_guide(ref, sched, 8, rng, stop_below=10)(x, 5)
+    assert np.array_equal(free, x)
+
+
+def test_sample_guide_is_called_and_shape_checked():
+    sched = dif.cosine_schedule(100)
+    calls = []
+
+    def guide(x, t_prev):
+        calls.append(t_prev)
+        return x
+
+    dif.sample(lambda x, t: np.zeros_like(x), sched, (1, 8, 2), steps=5, rng=np.random.default_rng(0), guide=guide)
+    assert len(calls) == 4 and min(calls) >= 0           # every step but the last
+    with pytest.raises(MotionsError, match="guide returned shape"):
+        dif.sample(lambda x, t: np.zeros_like(x), sched, (1, 8, 2), steps=3, rng=np.random.default_rng(0),
+                   guide=lambda x, t: x[:, :4])
+
+
+# ----------------------------------------------------------------------------- ranking
+def test_mean_ranks_known_answer():
+    from motions_training.evaluate import RANKED, mean_ranks
+
+    def row(m, src, **v):
+        base = {k: 0.0 for k in RANKED}
+        return {"method": m, "source": src, "prompt": "p"} | base | v
+
+    rows = [row("a", "s1", content_fmd=1.0, style_fmd=1.0, glo_d=2.0),
+            row("b", "s1", content_fmd=2.0, style_fmd=2.0, glo_d=1.0),
+            row("a", "s2", content_fmd=1.0),
+            row("b", "s2", content_fmd=3.0)]
+    overall, by = mean_ranks(rows, ["a", "b"])
+    assert by["a"]["content_fmd"] == 1.0 and by["b"]["content_fmd"] == 2.0
+    assert by["a"]["glo_d"] == 1.25 and by["b"]["glo_d"] == 1.75       # higher is better; a tie in s2
+    assert by["a"]["foot_skating"] == 1.5                                 # all ties share the mean rank
+    assert overall["a"] < overall["b"]
+
+
+# ----------------------------------------------------------------------------- classifiers
+def test_classifier_separates_separable_data_and_descriptor_is_fixed_length():
+    from motions_runtime.canonical import canonical_skeleton
+    from motions_runtime.motion import Motion
+    from motions_training.evaluate import Classifier, motion_descriptor
+
+    rng = np.random.default_rng(0)
+    x = np.concatenate([rng.normal(-2, 1, (40, 5)), rng.normal(2, 1, (40, 5))])
+    y = np.repeat([0, 1], 40)
+    c = Classifier(["a", "b"]).fit(x, y)
+    assert c.accuracy(x, y) > 0.95
+    sk = canonical_skeleton()
+    for f in (12, 60):
+        q = np.zeros((f, sk.num_joints, 4))
+        q[..., 3] = 1
+        d = motion_descriptor(Motion(sk, q, np.zeros((f, 3)) + [0, 0.9, 0], 30.0))
+        assert d.shape == (2 * (sk.num_joints * 6 + 3) + 2 * sk.num_joints,)
+
+
+# ----------------------------------------------------------------------------- SinMDM
+def test_sinmdm_trains_and_samples_with_ilvr(tmp_path):
+    from motions_runtime.formats import load_motion
+    from motions_training.sinmdm import load_sinmdm, sample_sinmdm, train_sinmdm
+    from motions_training.train_character import CharacterTrainConfig
+
+    m = load_motion(REPO / "data/characters/zeroad/chicken.glb", "walk")
+    cfg = CharacterTrainConfig(model="tiny", steps=3, batch=2, log_every=1)
+    path = train_sinmdm(tmp_path / "run", m, cfg)
+    model, extra = load_sinmdm(path)
+    assert extra["step"] == 3 and len((tmp_path / "run" / "log.jsonl").read_text().splitlines()) == 3
+    out = sample_sinmdm(model, extra, frames=40, variations=2, steps=3, reference=m)
+    assert len(out) == 2 and out[0].num_frames == 40 and out[0].skeleton.names == m.skeleton.names
+    assert all(np.isfinite(o.local_rot).all() for o in out)
+    with pytest.raises(MotionsError):
+        load_sinmdm(tmp_path / "missing.safetensors")
+
+
+# ----------------------------------------------------------------------------- end to end
+def test_motions_eval_quick_writes_results_and_pictures(tmp_path):
+    from motions_training.evaluate import METHODS, METRICS, main
+
+    out, docs = tmp_path / "work", tmp_path / "docs"
+    assert main(["--quick", "--out", str(out), "--docs", str(docs)]) == 0
+    js = json.loads((docs / "results-quick.json").read_text())
+    assert set(js["mean_rank"]) == set(METHODS)
+    assert {"motions", "sinmdm", "sinmdm_star"} <= set(js["mean_rank"])
+    sources = {r["source"] for r in js["rows"]}
+    assert sources == {"human_walk", "chicken_walk"}
+    assert {r["prompt_kind"] for r in js["rows"]} == {"motion", "text_unseen"}
+    assert len(js["rows"]) == len(METHODS) * 2 * 2
+    for r in js["rows"]:
+        assert {"method", "source", "prompt_kind"} <= set(r)
+        assert all(np.isfinite(r[k]) for k in METRICS), r
+        assert r["samples"] == 2 and r["frames"] >= 2 * 19
+    # SinMDM* ignores the prompt; SinMDM (style motion + ILVR) does not copy the source
+    star = [r for r in js["rows"] if r["method"] == "sinmdm_star" and r["source"] == "human_walk"]
+    assert star[0]["glo_d"] == star[1]["glo_d"]
+    for m in METHODS:
+        png = docs / f"results-quick-{m}.png"
+        assert png.exists() and png.stat().st_size > 5000
+    md = (docs / "results-quick.md").read_text()
+    assert "## Human (canonical) sources" in md and "## Non-human sources" in md and "Best balance" in md
+    # resumable: a second run trains nothing and gives the same rows
+    jobs_before = (out / "jobs.jsonl").read_text()
+    assert main(["--quick", "--out", str(out), "--docs", str(docs)]) == 0
+    assert (out / "jobs.jsonl").read_text() == jobs_before
+    js2 = json.loads((docs / "results-quick.json").read_text())
+    assert [r["content_fmd"] for r in js2["rows"]] == [r["content_fmd"] for r in js["rows"]]
+
+
+def test_motions_eval_rejects_unknown_names(tmp_path, capsys):
+    from motions_training.evaluate import EvalConfig, EvalError, evaluate
+
+    with pytest.raises(EvalError, match="unknown source"):
+        evaluate(EvalConfig(sources=("nope",)), tmp_path, tmp_path, REPO / "models/style/model.safetensors", "x")
