@@ -301,6 +301,15 @@ def rest_facing(skeleton: Skeleton, joint_map: dict[str, str] | None = None) -> 
     return np.stack([left, up, fwd])
 
 
+def limb_facing(skeleton: Skeleton, joint_map: dict[str, str] | None = None) -> np.ndarray:
+    """:func:`rest_facing` of the map's *limbs* (torso joints left out), so up is opposite
+    the hips -> ankles direction: for bipeds the same as ``rest_facing``, for a quadruped
+    it does not call the horizontal spine "up". Rows left, up, forward (world -> canonical)."""
+    jm = joint_map if joint_map is not None else auto_joint_map(skeleton)
+    torso = {"pelvis", "spine1", "spine2", "spine3", "neck", "head"}
+    return rest_facing(skeleton, {k: v for k, v in jm.items() if k not in torso})
+
+
 def source_leg_length(skeleton: Skeleton, joint_map: dict[str, str]) -> float:
     """Mean hip -> knee -> ankle length of the source's two legs in its rest pose, in world
     units (file units times any scale in ``base``)."""
@@ -482,8 +491,7 @@ def retarget_from_canonical(motion: Motion, skeleton: Skeleton, joint_map: dict[
     jm = dict(joint_map) if joint_map is not None else auto_joint_map(sk)
     cmap = _check_map(sk, jm)  # canonical index -> target index
     inv = {s: c for c, s in cmap.items()}  # target index -> canonical index
-    torso = {"pelvis", "spine1", "spine2", "spine3", "neck", "head"}
-    c_mat = rest_facing(sk, {k: v for k, v in jm.items() if k not in torso})
+    c_mat = limb_facing(sk, jm)
     fq = rot.r_to_q(c_mat)  # target world -> canonical
     fq_t = rot.q_conj(fq)
 

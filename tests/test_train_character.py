@@ -80,3 +80,58 @@ def test_losses_vanish_on_their_targets_and_are_positive_otherwise():
         assert all(float(v) < 1e-10 for v in zero)
         other = tsd_losses(TSDOutput(x0 + 0.1, -x0, f_om * 2), x0, target, f_p, sm, lay, mean, std, pm)
         assert all(float(v) > 0 for v in other)
+
+
+def _armless_biped():
+    """A nine-joint biped with no arms: pelvis, spine, head and two three-joint legs."""
+    from motions_runtime.skeleton import Skeleton
+
+    names = ("pelvis", "spine", "head", "thigh_L", "shin_L", "foot_L", "thigh_R", "shin_R", "foot_R")
+    offsets = np.array([[0, 1, 0], [0, .3, 0], [0, .3, 0], [.1, 0, 0], [0, -.45, 0], [0, -.45, 0],
+                        [-.1, 0, 0], [0, -.45, 0], [0, -.45, 0]], dtype=np.float64)
+    return Skeleton(names, np.array([-1, 0, 1, 0, 3, 4, 0, 6, 7]), offsets)
+
+
+def test_transfer_loss_asks_for_the_styles_posture_shift():
+    """L_tr is 0 when the stylised branch shifts the body parts exactly by the style's Δ,
+    positive otherwise, reaches the stylised branch only, and ignores the parts a character
+    lacks (arms here); the canonical axes are a rotation (identity for SMPL)."""
+    from motions_runtime.canonical import canonical_skeleton
+    from motions_runtime.features import FeatureLayout, motion_to_features
+    from motions_runtime.formats import load_motion
+    from motions_runtime.motion import Motion
+    from motions_training.train_character import TransferLoss, canonical_axes
+    from motions_training.tsd_model import TSDOutput
+
+    chicken = load_motion(WUSON.parents[1] / "zeroad" / "chicken.glb", "walk").skeleton
+    axes = canonical_axes(chicken)
+    assert np.allclose(axes @ axes.T, np.eye(3), atol=1e-6) and np.linalg.det(axes) > 0
+    assert np.allclose(canonical_axes(canonical_skeleton()), np.eye(3))
+
+    sk = _armless_biped()
+    loss = TransferLoss(sk, 1.0)
+    assert loss.mask[:, 0].tolist() == [1.0, 0.0, 0.0, 1.0, 1.0]        # torso, no arms, legs
+    lay = FeatureLayout(sk.num_joints)
+    still = Motion(sk, np.tile([0, 0, 0, 1.0], (12, sk.num_joints, 1)), np.zeros((12, 3)), 30.0)
+    x0 = torch.from_numpy(motion_to_features(still, 1.0).astype(np.float32))[None]
+    mean, std = torch.zeros(lay.dim), torch.ones(lay.dim)
+    zero = torch.zeros(1, 5, 3)
+    assert float(loss(TSDOutput(x0, x0, None), mean, std, zero)) < 1e-12
+
+    # bend every joint a little in the stylised branch: the parts move, the loss sees it
+    styled = x0.clone()
+    bend = 0.2 * torch.randn(lay.num_joints * 6, generator=torch.Generator().manual_seed(0))
+    styled[..., lay.rot] = styled[..., lay.rot] + bend
+    shift = loss.parts(styled) - loss.parts(x0)
+    assert float(shift[:, 3:].abs().sum()) > 0                            # the legs moved
+    assert float(shift[:, 1:3].abs().sum()) == 0                          # no arms, no arm shift
+    assert float(loss(TSDOutput(x0, styled, None), mean, std, shift)) < 1e-10
+    arms = shift.clone()
+    arms[:, 1:3] += 5.0                                                    # a Δ on parts it lacks
+    assert float(loss(TSDOutput(x0, styled, None), mean, std, arms)) < 1e-10
+    styled.requires_grad_(True)
+    content = x0.clone().requires_grad_(True)
+    moved = loss(TSDOutput(content, styled, None), mean, std, zero)
+    assert float(moved.detach()) > 0
+    moved.backward()
+    assert float(styled.grad.abs().sum()) > 0 and content.grad is None

@@ -90,6 +90,8 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--no-tet", action="store_true", help="ablation: no topology-encoded tokens")
     c.add_argument("--no-gcl", action="store_true", help="ablation: TETs without the graph convolution")
     c.add_argument("--clip-style", action="store_true", help="ablation: MotionCLIP-style, no f_p in the decoder keys")
+    c.add_argument("--nu-tr", type=float, default=None,
+                   help="weight of our posture-transfer loss L_tr (default 1000; 0 = the paper's Eq. 11)")
     c.add_argument("--resume", action="store_true")
 
     m = sub.add_parser("sample", help="generate stylised variations with a trained character model (torch)")
@@ -255,6 +257,8 @@ def _cmd_character(args, argv) -> int:
             over["batch"] = args.batch
         if args.max_minutes is not None:
             over["max_minutes"] = args.max_minutes
+        if args.nu_tr is not None:
+            over["nu_tr"] = args.nu_tr
         cfg = CharacterTrainConfig.from_dict(CharacterTrainConfig().to_dict() | over)
         src = {"file": _portable(args.source), "animation": args.animation}
     motion = load_motion(_resolve(src["file"]), src["animation"])

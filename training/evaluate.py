@@ -573,16 +573,18 @@ def evaluate_samples(cfg: EvalConfig, out: Path, style_model: Path, prompts: lis
     from motions_runtime.bodyparts import body_parts
     from motions_training import metrics as M
 
+    from motions_training.style_ops import get_style
+
     feat = StyleFeatures(style_model)
     rng = np.random.default_rng(cfg.seed)
-    # style references: the library windows of each style (E's f_p)
-    style_ref = {}
+    # fallback style references: the library windows of each style (E's f_p)
+    library_ref = {}
     for st in {p.style for p in prompts}:
         wins = [s.motion for s in clf.library if s.style == st]
         if not wins:
             raise EvalError(f"the classifiers' library has no {st} windows")
-        style_ref[st] = feat.encode(np.stack([feat.stats.normalize(motion_to_features(m, 1.0)).astype(np.float32)
-                                              for m in wins]))[1]
+        library_ref[st] = feat.encode(np.stack([feat.stats.normalize(motion_to_features(m, 1.0)).astype(np.float32)
+                                                for m in wins]))[1]
     rows = []
     total = len(cfg.sources) * len(cfg.methods) * len(prompts)
     for s_key in cfg.sources:
@@ -591,7 +593,21 @@ def evaluate_samples(cfg: EvalConfig, out: Path, style_model: Path, prompts: lis
         sk = motion.skeleton
         unit = character_length(sk)
         canon_src = to_canonical(motion)
-        content_ref = feat.features(_looped(canon_src, canon_src.num_frames + feat.window), stride=2)[0]
+        looped = _looped(canon_src, canon_src.num_frames + feat.window)
+        content_ref = feat.features(looped, stride=2)[0]
+        # the ground truth of style fidelity: the style operator applied to the (canonical)
+        # source itself, so style FMD asks "is this the source, in that style?"
+        style_ref, style_ref_kind = {}, {}
+        for st in {p.style for p in prompts}:
+            op = get_style(st)
+            try:
+                params = op.sample_params(np.random.default_rng(cfg.seed)) if op.sample_params is not None else {}
+                style_ref[st] = feat.features(op(looped, 1.0, **params), stride=2)[1]
+                style_ref_kind[st] = "styled source"
+            except MotionsError as e:
+                log.warning("%s: the %s operator cannot style the canonical source (%s); style FMD uses the "
+                            "library's %s windows", s_key, st, e, st)
+                style_ref[st], style_ref_kind[st] = library_ref[st], "library windows"
         src_feat = motion_to_features(motion, unit)
         feet = body_parts(sk).feet
         ai = clf.action.classes.index(src.action) if src.action in clf.action.classes else -1
@@ -617,7 +633,8 @@ def evaluate_samples(cfg: EvalConfig, out: Path, style_model: Path, prompts: lis
                     per["foot_skating"].append(M.foot_skating(m, feet))
                     per["jitter"].append(M.jitter(m))
                 row = {"method": meth, "source": s_key, "human": src.human, "prompt": p.key, "style": p.style,
-                       "prompt_kind": p.kind, "samples": len(ms), "frames": ms[0].num_frames}
+                       "prompt_kind": p.kind, "samples": len(ms), "frames": ms[0].num_frames,
+                       "style_reference": style_ref_kind[p.style]}
                 row["content_fmd"], row["content_fmd_std"] = _bootstrap_fmd(c_feats, content_ref, 10, rng)
                 row["style_fmd"], row["style_fmd_std"] = _bootstrap_fmd(s_feats, style_ref[p.style], 10, rng)
                 for k, v in per.items():
@@ -724,6 +741,7 @@ def write_report(rows: list[dict], ranks: dict, by_metric: dict, cfg: EvalConfig
         L += ["## Contact sheets", ""]
         for m, p in pictures.items():
             L += [f"{m}: ![{m}]({p})", ""]
+    L += ["What the metrics mean, the choices behind them and what we tried: `docs/evaluation.md`.", ""]
     if extras.get("discussion"):
         L += ["## Discussion", "", extras["discussion"], ""]
     tmp = mpath.with_name(mpath.name + ".tmp")

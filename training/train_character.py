@@ -63,6 +63,7 @@ class CharacterTrainConfig:
     ema: float = 0.995
     nu_eng: float = 1.0              # paper
     nu_sty: float = 10.0             # paper
+    nu_tr: float = 1000.0            # ours: L_tr, the style's posture shift carried to the body parts (0 = paper)
     resize_min: float = 0.75
     resize_max: float = 1.25
     text_prompt_prob: float = 0.5
@@ -80,6 +81,8 @@ class CharacterTrainConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> "CharacterTrainConfig":
+        # runs saved before L_tr existed were trained without it
+        d = {"nu_tr": 0.0} | dict(d)
         return cls(**{k: v for k, v in d.items() if k in cls.__dataclass_fields__})
 
 
@@ -250,6 +253,91 @@ def tsd_losses(out, x0: torch.Tensor, target_dev: torch.Tensor, f_p: torch.Tenso
     return l_con, l_eng, l_sty
 
 
+def canonical_axes(skeleton: Skeleton) -> np.ndarray:
+    """(3, 3) taking the character's root-space vectors (FK without ``base``) to canonical
+    axes (left +X, up +Y, forward +Z): the limb facing of the rest pose times ``base``'s
+    rotation. Identity for the canonical skeleton, or (with a warning) when no joint map
+    can be built."""
+    from motions_runtime.retarget import limb_facing
+
+    if tuple(skeleton.names) == tuple(canonical_skeleton().names):
+        return np.eye(3)
+    try:
+        facing = limb_facing(skeleton)
+    except MotionsError as e:
+        log.warning("L_tr: no facing for this skeleton (%s); body-part offsets are compared in root space", e)
+        return np.eye(3)
+    base = np.eye(4) if skeleton.base is None else np.asarray(skeleton.base, np.float64)
+    u, _, vt = np.linalg.svd(base[:3, :3])
+    return facing @ (u @ vt)
+
+
+class TransferLoss(torch.nn.Module):
+    """L_tr (ours, not in the paper): the stylised branch must shift the character's body
+    parts the way the prompt's style shifts a human body.
+
+    With P_g the time-mean root-relative position of body part g's joints (FK, in
+    character lengths, canonical axes via :func:`canonical_axes`):
+
+        Δ_char = P_g(x̂0ᵖ) − sg(P_g(x̂0))            (stylised − content branch)
+        Δ_k    = P̄_g(style k windows) − P̄_g(neutral windows)   (the prompt bank, canonical)
+        L_tr   = ‖m_g (Δ_char − Δ_k)‖²
+
+    for the prompt's style k; m_g masks the parts the character lacks (a chicken has no
+    arms). Eq. 9 (L_eng) compares motion *energy* (deviations from the temporal mean), so
+    posture styles (old: hunched; zombie: arms forward) were never asked of the character:
+    α = 1 and α = 0 samples differed by only 0.01-0.02 in 6-D rotation units
+    (docs/evaluation.md)."""
+
+    def __init__(self, skeleton: Skeleton, length_unit: float):
+        super().__init__()
+        from motions_training.torch_fk import SkeletonFK
+
+        self.fk = SkeletonFK(skeleton, length_unit)
+        self.layout = FeatureLayout(skeleton.num_joints)
+        f32 = lambda a: torch.tensor(np.asarray(a), dtype=torch.float32)  # noqa: E731
+        self.register_buffer("axes", f32(canonical_axes(skeleton)), persistent=False)
+        pm = body_parts(skeleton).matrix()
+        self.register_buffer("pm", f32(pm), persistent=False)
+        self.register_buffer("mask", f32((pm.sum(1) > 0).astype(np.float32))[:, None], persistent=False)
+
+    def parts(self, feats: torch.Tensor) -> torch.Tensor:
+        """(B, T, D) denormalised features → (B, 5, 3) time-mean part positions."""
+        r6 = feats[..., self.layout.rot].unflatten(-1, (self.layout.num_joints, 6))
+        pos = self.fk(r6, torch.zeros(r6.shape[:-2] + (3,), dtype=r6.dtype)) @ self.axes.T   # (B, T, J, 3)
+        return torch.einsum("gj,btjd->bgd", self.pm, pos) / pos.shape[1]
+
+    def forward(self, out, mean: torch.Tensor, std: torch.Tensor, delta: torch.Tensor) -> torch.Tensor:
+        styled = self.parts(out.x0_styled * std + mean)
+        with torch.no_grad():
+            content = self.parts(out.x0_content * std + mean)
+        return F.mse_loss(self.mask * (styled - content), self.mask * delta)
+
+
+def style_posture_deltas(prompts: "PromptSet", style_stats: NormStats) -> np.ndarray:
+    """Δ_k (S, 5, 3) of :class:`TransferLoss`: per style of the prompt bank, the mean
+    body-part position (root-relative, canonical lengths) of its windows minus that of the
+    neutral windows (zeros when the bank has no neutral style)."""
+    from motions_runtime.kinematics import fk
+
+    can = canonical_skeleton()
+    feats = style_stats.denormalize(prompts.x)                                   # (P, T, 147)
+    from motions_runtime.features import features_to_motion
+
+    pm = body_parts(can).matrix()
+    unit = character_length(can)
+    pos = []
+    for f in feats:
+        m = features_to_motion(f, can, 30.0, 1.0)
+        p, _ = fk(can, m.local_rot, np.zeros_like(m.root_pos))
+        pos.append(np.einsum("gj,tjd->gd", pm, p) / p.shape[0] / unit)
+    pos = np.stack(pos)                                                          # (P, 5, 3)
+    mean = np.stack([pos[prompts.style == k].mean(0) for k in range(len(prompts.styles))])
+    if "neutral" not in prompts.styles:
+        return np.zeros_like(mean, dtype=np.float32)
+    return (mean - mean[prompts.styles.index("neutral")]).astype(np.float32)
+
+
 def _save(path: Path, model: TSDModel, extra: dict, state: dict | None = None) -> None:
     from safetensors.torch import save_file
 
@@ -332,6 +420,8 @@ def train_character(run: Path, motion: Motion, style_model_path: Path, cfg: Char
     sampler = ClipSampler(xn, cfg, rng)
     mean_t = torch.tensor(stats.mean, dtype=torch.float32)
     std_t = torch.tensor(stats.std, dtype=torch.float32)
+    transfer = TransferLoss(sk, unit) if cfg.nu_tr > 0 else None
+    deltas = torch.from_numpy(style_posture_deltas(prompts, style_stats)) if transfer is not None else None
     px = torch.from_numpy(prompts.x)
     pdev = torch.from_numpy(prompts.r6_dev)
     bank = prompts.bank
@@ -369,6 +459,9 @@ def train_character(run: Path, motion: Motion, style_model_path: Path, cfg: Char
                                    align_corners=True).transpose(1, 2).unflatten(2, (5, 6))
             l_con, l_eng, l_sty = tsd_losses(out, x0, target, f_p, style_model, layout, mean_t, std_t, pm)
             loss = l_con + cfg.nu_eng * l_eng + cfg.nu_sty * l_sty                   # Eq. 11
+            l_tr = (transfer(out, mean_t, std_t, deltas[torch.from_numpy(prompts.style[pi])])
+                    if transfer is not None else torch.zeros(()))
+            loss = loss + cfg.nu_tr * l_tr                                           # ours (TransferLoss)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.trainable_parameters(), 1.0)
@@ -380,7 +473,8 @@ def train_character(run: Path, motion: Motion, style_model_path: Path, cfg: Char
                         ema[k].mul_(cfg.ema).add_(v, alpha=1 - cfg.ema)
                     else:
                         ema[k].copy_(v)
-            vals = {"loss": loss.item(), "con": l_con.item(), "eng": l_eng.item(), "sty": l_sty.item()}
+            vals = {"loss": loss.item(), "con": l_con.item(), "eng": l_eng.item(), "sty": l_sty.item(),
+                    "tr": l_tr.item()}
             if step % cfg.log_every == 0 or step == cfg.steps:
                 logf.write(json.dumps({"step": step, "time": round(time.perf_counter() - t0, 2),
                                        **{k: round(v, 6) for k, v in vals.items()}}) + "\n")
