@@ -123,6 +123,8 @@ def test_motions_eval_quick_writes_results_and_pictures(tmp_path):
     js = json.loads((docs / "results-quick.json").read_text())
     assert set(js["mean_rank"]) == set(METHODS)
     assert {"motions", "sinmdm", "sinmdm_star"} <= set(js["mean_rank"])
+    trio = js["mean_rank_vs_baselines"]
+    assert set(trio) == {"motions", "sinmdm", "sinmdm_star"} and abs(np.mean(list(trio.values())) - 2.0) < 1e-9
     sources = {r["source"] for r in js["rows"]}
     assert sources == {"human_walk", "chicken_walk"}
     assert {r["prompt_kind"] for r in js["rows"]} == {"motion", "text_unseen"}

@@ -22,14 +22,16 @@ Protocol (``EvalConfig``; ``motions-eval`` runs it):
    space the same way for every method (``retarget_to_canonical``; human sources already
    are canonical):
    content FMD (E's content features, mean-pooled f_m per window, vs the source's),
-   style FMD (E's f_p vs the library windows of the prompt's style), Glo-D / Loc-D /
+   style FMD (E's f_p vs the style operator applied to the canonical source), Glo-D / Loc-D /
    coverage (GANimator, on the character's own per-frame features vs the source), style
    accuracy (a classifier on the style library's labels), content accuracy (an action
    classifier), foot skating and jitter on the character's own skeleton.
 
 Ranking (``mean_rank``): per (source, prompt) group and metric, methods are ranked (1 =
 best; ties share the mean rank) and ranks are averaged over groups and metrics. Ranked
-metrics and directions: :data:`RANKED`.
+metrics and directions: :data:`RANKED`. ``mean_rank`` ranks all methods together;
+``mean_rank_vs_baselines`` ranks ours against SinMDM and SinMDM* only (:data:`BASELINE_SET`,
+the comparison of the paper's Table 1, where the ablations are a separate study).
 """
 
 from __future__ import annotations
@@ -65,6 +67,9 @@ METHODS: dict[str, dict] = {
     "motions_no_tet": {"kind": "tsd", "use_tet": False},
     "motions_no_gcl": {"kind": "tsd", "use_gcl": False},
 }
+
+#: ours and the two baselines: the set ranked in ``mean_rank_vs_baselines``
+BASELINE_SET: tuple[str, ...] = ("motions", "sinmdm", "sinmdm_star")
 
 #: metric → +1 (higher is better) or −1 (lower is better), the metrics of ``mean_rank``
 RANKED: dict[str, int] = {"content_fmd": -1, "style_fmd": -1, "glo_d": +1, "loc_d": +1, "style_acc": +1,
@@ -680,9 +685,25 @@ _LABELS = {"content_fmd": "Content FMD ↓", "style_fmd": "Style FMD ↓", "glo_
            "coverage": "Coverage", "jitter": "Jitter"}
 
 
-def summary_table(rows: list[dict], methods: list[str], human: bool) -> list[str]:
+def source_reference(cfg: EvalConfig) -> dict[str, dict]:
+    """Per source, the physical metrics of the source clip itself (the scale against which
+    the samples' foot skating and jitter read)."""
+    from motions_runtime.bodyparts import body_parts
+    from motions_training import metrics as M
+
+    out = {}
+    for s_key in cfg.sources:
+        src = SOURCES[s_key]
+        m = load_source(src)
+        out[s_key] = {"human": src.human, "foot_skating": M.foot_skating(m, body_parts(m.skeleton).feet),
+                      "jitter": M.jitter(m)}
+    return out
+
+
+def summary_table(rows: list[dict], methods: list[str], human: bool, reference: dict | None = None) -> list[str]:
     """Markdown lines: methods × metrics for human (or non-human) sources, mean ± std
-    over the (source, prompt) rows (FMD) or over all samples (per-sample metrics)."""
+    over the (source, prompt) rows (FMD) or over all samples (per-sample metrics); last, the
+    source clips' own foot skating and jitter (``reference``, from :func:`source_reference`)."""
     cols = list(METRICS)
     lines = ["| method | " + " | ".join(_LABELS[c] for c in cols) + " |", "|---" * (len(cols) + 1) + "|"]
     for m in methods:
@@ -699,6 +720,11 @@ def summary_table(rows: list[dict], methods: list[str], human: bool) -> list[str
                 sd = v.std()
             cells.append(f"{v.mean():.3g} ± {sd:.2g}")
         lines.append(f"| {m} | " + " | ".join(cells) + " |")
+    refs = [r for r in (reference or {}).values() if r["human"] == human]
+    if refs:
+        cells = [(f"{np.mean([r[c] for r in refs]):.3g} ± {np.std([r[c] for r in refs]):.2g}"
+                  if c in ("foot_skating", "jitter") else "") for c in cols]
+        lines.append("| *source clips* | " + " | ".join(cells) + " |")
     return lines
 
 
@@ -713,9 +739,13 @@ def write_report(rows: list[dict], ranks: dict, by_metric: dict, cfg: EvalConfig
     tmp.write_text(json.dumps(js, indent=1) + "\n")
     os.replace(tmp, jpath)
     best = min(ranks, key=lambda m: ranks[m])
+    jobs = [j for j in extras.get("jobs", []) if j.get("trained_now", True)] or extras.get("jobs", [])
     L = [f"# Evaluation: Table 1 on our data ({stem})", "",
          "Produced by:", "", "```", command, "```", "",
-         f"Machine: {extras.get('machine', '')}. Wall time {extras.get('seconds', 0) / 60:.1f} min.", "",
+         f"Machine: {extras.get('machine', '')}. Wall time of this call {extras.get('seconds', 0) / 60:.1f} min; "
+         f"training and sampling, summed over the {len(jobs)} model jobs (run {cfg.workers} at a time): "
+         f"{sum(j['train_seconds'] for j in jobs) / 60:.1f} min training, "
+         f"{sum(j['sample_seconds'] for j in jobs) / 60:.1f} min sampling.", "",
          "Protocol (`training/evaluate.py` docstring): sources " + ", ".join(f"`{s}`" for s in cfg.sources)
          + f"; styles {', '.join(cfg.styles)} × prompts {', '.join(cfg.prompt_kinds)}; N = {cfg.samples} samples "
          f"per (source, prompt) of {cfg.length_factor:g}× the source length, seed {cfg.seed}, DDIM "
@@ -727,7 +757,7 @@ def write_report(rows: list[dict], ranks: dict, by_metric: dict, cfg: EvalConfig
          f"{extras.get('action_classes', 0)} actions.", ""]
     for human, title in ((True, "Human (canonical) sources"), (False, "Non-human sources")):
         if any(r["human"] == human for r in rows):
-            L += [f"## {title}", ""] + summary_table(rows, methods, human) + [""]
+            L += [f"## {title}", ""] + summary_table(rows, methods, human, extras.get("source_reference")) + [""]
     L += ["## Mean rank (lower = better)", "",
           "Per (source, prompt) group and metric the methods are ranked; ranks are averaged over groups and "
           "the ranked metrics (" + ", ".join(_LABELS[k] for k in RANKED) + ").", "",
@@ -737,6 +767,15 @@ def write_report(rows: list[dict], ranks: dict, by_metric: dict, cfg: EvalConfig
         L.append(f"| {m} | {ranks[m]:.2f} | " + " | ".join(f"{by_metric[m].get(k, float('nan')):.2f}"
                                                            for k in RANKED) + " |")
     L += ["", f"Best balance: **{best}**.", ""]
+    vs, vs_by = extras.get("mean_rank_vs_baselines") or {}, extras.get("mean_rank_vs_baselines_by_metric") or {}
+    if vs:
+        L += ["Ours against the baselines only (ranks 1..%d, the comparison of the paper's Table 1):" % len(vs), "",
+              "| method | mean rank | " + " | ".join(_LABELS[k] for k in RANKED) + " |",
+              "|---" * (len(RANKED) + 2) + "|"]
+        for m in sorted(vs, key=lambda m: vs[m]):
+            L.append(f"| {m} | {vs[m]:.2f} | " + " | ".join(f"{vs_by[m].get(k, float('nan')):.2f}"
+                                                          for k in RANKED) + " |")
+        L += ["", f"Best balance against the baselines: **{min(vs, key=lambda m: vs[m])}**.", ""]
     if pictures:
         L += ["## Contact sheets", ""]
         for m, p in pictures.items():
@@ -797,6 +836,8 @@ def evaluate(cfg: EvalConfig, out: Path, docs: Path, style_model: Path, command:
     rows = evaluate_samples(cfg, out, style_model, prompts, clf, progress=lambda i, n: bar.update(1))
     bar.close()
     ranks, by_metric = mean_ranks(rows, list(cfg.methods))
+    trio = [m for m in BASELINE_SET if m in cfg.methods]
+    vs_base, vs_base_by_metric = mean_ranks(rows, trio) if len(trio) > 1 else ({}, {})
     pics = contact_sheets(cfg, out, docs, prompts, stem)
     jobs_all = [json.loads(line) for line in (out / "jobs.jsonl").read_text().splitlines()] \
         if (out / "jobs.jsonl").exists() else []
@@ -804,7 +845,8 @@ def evaluate(cfg: EvalConfig, out: Path, docs: Path, style_model: Path, command:
               "classifier_windows": clf.windows, "style_classifier_heldout_acc": clf.style_heldout_acc,
               "action_classifier_heldout_acc": clf.action_heldout_acc, "style_classes": len(clf.style.classes),
               "action_classes": len(clf.action.classes), "jobs": jobs_all, "seconds": time.perf_counter() - t0,
-              "machine": f"{os.cpu_count()} CPU cores", "discussion": discussion}
+              "machine": f"{os.cpu_count()} CPU cores", "discussion": discussion,
+              "source_reference": source_reference(cfg), "mean_rank_vs_baselines": vs_base, "mean_rank_vs_baselines_by_metric": vs_base_by_metric}
     write_report(rows, ranks, by_metric, cfg, docs, command, extras, pics, stem)
     return {"rows": rows, "mean_rank": ranks, "mean_rank_by_metric": by_metric, **extras}
 

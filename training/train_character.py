@@ -314,16 +314,15 @@ class TransferLoss(torch.nn.Module):
         return F.mse_loss(self.mask * (styled - content), self.mask * delta)
 
 
-def style_posture_deltas(prompts: "PromptSet", style_stats: NormStats) -> np.ndarray:
+def style_posture_deltas(prompts: PromptSet, style_stats: NormStats) -> np.ndarray:
     """Δ_k (S, 5, 3) of :class:`TransferLoss`: per style of the prompt bank, the mean
     body-part position (root-relative, canonical lengths) of its windows minus that of the
     neutral windows (zeros when the bank has no neutral style)."""
+    from motions_runtime.features import features_to_motion
     from motions_runtime.kinematics import fk
 
     can = canonical_skeleton()
     feats = style_stats.denormalize(prompts.x)                                   # (P, T, 147)
-    from motions_runtime.features import features_to_motion
-
     pm = body_parts(can).matrix()
     unit = character_length(can)
     pos = []
