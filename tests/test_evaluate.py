@@ -60,7 +60,7 @@ def test_sample_guide_is_called_and_shape_checked():
 
 # ----------------------------------------------------------------------------- ranking
 def test_mean_ranks_known_answer():
-    from motions_training.evaluate import RANKED, mean_ranks
+    from motions_training.evaluate import RANKED, bootstrap_best, mean_ranks
 
     def row(m, src, **v):
         base = {k: 0.0 for k in RANKED}
@@ -75,6 +75,14 @@ def test_mean_ranks_known_answer():
     assert by["a"]["glo_d"] == 1.25 and by["b"]["glo_d"] == 1.75       # higher is better; a tie in s2
     assert by["a"]["foot_skating"] == 1.5                                 # all ties share the mean rank
     assert overall["a"] < overall["b"]
+
+    # a wins every group: best in every resampling
+    assert bootstrap_best(rows, ["a", "b"], n=50) == {"a": 1.0, "b": 0.0}
+    # one group each: {s1, s1} (p = 1/4) a alone, {s2, s2} b alone, mixed (1/2) a tie for both
+    split = [row("a", "s1", content_fmd=1.0), row("b", "s1", content_fmd=2.0),
+             row("a", "s2", content_fmd=2.0), row("b", "s2", content_fmd=1.0)]
+    boot = bootstrap_best(split, ["a", "b"], n=400)
+    assert abs(boot["a"] - 0.75) < 0.1 and abs(boot["b"] - 0.75) < 0.1
 
 
 # ----------------------------------------------------------------------------- classifiers

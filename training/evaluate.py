@@ -680,6 +680,27 @@ def mean_ranks(rows: list[dict], methods: list[str]) -> tuple[dict[str, float], 
     return overall, by_metric
 
 
+def bootstrap_best(rows: list[dict], methods: list[str], n: int = 1000, seed: int = 0) -> dict[str, float]:
+    """How robust the winner of :func:`mean_ranks` is: the fraction of ``n`` resamplings of
+    the (source, prompt) groups, with replacement, in which each method has the lowest
+    mean rank (ties count for every tied method)."""
+    groups: dict[tuple, list[dict]] = {}
+    for r in rows:
+        if r["method"] in methods:
+            groups.setdefault((r["source"], r["prompt"]), []).append(r)
+    keys = sorted(groups)
+    rng = np.random.default_rng(seed)
+    wins = dict.fromkeys(methods, 0)
+    for _ in range(n):
+        pick = rng.integers(0, len(keys), len(keys))
+        sample = [r | {"prompt": f"{r['prompt']}#{i}"} for i, k in enumerate(pick) for r in groups[keys[k]]]
+        ranks, _ = mean_ranks(sample, methods)
+        best = min(ranks.values())
+        for m, v in ranks.items():
+            wins[m] += v == best
+    return {m: w / n for m, w in wins.items()}
+
+
 _LABELS = {"content_fmd": "Content FMD ↓", "style_fmd": "Style FMD ↓", "glo_d": "Glo-D ↑", "loc_d": "Loc-D ↑",
            "style_acc": "Style acc ↑", "content_acc": "Content acc ↑", "foot_skating": "Foot skating ↓",
            "coverage": "Coverage", "jitter": "Jitter"}
@@ -775,7 +796,11 @@ def write_report(rows: list[dict], ranks: dict, by_metric: dict, cfg: EvalConfig
         for m in sorted(vs, key=lambda m: vs[m]):
             L.append(f"| {m} | {vs[m]:.2f} | " + " | ".join(f"{vs_by[m].get(k, float('nan')):.2f}"
                                                           for k in RANKED) + " |")
-        L += ["", f"Best balance against the baselines: **{min(vs, key=lambda m: vs[m])}**.", ""]
+        win = min(vs, key=lambda m: vs[m])
+        boot = extras.get("vs_baselines_bootstrap_best") or {}
+        L += ["", f"Best balance against the baselines: **{win}**"
+              + (f" (best in {100 * boot[win]:.0f} % of 1000 resamplings of the (source, prompt) groups)"
+                 if win in boot else "") + ".", ""]
     if pictures:
         L += ["## Contact sheets", ""]
         for m, p in pictures.items():
@@ -838,6 +863,7 @@ def evaluate(cfg: EvalConfig, out: Path, docs: Path, style_model: Path, command:
     ranks, by_metric = mean_ranks(rows, list(cfg.methods))
     trio = [m for m in BASELINE_SET if m in cfg.methods]
     vs_base, vs_base_by_metric = mean_ranks(rows, trio) if len(trio) > 1 else ({}, {})
+    vs_base_boot = bootstrap_best(rows, trio, seed=cfg.seed) if len(trio) > 1 else {}
     pics = contact_sheets(cfg, out, docs, prompts, stem)
     jobs_all = [json.loads(line) for line in (out / "jobs.jsonl").read_text().splitlines()] \
         if (out / "jobs.jsonl").exists() else []
@@ -846,7 +872,8 @@ def evaluate(cfg: EvalConfig, out: Path, docs: Path, style_model: Path, command:
               "action_classifier_heldout_acc": clf.action_heldout_acc, "style_classes": len(clf.style.classes),
               "action_classes": len(clf.action.classes), "jobs": jobs_all, "seconds": time.perf_counter() - t0,
               "machine": f"{os.cpu_count()} CPU cores", "discussion": discussion,
-              "source_reference": source_reference(cfg), "mean_rank_vs_baselines": vs_base, "mean_rank_vs_baselines_by_metric": vs_base_by_metric}
+              "source_reference": source_reference(cfg), "mean_rank_vs_baselines": vs_base, "mean_rank_vs_baselines_by_metric": vs_base_by_metric,
+              "vs_baselines_bootstrap_best": vs_base_boot}
     write_report(rows, ranks, by_metric, cfg, docs, command, extras, pics, stem)
     return {"rows": rows, "mean_rank": ranks, "mean_rank_by_metric": by_metric, **extras}
 
