@@ -42,7 +42,7 @@ from motions_runtime.skeleton import Skeleton
 
 from motions_training.qna import QnAConfig, QnADenoiserEncoder
 from motions_training.train_character import (CharacterTrainConfig, CharacterTrainError, ClipSampler, _lr,
-                                              source_features)
+                                              ema_update, source_features)
 from motions_training.tsd_model import TSD_PRESETS
 
 log = logging.getLogger(__name__)
@@ -134,12 +134,7 @@ def train_sinmdm(run: Path, motion: Motion, cfg: CharacterTrainConfig, *, source
             torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
             opt.step()
             step += 1
-            with torch.no_grad():
-                for k, v in model.state_dict().items():
-                    if v.dtype.is_floating_point:
-                        ema[k].mul_(cfg.ema).add_(v, alpha=1 - cfg.ema)
-                    else:
-                        ema[k].copy_(v)
+            ema_update(ema, model, cfg.ema)
             if step % cfg.log_every == 0 or step == cfg.steps:
                 logf.write(json.dumps({"step": step, "time": round(time.perf_counter() - t0, 2),
                                        "loss": round(loss.item(), 6)}) + "\n")

@@ -337,6 +337,17 @@ def style_posture_deltas(prompts: PromptSet, style_stats: NormStats) -> np.ndarr
     return (mean - mean[prompts.styles.index("neutral")]).astype(np.float32)
 
 
+@torch.no_grad()
+def ema_update(ema: dict[str, torch.Tensor], model: torch.nn.Module, decay: float) -> None:
+    """One EMA step of ``model``'s state into ``ema`` (floating tensors blended with
+    ``decay``, the rest copied)."""
+    for k, v in model.state_dict().items():
+        if v.dtype.is_floating_point:
+            ema[k].mul_(decay).add_(v, alpha=1 - decay)
+        else:
+            ema[k].copy_(v)
+
+
 def _save(path: Path, model: TSDModel, extra: dict, state: dict | None = None) -> None:
     from safetensors.torch import save_file
 
@@ -466,12 +477,7 @@ def train_character(run: Path, motion: Motion, style_model_path: Path, cfg: Char
             torch.nn.utils.clip_grad_norm_(model.trainable_parameters(), 1.0)
             opt.step()
             step += 1
-            with torch.no_grad():
-                for k, v in model.state_dict().items():
-                    if v.dtype.is_floating_point:
-                        ema[k].mul_(cfg.ema).add_(v, alpha=1 - cfg.ema)
-                    else:
-                        ema[k].copy_(v)
+            ema_update(ema, model, cfg.ema)
             vals = {"loss": loss.item(), "con": l_con.item(), "eng": l_eng.item(), "sty": l_sty.item(),
                     "tr": l_tr.item()}
             if step % cfg.log_every == 0 or step == cfg.steps:
