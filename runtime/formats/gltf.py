@@ -30,6 +30,7 @@ import functools
 import json
 import logging
 import os
+import stat
 import struct
 import tempfile
 import typing
@@ -42,6 +43,7 @@ from typing import Sequence
 import numpy as np
 import pygltflib
 
+from motions_runtime import limits
 from motions_runtime import rotations as rot
 from motions_runtime.errors import FormatError, MotionsError
 from motions_runtime.motion import Motion
@@ -240,27 +242,97 @@ def _load(path: str | os.PathLike) -> _Raw:
     ver = str(doc["asset"].get("version", ""))
     if not ver.startswith("2"):
         raise FormatError(p, f"glTF version {ver!r} is not supported (only 2.x)")
-    for i, b in enumerate(doc.get("buffers") or []):
+    bufs = doc.get("buffers", [])
+    if not isinstance(bufs, list):
+        raise FormatError(p, f"'buffers' must be a list, got {type(bufs).__name__}")
+    for i, b in enumerate(bufs):
+        if not isinstance(b, dict):
+            raise FormatError(p, f"buffer {i} must be an object, got {type(b).__name__}")
+        n = b.get("byteLength")
+        if type(n) is not int or n < 0:
+            raise FormatError(p, f"buffer {i}: byteLength must be an integer >= 0, got {n!r}")
+        if n > limits.MAX_INPUT_BYTES:
+            raise FormatError(p, f"buffer {i}: byteLength {n} is over the limit of {limits.MAX_INPUT_BYTES} bytes")
         uri = b.get("uri")
         if uri is None:
             if i != 0 or bin_chunk is None:
                 raise FormatError(p, f"buffer {i} has no uri and there is no GLB BIN chunk for it")
             blob = bin_chunk
+        elif not isinstance(uri, str):
+            raise FormatError(p, f"buffer {i}: uri must be a string, got {type(uri).__name__}")
         elif uri.startswith("data:"):
             try:
                 blob = base64.b64decode(uri.split(",", 1)[1], validate=False)
             except (IndexError, ValueError):
                 raise FormatError(p, f"buffer {i} has a malformed data URI") from None
         else:
-            ext = p.parent / urllib.parse.unquote(uri)
-            try:
-                blob = ext.read_bytes()
-            except OSError as e:
-                raise FormatError(p, f"buffer {i}: cannot read {ext}: {e.strerror or e}") from None
-        if len(blob) < int(b.get("byteLength", 0)):
-            raise FormatError(p, f"buffer {i} holds {len(blob)} bytes, byteLength says {b.get('byteLength')}")
+            blob = read_confined(p, uri, f"buffer {i}", n)
+        if len(blob) < n:
+            raise FormatError(p, f"buffer {i} holds {len(blob)} bytes, byteLength says {n}")
         buffers.append(blob)
+    images = doc.get("images", [])
+    for i, im in enumerate(images if isinstance(images, list) else []):
+        uri = im.get("uri") if isinstance(im, dict) else None
+        if uri is not None and not (isinstance(uri, str) and uri.startswith("data:")):
+            if not isinstance(uri, str):
+                raise FormatError(p, f"image {i}: uri must be a string, got {type(uri).__name__}")
+            confined_path(p, uri, f"image {i}")  # never read; copied as a uri into the output
     return _Raw(p, doc, buffers)
+
+
+def confined_path(path: str | os.PathLike, uri: str, what: str) -> Path:
+    """The file that a relative glTF ``uri`` names, if it lies inside the folder of ``path``.
+
+    The uri is percent-decoded and must be a relative path without ``..``, without a URL
+    scheme (``file:``, ``http:``, a drive letter), without a NUL, and, once symbolic links
+    are resolved, must still name something inside the folder: a file from a stranger must
+    not read (and copy into the output) whatever the user can read. Raises ``FormatError``
+    naming ``path`` and ``what`` (e.g. ``"buffer 0"``) otherwise."""
+    p = Path(path)
+    rel = urllib.parse.unquote(uri)
+    if not rel or "\0" in rel or any(ord(ch) < 32 for ch in rel):
+        raise FormatError(p, f"{what}: uri {uri!r} is empty or holds control characters")
+    if urllib.parse.urlsplit(rel).scheme or ":" in rel.split("/")[0]:
+        raise FormatError(p, f"{what}: uri {uri!r} is not a relative path (only data: and relative file uris are read)")
+    parts = rel.replace("\\", "/").split("/")
+    if rel.startswith(("/", "\\")) or ".." in parts:
+        raise FormatError(p, f"{what}: uri {uri!r} leaves the character's folder (absolute or '..')")
+    folder = p.parent.resolve()
+    target = folder.joinpath(*[x for x in parts if x not in ("", ".")])
+    real = target.resolve()
+    if real != folder and folder not in real.parents:
+        raise FormatError(p, f"{what}: uri {uri!r} is a symbolic link out of the character's folder")
+    return real
+
+
+def read_confined(path: str | os.PathLike, uri: str, what: str, length: int) -> bytes:
+    """The first ``length`` bytes of the regular file that ``uri`` names inside the folder of
+    ``path`` (see ``confined_path``). FIFOs, devices and folders are refused without
+    blocking (the file is opened non-blocking and checked with ``fstat``); a file shorter
+    than ``length`` gives its bytes (the caller reports the shortfall)."""
+    p = Path(path)
+    real = confined_path(p, uri, what)
+    flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NOCTTY", 0)
+    try:
+        fd = os.open(real, flags)
+    except OSError as e:
+        raise FormatError(p, f"{what}: cannot read {uri!r}: {e.strerror or e}") from None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise FormatError(p, f"{what}: uri {uri!r} is not a regular file")
+        chunks, left = [], length
+        while left > 0:
+            c = os.read(fd, min(left, 1 << 24))
+            if not c:
+                break
+            chunks.append(c)
+            left -= len(c)
+        return b"".join(chunks)
+    except OSError as e:
+        raise FormatError(p, f"{what}: cannot read {uri!r}: {e.strerror or e}") from None
+    finally:
+        os.close(fd)
 
 
 def _parse_json(p: Path, body: bytes, not_gltf_hint: bool = False) -> dict:
