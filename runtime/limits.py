@@ -29,8 +29,12 @@ def _env_num(name: str, default, kind=int):
     return x if x > 0 else default
 
 
-MAX_INPUT_BYTES: int = _env_num("MOTIONS_MAX_INPUT_BYTES", 1 << 30)
-"""Largest input file (or external glTF buffer / decompressed ``.pz``) read, bytes (1 GiB)."""
+MAX_INPUT_BYTES: int = _env_num("MOTIONS_MAX_INPUT_BYTES", 512 << 20)
+"""Largest binary input read (a .glb, an external glTF buffer, an image), bytes (512 MiB)."""
+
+MAX_TEXT_BYTES: int = _env_num("MOTIONS_MAX_TEXT_BYTES", 64 << 20)
+"""Largest text input (BVH, .egg, decompressed .egg.pz, DeepMimic JSON, glTF JSON, URDF),
+bytes (64 MiB; the largest CMU BVH is 3.4 MB). Parsing text into tokens costs ~10x its size."""
 
 MAX_JOINTS: int = _env_num("MOTIONS_MAX_JOINTS", 4096)
 """Most joints a skeleton may have (0 A.D. rigs have ~100, Mixamo 65, SMPL 24)."""
@@ -38,13 +42,18 @@ MAX_JOINTS: int = _env_num("MOTIONS_MAX_JOINTS", 4096)
 MAX_FRAMES: int = _env_num("MOTIONS_MAX_FRAMES", 1_000_000)
 """Most frames a read clip may have after resampling (9.3 h at 30 fps)."""
 
-MAX_FRAME_VALUES: int = _env_num("MOTIONS_MAX_FRAME_VALUES", 50_000_000)
-"""Most frames x joints of one read or generated clip (an (F, J, 4) float64 array of this
-many entries is 1.6 GB; 50 M is 400 MB per float64 copy)."""
+MAX_FRAME_VALUES: int = _env_num("MOTIONS_MAX_FRAME_VALUES", 4_000_000)
+"""Most frames x joints of one read or resampled clip: its (F, J, 4) float64 rotations are
+then at most 128 MB (e.g. 40 000 frames of a 100-joint rig, 22 min at 30 fps)."""
 
-MAX_OUTPUT_FRAMES: int = _env_num("MOTIONS_MAX_OUTPUT_FRAMES", 100_000)
-"""Most frames ``stylize`` generates per clip (``--frames`` / ``--seconds``): 55 min at
-30 fps; the sampler's cost and memory are linear in frames."""
+MAX_OUTPUT_FRAMES: int = _env_num("MOTIONS_MAX_OUTPUT_FRAMES", 10_000)
+"""Most frames ``stylize`` generates per clip (``--frames`` / ``--seconds``): 5.5 min at
+30 fps. The sampler's memory is linear in frames (about 90 KB per frame on the bundled
+characters), so this bounds it near 1 GB."""
+
+MAX_BUNDLE_DIM: int = 100_000
+"""Largest dimension a bundle manifest may declare (source_frames, feature and model widths,
+schedule steps)."""
 
 MAX_SECONDS: float = _env_num("MOTIONS_MAX_SECONDS", 86_400.0, float)
 """Largest key time / clip duration read, seconds (one day)."""
@@ -73,3 +82,107 @@ MAX_NAME_CHARS: int = 256
 
 MAX_PROMPT_CHARS: int = 2000
 """Longest text prompt, characters (the tokenizer truncates at 256 tokens anyway)."""
+
+
+# --------------------------------------------------------------------------- checks
+def check_size(path, nbytes: int, limit: int, what: str = "file") -> None:
+    """``FormatError`` when ``nbytes`` (of ``path``) is over ``limit``."""
+    if nbytes > limit:
+        from motions_runtime.errors import FormatError
+
+        raise FormatError(path, f"{what} of {nbytes} bytes is over the limit of {limit} bytes "
+                                f"(docs/reliability.md)")
+
+
+def check_clip(path, frames: int, joints: int, what: str = "clip") -> None:
+    """``FormatError`` (naming ``path``, ``what``) when a clip of ``frames`` x ``joints`` is
+    over ``MAX_FRAMES`` / ``MAX_FRAME_VALUES`` / ``MAX_JOINTS``: call before allocating."""
+    from motions_runtime.errors import FormatError
+
+    if joints > MAX_JOINTS:
+        raise FormatError(path, f"{what}: {joints} joints is over the limit of {MAX_JOINTS}")
+    if frames > MAX_FRAMES or frames * max(joints, 1) > MAX_FRAME_VALUES:
+        raise FormatError(path, f"{what}: {frames} frames x {joints} joints is over the limit of {MAX_FRAMES} "
+                                f"frames and {MAX_FRAME_VALUES} frame-joints (docs/reliability.md)")
+
+
+def read_bytes(path, limit: int, what: str = "file") -> bytes:
+    """The bytes of the regular file ``path``, refusing files over ``limit`` bytes before
+    reading them (and FIFOs or devices, without blocking): ``FormatError`` otherwise."""
+    import stat
+
+    from motions_runtime.errors import FormatError
+
+    flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOCTTY", 0) | getattr(os, "O_BINARY", 0)
+    try:
+        fd = os.open(path, flags)
+    except OSError as e:
+        raise FormatError(path, f"cannot read the {what}: {e.strerror or e}") from None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise FormatError(path, f"the {what} is not a regular file")
+        check_size(path, st.st_size, limit, what)
+        chunks, left = [], limit + 1
+        while left > 0:
+            c = os.read(fd, min(left, 1 << 24))
+            if not c:
+                break
+            chunks.append(c)
+            left -= len(c)
+        data = b"".join(chunks)
+        check_size(path, len(data), limit, what)  # grew while being read
+        return data
+    except OSError as e:
+        raise FormatError(path, f"cannot read the {what}: {e.strerror or e}") from None
+    finally:
+        os.close(fd)
+
+
+def read_text(path, limit: int = None, what: str = "file", errors: str = "strict") -> str:  # type: ignore[assignment]
+    """``read_bytes`` (``MAX_TEXT_BYTES`` by default) decoded as UTF-8 (a BOM is dropped);
+    undecodable bytes are a ``FormatError`` unless ``errors="replace"``."""
+    from motions_runtime.errors import FormatError
+
+    data = read_bytes(path, MAX_TEXT_BYTES if limit is None else limit, what)
+    try:
+        return data.decode("utf-8-sig", errors=errors)
+    except UnicodeDecodeError as e:
+        raise FormatError(path, f"the {what} is not UTF-8 text (byte {e.start})") from None
+
+
+def json_depth_ok(doc, limit: int = MAX_JSON_DEPTH) -> bool:
+    """True when the parsed JSON ``doc`` nests at most ``limit`` deep (checked without
+    recursion)."""
+    stack = [(doc, 1)]
+    while stack:
+        x, d = stack.pop()
+        if d > limit:
+            return False
+        if isinstance(x, dict):
+            stack.extend((v, d + 1) for v in x.values())
+        elif isinstance(x, list):
+            stack.extend((v, d + 1) for v in x)
+    return True
+
+
+def parse_json(path, text, what: str = "JSON file", *, allow_nan: bool = True):
+    """``json.loads`` with every failure (syntax, nesting deeper than ``MAX_JSON_DEPTH``,
+    and NaN/Infinity literals unless ``allow_nan``) as one ``FormatError`` naming ``path``."""
+    import json
+
+    from motions_runtime.errors import FormatError
+
+    def bad_constant(c):
+        raise ValueError(f"{c} is not valid JSON")
+
+    try:
+        doc = json.loads(text, parse_constant=None if allow_nan else bad_constant)
+    except json.JSONDecodeError as e:
+        raise FormatError(path, f"the {what} is not valid JSON: {e.msg} at line {e.lineno}") from None
+    except (ValueError, RecursionError, UnicodeDecodeError) as e:
+        msg = "nests too deeply" if isinstance(e, RecursionError) else str(e)[:80]
+        raise FormatError(path, f"the {what} is not valid JSON: {msg}") from None
+    if not json_depth_ok(doc):
+        raise FormatError(path, f"the {what} nests deeper than {MAX_JSON_DEPTH} levels")
+    return doc

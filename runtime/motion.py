@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from motions_runtime import limits
 from motions_runtime import rotations as rot
 from motions_runtime.errors import SkeletonError
 from motions_runtime.kinematics import fk
@@ -85,8 +86,18 @@ class Motion:
             raise SkeletonError(f"fps must be positive, got {fps}")
         if abs(fps - self.fps) < 1e-9:
             return self
-        n = int(np.floor(self.duration * fps + 1e-6)) + 1
-        return self.sample_at(np.arange(n) / fps, fps)
+        n = self.duration * fps + 1
+        self._check_length(n, f"resampled to {fps:g} fps")
+        return self.sample_at(np.arange(int(np.floor(n - 1 + 1e-6)) + 1) / fps, fps)
+
+    def _check_length(self, frames: float, what: str) -> None:
+        """``SkeletonError`` before allocating a clip of ``frames`` frames over the limits
+        of ``motions_runtime.limits`` (MAX_FRAMES, MAX_FRAME_VALUES)."""
+        j = self.skeleton.num_joints
+        if not (frames <= limits.MAX_FRAMES and frames * j <= limits.MAX_FRAME_VALUES):
+            raise SkeletonError(f"the clip {what} would have {frames:.4g} frames x {j} joints, over the limit of "
+                                f"{limits.MAX_FRAMES} frames and {limits.MAX_FRAME_VALUES} frame-joints "
+                                f"(docs/reliability.md)")
 
     def sample_at(self, times: np.ndarray, fps: float | None = None) -> "Motion":
         """Interpolate the clip at ``times`` (seconds, clamped to the clip)."""
@@ -102,6 +113,7 @@ class Motion:
         """Play ``factor`` times slower (factor > 1 lengthens the clip), same fps."""
         if factor <= 0:
             raise SkeletonError(f"time scale must be positive, got {factor}")
+        self._check_length((self.num_frames - 1) * factor + 1, f"time-scaled by {factor:g}")
         n = max(1, int(round((self.num_frames - 1) * factor)) + 1)
         t = np.arange(n) / factor / self.fps
         return self.sample_at(t)

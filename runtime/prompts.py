@@ -183,8 +183,10 @@ def load_image(path: PathLike, crop_fraction: float = CROP_FRACTION) -> np.ndarr
     Image = _require("PIL.Image", "pillow", "image loading")
     ImageOps = _require("PIL.ImageOps", "pillow", "image loading")
     path = os.fspath(path)
+    _check_image_file(path, "image")
     try:
         with Image.open(path) as im:
+            _check_pixels(path, im.size)  # the header only: nothing is decoded yet
             im = ImageOps.exif_transpose(im)
             im = im.convert("RGBA") if ("A" in im.getbands() or "transparency" in im.info) else im.convert("RGB")
             pixels = np.asarray(im)
@@ -197,6 +199,36 @@ def load_image(path: PathLike, crop_fraction: float = CROP_FRACTION) -> np.ndarr
         return prepare_image(pixels, crop_fraction)
     except PromptError as e:
         raise PromptError(path, e.problem) from e
+
+
+def _check_image_file(path: str, what: str) -> None:
+    """A missing file, a FIFO or device (Pillow would block reading it), or a file over
+    ``limits.MAX_INPUT_BYTES`` is a ``PromptError``."""
+    import stat
+
+    from motions_runtime import limits
+
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        raise PromptError(path, f"{what} file not found") from None
+    except OSError as e:
+        raise PromptError(path, f"cannot read {what}: {e.strerror or e}") from None
+    if not stat.S_ISREG(st.st_mode):
+        raise PromptError(path, f"the {what} is not a regular file")
+    if st.st_size > limits.MAX_INPUT_BYTES:
+        raise PromptError(path, f"{what} of {st.st_size} bytes is over the limit of {limits.MAX_INPUT_BYTES} bytes")
+
+
+def _check_pixels(path: str, size: Sequence[int]) -> None:
+    """``PromptError`` for an image (or video frame) of ``size`` (w, h) over
+    ``limits.MAX_IMAGE_PIXELS``, before it is decoded."""
+    from motions_runtime import limits
+
+    w, h = int(size[0]), int(size[1])
+    if w < 1 or h < 1 or w * h > limits.MAX_IMAGE_PIXELS:
+        raise PromptError(path, f"image of {w} x {h} pixels is outside 1..{limits.MAX_IMAGE_PIXELS} pixels "
+                                f"(docs/reliability.md)")
 
 
 def image_to_input(img: np.ndarray) -> np.ndarray:
@@ -236,8 +268,8 @@ def load_video_frames(path: PathLike, n: int = N_VIDEO_FRAMES, crop_fraction: fl
     """
     iio = _require("imageio.v3", "imageio", "video loading")
     path = os.fspath(path)
-    if not os.path.isfile(path):
-        raise PromptError(path, "video file not found")
+    _check_image_file(path, "video")
+    _check_first_frame(path)
     try:
         n_total = _count_frames(iio, path)
         want = video_frame_indices(n_total, n)
@@ -258,14 +290,40 @@ def load_video_frames(path: PathLike, n: int = N_VIDEO_FRAMES, crop_fraction: fl
     return np.stack([picked[int(i)] for i in want])  # (n, 224, 224, 3)
 
 
+def _check_first_frame(path: str) -> None:
+    """Pixel limit of a Pillow-readable animation (GIF, APNG, WebP) from its header."""
+    try:
+        from PIL import Image
+    except ImportError:
+        return
+    try:
+        with Image.open(path) as im:
+            size = im.size
+    except (OSError, ValueError, SyntaxError, Image.DecompressionBombError):
+        return  # not a Pillow format (MP4, ...): imageio's properties are checked instead
+    _check_pixels(path, size)
+
+
 def _count_frames(iio: Any, path: str) -> int:
+    from motions_runtime import limits
+
     props = iio.improps(path)
+    shape = tuple(props.shape)
+    if len(shape) >= 3:
+        hw = shape[1:3] if (props.n_images is not None or len(shape) == 4) else shape[:2]
+        _check_pixels(path, (hw[1], hw[0]))
     count = props.n_images
+    if count is not None and np.isfinite(count) and count > limits.MAX_VIDEO_FRAMES:
+        raise PromptError(path, f"video of {count} frames is over the limit of {limits.MAX_VIDEO_FRAMES}")
     if count is not None and np.isfinite(count) and count >= 1:
         return int(count)
     if props.n_images is None and len(props.shape) == 3:  # a still image: one frame
         return 1
-    total = sum(1 for _ in iio.imiter(path))
+    total = 0
+    for _ in iio.imiter(path):
+        total += 1
+        if total > limits.MAX_VIDEO_FRAMES:
+            raise PromptError(path, f"video of more than {limits.MAX_VIDEO_FRAMES} frames is over the limit")
     if total < 1:
         raise PromptError(path, "video has no frames")
     return total

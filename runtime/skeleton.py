@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from motions_runtime import limits
 from motions_runtime import rotations as rot
 from motions_runtime.errors import SkeletonError
 
@@ -50,6 +51,8 @@ class Skeleton:
         j = len(names)
         if j == 0:
             raise SkeletonError("a skeleton needs at least one joint")
+        if j > limits.MAX_JOINTS:
+            raise SkeletonError(f"{j} joints is over the limit of {limits.MAX_JOINTS} (docs/reliability.md)")
         if len(set(names)) != j:
             dup = sorted({n for n in names if names.count(n) > 1})
             raise SkeletonError(f"joint names must be unique, repeated: {dup}")
@@ -78,6 +81,14 @@ class Skeleton:
         for nm, a in (("offsets", offsets), ("rest_rot", rest_rot), ("rest_scale", rest_scale), ("base", base)):
             if not np.all(np.isfinite(a)):
                 raise SkeletonError(f"{nm} contains NaN or inf")
+        zero_q = np.flatnonzero(np.linalg.norm(rest_rot, axis=1) < 1e-6)
+        if zero_q.size:
+            raise SkeletonError(f"rest_rot of joints {[names[i] for i in zero_q[:5]]} is a zero quaternion "
+                                f"(not a rotation)")
+        zero_s = np.flatnonzero(np.any(np.abs(rest_scale) < 1e-12, axis=1))
+        if zero_s.size:
+            raise SkeletonError(f"rest_scale of joints {[names[i] for i in zero_s[:5]]} has a zero component "
+                                f"(a degenerate joint)")
         if not (np.isfinite(self.unit) and self.unit > 0):
             raise SkeletonError(f"unit must be a positive number, got {self.unit}")
         object.__setattr__(self, "names", names)

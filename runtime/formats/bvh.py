@@ -49,6 +49,7 @@ from typing import TextIO
 
 import numpy as np
 
+from motions_runtime import limits
 from motions_runtime import rotations as rot
 from motions_runtime.errors import FormatError, SkeletonError
 from motions_runtime.motion import Motion
@@ -195,10 +196,7 @@ def read_bvh(path: str | os.PathLike, *, unit: float | None = None, end_sites: b
         counts that do not match the hierarchy, non-numeric or NaN values, ...).
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8", errors="replace")
-    except OSError as e:
-        raise FormatError(path, f"cannot read: {e.strerror or e}") from None
+    text = limits.read_text(path, what="BVH file", errors="replace")
     lines = text.split("\n")
     motion_line = next((i for i, ln in enumerate(lines) if ln.strip().upper() == "MOTION"), None)
     if motion_line is None:
@@ -206,6 +204,9 @@ def read_bvh(path: str | os.PathLike, *, unit: float | None = None, end_sites: b
     joints = _parse_hierarchy(path, _Tokens(path, lines, motion_line))
     frames, frame_time, data_start = _parse_motion_header(path, lines, motion_line)
     n_channels = sum(len(j["channels"]) for j in joints)
+    # before allocating: with channels the data must hold every declared value (checked
+    # while parsing, bounded by the file); without channels only this bounds the clip
+    limits.check_clip(path, frames, len(joints), f"Frames: {frames}")
     data = _parse_frames(path, lines, data_start, frames, n_channels)
     return _build_motion(path, joints, data, frame_time, unit, end_sites)
 
@@ -324,6 +325,9 @@ def _parse_motion_header(path: Path, lines: list[str], motion_line: int) -> tupl
         raise FormatError(path, f"Frame Time: {s!r} is not a number (line {ln})") from None
     if not (math.isfinite(frame_time) and frame_time > 0):
         raise FormatError(path, f"Frame Time must be a positive number, got {s!r} (line {ln})")
+    if not limits.MIN_FRAME_TIME <= frame_time <= limits.MAX_FRAME_TIME:
+        raise FormatError(path, f"Frame Time {s} s is outside {limits.MIN_FRAME_TIME:g}..{limits.MAX_FRAME_TIME:g} s "
+                                f"(line {ln})")
     return frames, frame_time, i
 
 

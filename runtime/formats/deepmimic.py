@@ -50,6 +50,7 @@ from pathlib import Path
 
 import numpy as np
 
+from motions_runtime import limits
 from motions_runtime import rotations as rot
 from motions_runtime.errors import FormatError, SkeletonError
 from motions_runtime.formats.bvh import snap_fps
@@ -179,10 +180,7 @@ def read_urdf(path: str | os.PathLike) -> UrdfRobot:
     Trailing NUL bytes (pybullet's ``humanoid.urdf`` ends with one) are ignored.
     """
     path = Path(path)
-    try:
-        raw = path.read_bytes()
-    except OSError as e:
-        raise FormatError(path, f"cannot read: {e.strerror or e}") from None
+    raw = limits.read_bytes(path, limits.MAX_TEXT_BYTES, "URDF file")
     raw = raw.rstrip(b"\x00 \r\n\t")
     try:
         root = ET.fromstring(raw)
@@ -261,15 +259,10 @@ def _frame_lines(text: str) -> list[int]:
 
 def _load_frames(path: Path, frame_size: int) -> np.ndarray:
     try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as e:
-        raise FormatError(path, f"cannot read: {e.strerror or e}") from None
+        text = limits.read_bytes(path, limits.MAX_TEXT_BYTES, "DeepMimic clip").decode("utf-8")
     except UnicodeDecodeError:
         raise FormatError(path, "not UTF-8 text: not a DeepMimic clip") from None
-    try:
-        doc = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise FormatError(path, f"not valid JSON: {e.msg} (line {e.lineno})") from None
+    doc = limits.parse_json(path, text, "DeepMimic clip", allow_nan=False)
     if not isinstance(doc, dict) or not isinstance(doc.get("Frames"), list):
         raise FormatError(path, 'expected a JSON object with a "Frames" list')
     frames = doc["Frames"]
@@ -417,6 +410,9 @@ def read_deepmimic(path: str | os.PathLike, urdf: str | os.PathLike | UrdfRobot 
     dur = data[0, 0]
     if not dur > 0:
         raise FormatError(path, f"the first frame's duration must be positive, got {dur}")
+    if not limits.MIN_FRAME_TIME <= dur <= limits.MAX_FRAME_TIME:
+        raise FormatError(path, f"the first frame's duration {dur:.6g} s is outside "
+                                f"{limits.MIN_FRAME_TIME:g}..{limits.MAX_FRAME_TIME:g} s")
     if data.shape[0] > 2 and np.ptp(data[:-1, 0]) > 1e-6 * dur:
         log.warning("%s: frame durations vary (%.4g..%.4g s); using the first", path,
                     data[:-1, 0].min(), data[:-1, 0].max())

@@ -54,6 +54,7 @@ from pathlib import Path
 
 import numpy as np
 
+from motions_runtime import limits
 from motions_runtime import rotations as rot
 from motions_runtime.errors import FormatError, SkeletonError
 from motions_runtime.formats.bvh import guess_unit, snap_fps
@@ -91,14 +92,23 @@ class EggNode:
         return None
 
 
+_MAX_DEPTH = 256  # egg nesting (joint chains nest one level per joint); readers recurse on it
+
+
 def _read_text(path: Path) -> str:
-    try:
-        raw = path.read_bytes()
-    except OSError as e:
-        raise FormatError(path, f"cannot read: {e.strerror or e}") from None
+    """The egg text of ``path`` (a ``.pz`` file is inflated to at most ``MAX_TEXT_BYTES``:
+    a zlib bomb is an error, not an allocation)."""
+    raw = limits.read_bytes(path, limits.MAX_TEXT_BYTES, "egg file")
     if path.suffix.lower() == ".pz" or raw[:1] == b"\x78":
         try:
-            raw = zlib.decompress(raw)
+            d = zlib.decompressobj()
+            out = d.decompress(raw, limits.MAX_TEXT_BYTES + 1)
+            if len(out) > limits.MAX_TEXT_BYTES:
+                raise FormatError(path, f"inflates to more than the limit of {limits.MAX_TEXT_BYTES} bytes "
+                                        f"(docs/reliability.md)")
+            if not d.eof:
+                raise zlib.error("incomplete or truncated stream")
+            raw = out
         except zlib.error as e:
             if path.suffix.lower() == ".pz":
                 raise FormatError(path, f"not a zlib stream (.pz): {e}") from None
@@ -136,6 +146,8 @@ def parse_egg(path: str | os.PathLike) -> EggNode:
             node = EggNode(pending_kind, " ".join(pending_name), pending_line)
             stack[-1].children.append(node)
             stack.append(node)
+            if len(stack) > _MAX_DEPTH:
+                raise FormatError(path, f"entries nest deeper than {_MAX_DEPTH} levels (line {pending_line})")
             pending_kind = None
         elif t == "}":
             if pending_kind is not None:
@@ -410,6 +422,9 @@ def _columns(path: Path, xf: EggNode) -> tuple[dict[str, np.ndarray], str, float
                     raise FormatError(path, f"fps {val!r} is not a number (line {c.line})") from None
                 if not (math.isfinite(fps) and fps > 0):
                     raise FormatError(path, f"fps must be positive, got {val!r} (line {c.line})")
+                if not 1.0 / limits.MAX_FRAME_TIME <= fps <= 1.0 / limits.MIN_FRAME_TIME:
+                    raise FormatError(path, f"fps {val} is outside {1 / limits.MAX_FRAME_TIME:g}.."
+                                            f"{1 / limits.MIN_FRAME_TIME:g} (line {c.line})")
             elif key == "contents":
                 contents = val.strip().lower()
         elif c.kind == "s$anim":
@@ -513,6 +528,7 @@ def read_egg_animation(path: str | os.PathLike, skeleton: Skeleton, *, name: str
     fps = parsed[skeleton.names[0]][2] or (fpss.pop() if fpss else 24.0)
 
     j = skeleton.num_joints
+    limits.check_clip(path, frames, j)
     q = np.zeros((frames, j, 4))
     root_pos = np.zeros((frames, 3))
     size = max(float(np.ptp(skeleton.rest_global()[0], axis=0).max()), 1e-9)

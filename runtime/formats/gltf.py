@@ -122,6 +122,11 @@ class _Raw:
         if "bufferView" in a:
             out = self._view_array(a, index, dt, count, ncomp)
         else:
+            # all zeros (plus sparse values): bounded by the file's bytes, not only its word
+            room = max(1 << 20, sum(len(b) for b in self.buffers))
+            if count * ncomp > room:
+                raise self.fail(f"accessor {index} has no bufferView and declares {count} x {a['type']} "
+                                f"values, more than the file's {room} buffer bytes allow")
             out = np.zeros((count, ncomp), dt)
         sp = a.get("sparse")
         if sp:
@@ -208,10 +213,7 @@ class _Raw:
 def _load(path: str | os.PathLike) -> _Raw:
     """Parse a ``.glb`` or ``.gltf`` file; raises ``FormatError`` for anything else."""
     p = Path(path)
-    try:
-        data = p.read_bytes()
-    except OSError as e:
-        raise FormatError(p, f"cannot read file: {e.strerror or e}") from None
+    data = limits.read_bytes(p, limits.MAX_INPUT_BYTES, "file")
     buffers: list[bytes] = []
     if data[:4] == _GLB_MAGIC:
         if len(data) < 20:
@@ -242,6 +244,7 @@ def _load(path: str | os.PathLike) -> _Raw:
     ver = str(doc["asset"].get("version", ""))
     if not ver.startswith("2"):
         raise FormatError(p, f"glTF version {ver!r} is not supported (only 2.x)")
+    _check_schema(p, doc)
     bufs = doc.get("buffers", [])
     if not isinstance(bufs, list):
         raise FormatError(p, f"'buffers' must be a list, got {type(bufs).__name__}")
@@ -337,10 +340,176 @@ def read_confined(path: str | os.PathLike, uri: str, what: str, length: int) -> 
 
 def _parse_json(p: Path, body: bytes, not_gltf_hint: bool = False) -> dict:
     try:
-        return json.loads(body.decode("utf-8-sig"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+        text = body.decode("utf-8-sig")
+    except UnicodeDecodeError as e:
+        what = "not a glTF or GLB file" if not_gltf_hint else "GLB JSON chunk is not UTF-8"
+        raise FormatError(p, f"{what} (UnicodeDecodeError at byte {e.start})") from None
+    try:
+        return json.loads(text, parse_constant=_no_constant)
+    except json.JSONDecodeError as e:
         what = "not a glTF or GLB file" if not_gltf_hint else "GLB JSON chunk is not valid JSON"
         raise FormatError(p, f"{what} ({type(e).__name__}: {str(e)[:80]})") from None
+    except (ValueError, RecursionError) as e:
+        msg = f"nests deeper than {limits.MAX_JSON_DEPTH} levels" if isinstance(e, RecursionError) else str(e)[:80]
+        raise FormatError(p, f"glTF JSON is not valid: {msg}") from None
+
+
+def _no_constant(c: str):
+    raise ValueError(f"{c} is not a JSON number")
+
+
+# ------------------------------------------------------------------------- schema
+# One declarative check of the glTF JSON properties this module reads or copies (glTF 2.0
+# schema, types and ranges), so that type confusion ("children": 7, "buffers": [1],
+# "byteLength": "abc", negative offsets) is one FormatError naming the property instead of a
+# TypeError deep inside a reader. Unknown properties are left to the writer (not copied).
+_UINT, _NUM, _STR, _BOOL, _OBJ = "uint", "number", "string", "bool", "object"
+
+
+def _idx(target: str) -> tuple[str, str]:
+    return ("index", target)
+
+
+def _idx_list(target: str) -> tuple[str, str]:
+    return ("index list", target)
+
+
+def _nums(n: int) -> tuple[str, int]:
+    return ("numbers", n)
+
+
+_SPARSE = {"count": _UINT, "indices": {"bufferView": _idx("bufferViews"), "byteOffset": _UINT,
+                                        "componentType": ("enum", tuple(_DTYPES))},
+           "values": {"bufferView": _idx("bufferViews"), "byteOffset": _UINT}}
+_GLTF_SCHEMA: dict[str, dict] = {
+    "accessors": {"bufferView": _idx("bufferViews"), "byteOffset": _UINT, "componentType": ("enum", tuple(_DTYPES)),
+                  "normalized": _BOOL, "count": _UINT, "type": ("enum", tuple(_NCOMP)), "name": _STR,
+                  "min": _nums(-16), "max": _nums(-16), "sparse": _SPARSE},
+    "animations": {"name": _STR,
+                   "channels": ("list", {"sampler": _UINT, "target": {"node": _idx("nodes"), "path": _STR}}),
+                   "samplers": ("list", {"input": _idx("accessors"), "output": _idx("accessors"),
+                                         "interpolation": ("enum", ("LINEAR", "STEP", "CUBICSPLINE"))})},
+    "buffers": {"byteLength": _UINT, "uri": _STR, "name": _STR},
+    "bufferViews": {"buffer": _idx("buffers"), "byteOffset": _UINT, "byteLength": _UINT,
+                    "byteStride": ("range", (4, 252)), "target": _UINT, "name": _STR},
+    "images": {"uri": _STR, "bufferView": _idx("bufferViews"), "mimeType": _STR, "name": _STR},
+    "materials": {"name": _STR},
+    "meshes": {"name": _STR, "primitives": ("list", {"attributes": ("index map", "accessors"),
+                                                     "indices": _idx("accessors"), "material": _idx("materials"),
+                                                     "mode": _UINT})},
+    "nodes": {"name": _STR, "children": _idx_list("nodes"), "mesh": _idx("meshes"), "skin": _idx("skins"),
+              "camera": _idx("cameras"), "translation": _nums(3), "rotation": _nums(4), "scale": _nums(3),
+              "matrix": _nums(16)},
+    "samplers": {"name": _STR},
+    "scenes": {"name": _STR, "nodes": _idx_list("nodes")},
+    "skins": {"name": _STR, "joints": _idx_list("nodes"), "skeleton": _idx("nodes"),
+              "inverseBindMatrices": _idx("accessors")},
+    "textures": {"name": _STR, "source": _idx("images"), "sampler": _idx("samplers")},
+    "cameras": {"name": _STR},
+}
+_REQUIRED = {"accessors": ("componentType", "count", "type"), "bufferViews": ("byteLength",),
+             "buffers": ("byteLength",), "animations": ("channels", "samplers"), "meshes": ("primitives",),
+             "skins": ("joints",)}
+
+
+def _is_int(v) -> bool:
+    return type(v) is int  # bool is not an index
+
+
+def _check_schema(p: Path, doc: dict) -> None:
+    """Raise ``FormatError`` naming the first property of ``doc`` whose type or range is
+    wrong (see ``_GLTF_SCHEMA``), or a document nested deeper than ``MAX_JSON_DEPTH``."""
+    if not limits.json_depth_ok(doc):
+        raise FormatError(p, f"glTF JSON nests deeper than {limits.MAX_JSON_DEPTH} levels")
+    sizes = {k: len(doc[k]) if isinstance(doc.get(k), list) else 0 for k in _GLTF_SCHEMA}
+
+    def bad(where: str, want: str, v) -> FormatError:
+        shown = repr(v)
+        return FormatError(p, f"{where} must be {want}, got {shown[:60]}")
+
+    def check(where: str, spec, v) -> None:
+        if isinstance(spec, dict):
+            if not isinstance(v, dict):
+                raise bad(where, "an object", v)
+            for k, sub in spec.items():
+                if k in v:
+                    check(f"{where}.{k}", sub, v[k])
+            return
+        if spec == _UINT:
+            if not (_is_int(v) and v >= 0):
+                raise bad(where, "an integer >= 0", v)
+        elif spec == _STR:
+            if not isinstance(v, str):
+                raise bad(where, "a string", v)
+        elif spec == _BOOL:
+            if not isinstance(v, bool):
+                raise bad(where, "true or false", v)
+        elif spec[0] == "enum":
+            if v not in spec[1] or isinstance(v, bool):
+                raise bad(where, f"one of {list(spec[1])}", v)
+        elif spec[0] == "range":
+            lo, hi = spec[1]
+            if not (_is_int(v) and lo <= v <= hi):
+                raise bad(where, f"an integer in {lo}..{hi}", v)
+        elif spec[0] == "index":
+            if not (_is_int(v) and 0 <= v < sizes[spec[1]]):
+                raise bad(where, f"an index into '{spec[1]}' (0..{sizes[spec[1]] - 1})", v)
+        elif spec[0] == "index list":
+            if not isinstance(v, list):
+                raise bad(where, f"a list of indices into '{spec[1]}'", v)
+            for i, x in enumerate(v):
+                check(f"{where}[{i}]", ("index", spec[1]), x)
+        elif spec[0] == "index map":
+            if not isinstance(v, dict):
+                raise bad(where, f"an object of indices into '{spec[1]}'", v)
+            for k, x in v.items():
+                check(f"{where}.{k}", ("index", spec[1]), x)
+        elif spec[0] == "numbers":
+            n = spec[1]
+            if not (isinstance(v, list) and (len(v) == n if n > 0 else 1 <= len(v) <= -n)
+                    and all(isinstance(x, (int, float)) and not isinstance(x, bool) and np.isfinite(x) for x in v)):
+                raise bad(where, f"a list of {n if n > 0 else f'1..{-n}'} finite numbers", v)
+        elif spec[0] == "list":
+            if not isinstance(v, list):
+                raise bad(where, "a list", v)
+            for i, x in enumerate(v):
+                check(f"{where}[{i}]", spec[1], x)
+        else:  # pragma: no cover
+            raise AssertionError(spec)
+
+    if "scene" in doc:
+        check("scene", ("index", "scenes"), doc["scene"])
+    for key, spec in _GLTF_SCHEMA.items():
+        if key not in doc:
+            continue
+        items = doc[key]
+        if not isinstance(items, list):
+            raise bad(f"'{key}'", "a list", items)
+        for i, item in enumerate(items):
+            check(f"{key}[{i}]", spec, item)
+            for r in _REQUIRED.get(key, ()):
+                if r not in item:
+                    raise FormatError(p, f"{key}[{i}] has no '{r}'")
+    for i, a in enumerate(doc.get("accessors") or []):
+        if a["count"] > limits.MAX_ACCESSOR_ELEMENTS:
+            raise FormatError(p, f"accessors[{i}].count {a['count']} is over the limit of "
+                                 f"{limits.MAX_ACCESSOR_ELEMENTS}")
+        sp = a.get("sparse")
+        if sp is not None:
+            for r in ("count", "indices", "values"):
+                if r not in sp:
+                    raise FormatError(p, f"accessors[{i}].sparse has no '{r}'")
+            if "bufferView" not in sp["indices"] or "bufferView" not in sp["values"] or "componentType" not in sp["indices"]:
+                raise FormatError(p, f"accessors[{i}].sparse indices/values need a bufferView (and indices a componentType)")
+            if sp["count"] > a["count"]:
+                raise FormatError(p, f"accessors[{i}].sparse.count {sp['count']} is over the accessor's count {a['count']}")
+    for i, an in enumerate(doc.get("animations") or []):
+        for j, c in enumerate(an["channels"]):
+            if "sampler" not in c or "target" not in c or "path" not in c["target"]:
+                raise FormatError(p, f"animations[{i}].channels[{j}] needs a sampler and a target with a path")
+        for j, smp in enumerate(an["samplers"]):
+            if "input" not in smp or "output" not in smp:
+                raise FormatError(p, f"animations[{i}].samplers[{j}] needs an input and an output accessor")
 
 
 # =============================================================================== skeleton
@@ -415,14 +584,17 @@ def _node_parents(raw: _Raw) -> np.ndarray:
             if parent[c] >= 0:
                 raise raw.fail(f"node {c} has two parents ({parent[c]} and {i})")
             parent[c] = i
-    # cycle check: every chain must end at a root within len(nodes) steps
+    # cycle check: every chain must end at a root (each node visited once: linear time)
+    state = np.zeros(len(nodes), np.int8)  # 0 unseen, 1 on the current chain, 2 ends at a root
     for i in range(len(nodes)):
-        k, steps = i, 0
-        while parent[k] >= 0:
+        chain, k = [], i
+        while k >= 0 and state[k] == 0:
+            state[k] = 1
+            chain.append(k)
             k = int(parent[k])
-            steps += 1
-            if steps > len(nodes):
-                raise raw.fail(f"the node hierarchy has a cycle through node {i}")
+        if k >= 0 and state[k] == 1:
+            raise raw.fail(f"the node hierarchy has a cycle through node {k}")
+        state[chain] = 2
     return parent
 
 
@@ -636,6 +808,10 @@ def _sample_animation(raw: _Raw, rig: _Rig, anim: dict, ai: int, fps: float, nam
         x = raw.accessor(smp.get("input", -1))[:, 0]
         if x.size == 0:
             raise fail(f"sampler {s} has no keys")
+        if not np.all(np.isfinite(x)):
+            raise fail(f"sampler {s} has key times that are NaN or infinite")
+        if float(x[-1]) > limits.MAX_SECONDS:
+            raise fail(f"sampler {s} has a key at {float(x[-1]):.6g} s, over the limit of {limits.MAX_SECONDS:g} s")
         tmax = max(tmax, float(x[-1]))
         node, path = tgt.get("node"), tgt.get("path")
         if node in jnode and path in ("rotation", "translation", "scale"):
@@ -654,8 +830,9 @@ def _sample_animation(raw: _Raw, rig: _Rig, anim: dict, ai: int, fps: float, nam
                     nm = raw.list("nodes")[node].get("name") or f"node_{node}"
                     warned.setdefault(f"{path} of node above the skeleton (base)", set()).add(str(nm))
     f = int(round(tmax * fps)) + 1
-    t = np.arange(f) / fps
     j = sk.num_joints
+    limits.check_clip(raw.path, f, j, f"animation {ai} ({name!r}) at {fps:g} fps")
+    t = np.arange(f) / fps
     local = np.array(np.broadcast_to(sk.rest_rot, (f, j, 4)))
     root = np.array(np.broadcast_to(sk.offsets[0], (f, 3)))
     lin_j, lin_q0, lin_q1, lin_w = [], [], [], []
