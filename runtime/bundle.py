@@ -71,6 +71,9 @@ def _safe_relpath(root: Path, rel: str, manifest: Path) -> Path:
     """``root / rel`` for a manifest-listed relative path that stays inside ``root``."""
     if not isinstance(rel, str) or not rel or Path(rel).is_absolute() or ".." in Path(rel).parts:
         raise BundleError(manifest, f"files: {rel!r} is not a relative path inside the directory")
+    real, top = (root / rel).resolve(), root.resolve()
+    if top not in real.parents:
+        raise BundleError(manifest, f"files: {rel!r} is a symbolic link out of the directory")
     return root / rel
 
 
@@ -99,16 +102,17 @@ def verify_files(directory: PathLike, files: Mapping[str, str]) -> None:
 
 
 def _read_json(path: Path) -> dict:
+    from motions_runtime import limits
+
+    if not path.exists():
+        raise BundleError(path, "missing (not a bundle directory?)")
     try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise BundleError(path, "missing (not a bundle directory?)") from None
-    except OSError as e:
-        raise BundleError(path, f"cannot read: {e.strerror or e}") from None
-    try:
-        d = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise BundleError(path, f"not valid JSON: {e}") from None
+        text = limits.read_text(path, what="manifest")
+        d = limits.parse_json(path, text, "manifest")
+    except BundleError:
+        raise
+    except FormatError as e:
+        raise BundleError(path, e.problem) from None
     if not isinstance(d, dict):
         raise BundleError(path, f"must hold a JSON object, got {type(d).__name__}")
     return d
@@ -132,6 +136,127 @@ def _check_types(path: Path, d: dict, dict_keys: Iterable[str]) -> None:
     for k in dict_keys:
         if not isinstance(d[k], dict):
             raise BundleError(path, f"{k} must be a JSON object, got {type(d[k]).__name__}")
+
+
+# --------------------------------------------------------------------------- schema
+def _is_num(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and v == v and abs(v) != float("inf")
+
+
+def _is_int(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _num_rows(v, width: int | None) -> bool:
+    """A list of finite numbers (``width`` None) or of lists of ``width`` finite numbers."""
+    if not isinstance(v, list):
+        return False
+    if width is None:
+        return all(_is_num(x) for x in v)
+    return all(isinstance(r, list) and len(r) == width and all(_is_num(x) for x in r) for r in v)
+
+
+def check_manifest_values(path: Path, d: Mapping[str, Any]) -> None:
+    """One check of the types and ranges of every manifest value the runtime reads, so a
+    manifest with ``fps: "abc"``, ``schedule.num_steps: "many"``, ``sampler_defaults: {}``
+    or ``configs: {}`` is one :class:`BundleError` naming the field, before any of it is
+    used. Dimensions are bounded by ``limits.MAX_BUNDLE_DIM`` / ``MAX_JOINTS``. Keys the
+    runtime does not read are not checked (newer exporters may add some)."""
+    from motions_runtime import limits
+
+    dim = limits.MAX_BUNDLE_DIM
+
+    def need(ok: bool, field: str, want: str, v) -> None:
+        if not ok:
+            raise BundleError(path, f"{field} must be {want}, got {repr(v)[:60]}")
+
+    def get(sect: str, key: str):
+        v = d[sect]
+        if key not in v:
+            raise BundleError(path, f"{sect}: missing key {key!r}")
+        return v[key]
+
+    def pos_int(field: str, v, hi: int = dim, lo: int = 1) -> None:
+        need(_is_int(v) and lo <= v <= hi, field, f"an integer in {lo}..{hi}", v)
+
+    for k in ("name", "prediction", "created_by"):
+        need(isinstance(d[k], str), k, "a string", d[k])
+    need(_is_num(d["fps"]) and 0.1 <= d["fps"] <= 10000, "fps", "a number in 0.1..10000", d["fps"])
+    need(_is_num(d["length_unit"]) and d["length_unit"] > 0, "length_unit", "a positive number", d["length_unit"])
+    pos_int("character.source_frames", get("character", "source_frames"))
+    sk = d["skeleton"]
+    names = get("skeleton", "names")
+    need(isinstance(names, list) and 1 <= len(names) <= limits.MAX_JOINTS and all(isinstance(n, str) for n in names),
+         "skeleton.names", f"a list of 1..{limits.MAX_JOINTS} strings", names)
+    j = len(names)
+    par = get("skeleton", "parents")
+    need(isinstance(par, list) and len(par) == j and all(_is_int(x) for x in par), "skeleton.parents",
+         f"a list of {j} integers", par)
+    need(_num_rows(get("skeleton", "offsets"), 3) and len(sk["offsets"]) == j, "skeleton.offsets",
+         f"{j} rows of 3 numbers", sk["offsets"])
+    for k, w in (("rest_rot", 4), ("rest_scale", 3), ("base", 4)):
+        if sk.get(k) is not None:
+            n = 4 if k == "base" else j
+            need(_num_rows(sk[k], w) and len(sk[k]) == n, f"skeleton.{k}", f"{n} rows of {w} numbers", sk[k])
+    if "unit" in sk:
+        need(_is_num(sk["unit"]) and sk["unit"] > 0, "skeleton.unit", "a positive number", sk["unit"])
+    pos_int("feature_layout.num_joints", get("feature_layout", "num_joints"), limits.MAX_JOINTS)
+    if "dim" in d["feature_layout"]:
+        pos_int("feature_layout.dim", d["feature_layout"]["dim"])
+    for k in ("root_channels",):
+        if k in d["feature_layout"]:
+            v = d["feature_layout"][k]
+            need(isinstance(v, list) and all(isinstance(x, str) for x in v), f"feature_layout.{k}", "a list of strings", v)
+    if "rot_repr" in d["feature_layout"]:
+        need(isinstance(d["feature_layout"]["rot_repr"], str), "feature_layout.rot_repr", "a string",
+             d["feature_layout"]["rot_repr"])
+    for sect in ("norm", "style_norm"):
+        mean, std = get(sect, "mean"), get(sect, "std")
+        need(_num_rows(mean, None) and 1 <= len(mean) <= dim, f"{sect}.mean", f"a list of 1..{dim} numbers", mean)
+        need(_num_rows(std, None) and len(std) == len(mean) and all(x > 0 for x in std), f"{sect}.std",
+             f"a list of {len(mean)} positive numbers", std)
+    need(isinstance(get("schedule", "kind"), str), "schedule.kind", "a string", d["schedule"]["kind"])
+    pos_int("schedule.num_steps", get("schedule", "num_steps"))
+    for k, v in d["schedule"].items():
+        if k not in ("kind", "num_steps"):
+            need(_is_num(v), f"schedule.{k}", "a number", v)
+    sd = d["sampler_defaults"]
+    need(get("sampler_defaults", "sampler") in ("ddim", "ddpm"), "sampler_defaults.sampler", "'ddim' or 'ddpm'",
+         sd["sampler"])
+    pos_int("sampler_defaults.steps", get("sampler_defaults", "steps"))
+    need(_is_num(get("sampler_defaults", "eta")) and sd["eta"] >= 0, "sampler_defaults.eta", "a number >= 0", sd["eta"])
+    need(_is_num(get("sampler_defaults", "alpha")) and 0 <= sd["alpha"] <= 1, "sampler_defaults.alpha",
+         "a number in 0..1", sd["alpha"])
+    need(isinstance(get("style_bank", "file"), str), "style_bank.file", "a string", d["style_bank"]["file"])
+    pos_int("style_bank.k", get("style_bank", "k"))
+    need(_is_num(get("style_bank", "temperature")) and d["style_bank"]["temperature"] > 0, "style_bank.temperature",
+         "a positive number", d["style_bank"]["temperature"])
+    for g, spec in d["graphs"].items():
+        need(isinstance(spec, dict), f"graphs.{g}", "an object", spec)
+        for k in ("file", "inputs", "outputs", "opset", "ir_version"):
+            if k not in spec:
+                raise BundleError(path, f"graphs.{g}: missing key {k!r}")
+        need(isinstance(spec["file"], str), f"graphs.{g}.file", "a string", spec["file"])
+        for k in ("inputs", "outputs"):
+            v = spec[k]
+            need(isinstance(v, list) and all(isinstance(t, dict) and isinstance(t.get("name"), str)
+                                             and isinstance(t.get("shape", []), list) for t in v),
+                 f"graphs.{g}.{k}", "a list of {name, shape} objects", v)
+        for k in ("opset", "ir_version"):
+            pos_int(f"graphs.{g}.{k}", spec[k], 1000)
+    node, where = d["configs"], "configs"
+    for k in ("style_model", "encoder"):  # read by motion prompts only: checked when present
+        if k not in node:
+            break
+        node, where = node[k], f"{where}.{k}"
+        need(isinstance(node, dict), where, "an object", node)
+    else:
+        if "max_len" in node:
+            pos_int(f"{where}.max_len", node["max_len"])
+    for rel, digest in d["files"].items():
+        if not isinstance(rel, str) or not rel or Path(rel).is_absolute() or ".." in Path(rel).parts or "\\" in rel:
+            raise BundleError(path, f"files: {rel!r} is not a relative path inside the directory")
+        need(isinstance(digest, str) and len(digest) == 64, f"files.{rel}", "a sha256 hex digest", digest)
 
 
 def _manifest_path(path: PathLike) -> Path:
@@ -179,6 +304,7 @@ class Manifest:
         d = dict(d)
         _check_header(mpath, d, BUNDLE_KIND, BUNDLE_KEYS)
         _check_types(mpath, d, _BUNDLE_DICTS)
+        check_manifest_values(mpath, d)
         missing_graphs = [g for g in GRAPH_NAMES if g not in d["graphs"]]
         if missing_graphs:
             raise BundleError(mpath, f"graphs: missing {missing_graphs}")

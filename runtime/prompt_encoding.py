@@ -273,14 +273,26 @@ class PromptEncoder:
             raise FormatError(path, "style motion file not found")
         clip = load_motion(path)
         try:
-            canon = retarget_to_canonical(clip).resample(float(self.manifest.fps))
+            max_len = int(self.manifest.configs["style_model"]["encoder"]["max_len"])
+        except (KeyError, TypeError):
+            from motions_runtime.bundle import BundleError
+
+            raise BundleError(self.manifest.path / "manifest.json",
+                              "configs.style_model.encoder.max_len is missing (needed for motion prompts)") from None
+        fps = float(self.manifest.fps)
+        # crop before resampling: a clip of huge duration (Frame Time 1000 s) is never resampled whole
+        keep = int(np.ceil((max_len + 1) / fps * clip.fps)) + 1
+        if clip.num_frames > keep:
+            start = (clip.num_frames - keep) // 2
+            log.info("%s: style motion of %d frames cropped to its centre %d (E's longest window, %d frames at "
+                     "%g fps)", path, clip.num_frames, keep, max_len, fps)
+            clip = clip.slice(start, start + keep)
+        try:
+            canon = retarget_to_canonical(clip).resample(fps)
         except MotionsError as e:
             raise FormatError(path, f"cannot retarget the style motion to the canonical skeleton: {e}") from None
-        max_len = int(self.manifest.configs["style_model"]["encoder"]["max_len"])
         if canon.num_frames > max_len:
             start = (canon.num_frames - max_len) // 2
-            log.info("%s: style motion of %d frames cropped to its centre %d (E's longest window)",
-                     path, canon.num_frames, max_len)
             canon = canon.slice(start, start + max_len)
         feats = motion_to_features(canon, 1.0)  # (F, 147): canonical features, metres
         x = self.manifest.build_style_norm().normalize(feats)[None]  # (1, F, 147)
