@@ -71,8 +71,9 @@ def _safe_relpath(root: Path, rel: str, manifest: Path) -> Path:
     """``root / rel`` for a manifest-listed relative path that stays inside ``root``."""
     if not isinstance(rel, str) or not rel or Path(rel).is_absolute() or ".." in Path(rel).parts:
         raise BundleError(manifest, f"files: {rel!r} is not a relative path inside the directory")
-    real, top = (root / rel).resolve(), root.resolve()
-    if top not in real.parents:
+    from motions_runtime import limits
+
+    if not limits.path_inside(root, rel):
         raise BundleError(manifest, f"files: {rel!r} is a symbolic link out of the directory")
     return root / rel
 

@@ -33,10 +33,16 @@ class ClipInfo:
         return (self.frames - 1) / self.fps
 
 
-def list_data(root: Path | None = None) -> list[ClipInfo]:
+def _head(p: Path, n: int = 200) -> bytes:
+    with open(p, "rb") as f:
+        return f.read(n)
+
+
+def list_data(root: Path | None = None, skipped: list[tuple[str, str]] | None = None) -> list[ClipInfo]:
     """Every readable motion in ``root`` (default: ``bundled_data_dir()``). Files that are
     not motions (licenses, model eggs without tables, URDFs) are skipped; a motion file
-    that fails to load is logged and skipped."""
+    that fails to load (any ``MotionsError`` or ``OSError``) is logged and skipped, and
+    appended to ``skipped`` as (file relative to root, one-line reason) when given."""
     root = Path(root or bundled_data_dir())
     out: list[ClipInfo] = []
     for p in sorted(root.rglob("*")):
@@ -46,14 +52,17 @@ def list_data(root: Path | None = None) -> list[ClipInfo]:
             continue
         if _suffix(p) == ".txt" and p.name.upper().startswith(("LICENSE", "README")) or p.name.endswith("-api.txt"):
             continue
-        if p.suffix == ".json" and not p.read_bytes()[:200].lstrip().startswith(b"{") or p.name.endswith(("characters.json", "clips.json")):
-            continue
+        rel = str(p.relative_to(root))
         try:
+            if p.suffix == ".json" and not _head(p).lstrip().startswith(b"{") or p.name.endswith(("characters.json", "clips.json")):
+                continue
             clips = load_motions(p)
-        except MotionsError as e:
+        except (MotionsError, OSError) as e:
             log.info("skipping %s: %s", p, e)
+            if skipped is not None:
+                skipped.append((rel, getattr(e, "problem", None) or str(e)))
             continue
         kind = "character" if _suffix(p) in (".glb", ".gltf") else "clip"
         for name, m in clips.items():
-            out.append(ClipInfo(str(p.relative_to(root)), kind, name, m.skeleton.num_joints, m.num_frames, m.fps))
+            out.append(ClipInfo(rel, kind, name, m.skeleton.num_joints, m.num_frames, m.fps))
     return out

@@ -55,6 +55,8 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("-o", "--out", type=Path, required=True, help="output .glb (never the input)")
     s.add_argument("--bvh", type=Path, default=None, help="also write BVH: OUT_0.bvh, OUT_1.bvh, ... "
                                                           "(the name itself for one variation)")
+    s.add_argument("--expect-bundle-sha256", metavar="HEX", default=None,
+                   help="refuse the bundle unless its id (sha256 of its manifest.json, see `info`) is HEX")
 
     i = sub.add_parser("info", help="describe a bundle")
     i.add_argument("bundle", type=Path, help="a bundle directory")
@@ -75,8 +77,8 @@ def _prompt(args):
 
 def _cmd_stylize(args) -> int:
     from motions_runtime.progress import ProgressBar
-    from motions_runtime.stylize import (StylizeError, default_name, output_paths, stylize,
-                                         write_outputs)
+    from motions_runtime.stylize import (StylizeError, check_outputs_writable, default_name, output_paths,
+                                         stylize, write_outputs)
 
     prompt = _prompt(args)
     if args.variations < 1:
@@ -85,6 +87,8 @@ def _cmd_stylize(args) -> int:
     name = args.name if args.name is not None else default_name(prompt)
     if not name.strip():
         raise StylizeError("--name is empty")
+    # writable folders, valid names, no clash with the character's animations: before sampling
+    check_outputs_writable(args.character, args.out, args.bvh, [f"{name}_{i}" for i in range(args.variations)])
     bars: list[ProgressBar] = []
 
     def progress(done: int, total: int) -> None:  # the bar starts with the first sampling step
@@ -96,7 +100,8 @@ def _cmd_stylize(args) -> int:
         motions = stylize(args.character, args.bundle, prompt, frames=args.frames, seconds=args.seconds,
                           variations=args.variations,
                           seed=args.seed, alpha=args.alpha, steps=args.steps, sampler=args.sampler, eta=args.eta,
-                          in_place=args.in_place, encoders_dir=args.encoders, progress=progress)
+                          in_place=args.in_place, encoders_dir=args.encoders, progress=progress,
+                          expect_bundle_sha256=args.expect_bundle_sha256)
     finally:
         for bar in bars:
             bar.close()
@@ -129,6 +134,7 @@ def _cmd_info(args) -> int:
     shown = ", ".join(names[:6]) + (f", ... ({len(names) - 8} more) ..., " + ", ".join(names[-2:]) if len(names) > 8
                                     else (", " + ", ".join(names[6:]) if len(names) > 6 else ""))
     print(f"bundle     {info['name']}  ({info['path']})")
+    print(f"id         sha256 {info['id']} (of manifest.json; pin it with --expect-bundle-sha256)")
     print(f"for        {ch.get('source_file')}, animation {ch.get('animation')!r}, {ch.get('source_frames')} frames "
           f"at {info['fps']:g} fps; default output {2 * int(ch.get('source_frames') or 0)} frames")
     print(f"skeleton   {sk['joints']} joints, roots {sk['roots']}: {shown}")
@@ -175,20 +181,37 @@ def _cmd_data(args) -> int:
     root = args.root or bundled_data_dir()
     if not root.is_dir():
         raise MotionsError(f"{root}: data folder not found")
-    rows = list_data(root)
+    skipped: list[tuple[str, str]] = []
+    rows = list_data(root, skipped)
     w = max([len(r.file) for r in rows] + [4])
     c = max([len(r.clip) for r in rows] + [4])
     print(f"{'file':<{w}}  {'kind':<9}  {'clip':<{c}}  {'joints':>6}  {'frames':>6}  {'fps':>6}  {'seconds':>7}")
     for r in rows:
         print(f"{r.file:<{w}}  {r.kind:<9}  {r.clip:<{c}}  {r.joints:>6}  {r.frames:>6}  {r.fps:>6.1f}  {r.seconds:>7.2f}")
     print(f"{len(rows)} clips in {len({r.file for r in rows})} files under {root}")
+    for f, why in skipped:
+        print(f"motions-runtime: skipped {f}: {why}", file=sys.stderr)
     return 0
 
 
+class Terminated(BaseException):
+    """SIGTERM, raised in the main thread so that ``finally`` blocks remove temporary files."""
+
+
+def _on_sigterm(signum, frame):
+    raise Terminated()
+
+
 def main(argv: list[str] | None = None) -> int:
+    import signal
+    import threading
+
     args = _parser().parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s")
+    old = None
+    if threading.current_thread() is threading.main_thread():
+        old = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         if args.command == "data":
             return _cmd_data(args)
@@ -197,9 +220,31 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "info":
             return _cmd_info(args)
     except MotionsError as e:
-        print(f"motions-runtime: error: {e}", file=sys.stderr)
+        print(f"motions-runtime: error: {_one_line(e)}", file=sys.stderr)
         return 2
+    except OSError as e:  # the output disk, a closed pipe, ...: one line, no traceback
+        where = f"{e.filename}: " if getattr(e, "filename", None) else ""
+        print(f"motions-runtime: error: {where}{e.strerror or e}", file=sys.stderr)
+        return 2
+    except MemoryError:
+        print("motions-runtime: error: out of memory (see the limits in docs/reliability.md)", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("motions-runtime: interrupted; no output written", file=sys.stderr)
+        return 130
+    except Terminated:
+        print("motions-runtime: terminated; no output written", file=sys.stderr)
+        return 143
+    finally:
+        if old is not None:
+            signal.signal(signal.SIGTERM, old)
     return 1
+
+
+def _one_line(e: BaseException) -> str:
+    """The message on one line, with control characters shown escaped."""
+    msg = str(e)
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in msg)
 
 
 if __name__ == "__main__":

@@ -186,3 +186,71 @@ def parse_json(path, text, what: str = "JSON file", *, allow_nan: bool = True):
     if not json_depth_ok(doc):
         raise FormatError(path, f"the {what} nests deeper than {MAX_JSON_DEPTH} levels")
     return doc
+
+
+def text_problem(value: str, max_chars: int) -> str | None:
+    """Why ``value`` cannot be a style prompt or an animation name, or None when it can: it
+    must be encodable as UTF-8 (no lone surrogates, which is what undecodable command-line
+    bytes become), hold no control characters (C0, DEL, C1: they would reach terminals and
+    glTF JSON raw) and be at most ``max_chars`` characters."""
+    import unicodedata
+
+    if not isinstance(value, str):
+        return f"must be text, got {type(value).__name__}"
+    try:
+        value.encode("utf-8")
+    except UnicodeEncodeError as e:
+        return f"is not valid UTF-8 (undecodable byte or lone surrogate at character {e.start})"
+    for i, ch in enumerate(value):
+        if unicodedata.category(ch) == "Cc":
+            return f"holds a control character {ch!r} at character {i}"
+    if len(value) > max_chars:
+        return f"is {len(value)} characters long, over the limit of {max_chars}"
+    return None
+
+
+def path_inside(root, rel: str, max_links: int = 40) -> bool:
+    """True when the relative path ``rel`` under the folder ``root`` names something inside
+    ``root`` once symbolic links are followed, decided **without touching anything outside
+    it**: each component is ``lstat``-ed only while the walk is still inside, and a link's
+    target is checked as text before it is followed. A missing component ends the walk
+    (True: the caller reports the missing file). Absolute ``rel`` or one that leaves by
+    ``..`` is False."""
+    import stat
+
+    top = os.path.realpath(root)
+
+    def inside(x: str) -> bool:
+        return x == top or x.startswith(top.rstrip(os.sep) + os.sep)
+
+    if os.path.isabs(rel):
+        return False
+    parts = [x for x in rel.replace("\\", "/").split("/") if x not in ("", ".")]
+    cur, links = top, 0
+    while parts:
+        part = parts.pop(0)
+        if part == "..":
+            cur = os.path.dirname(cur)
+            if not inside(cur):
+                return False
+            continue
+        nxt = os.path.join(cur, part)
+        try:
+            st = os.lstat(nxt)
+        except OSError:
+            return True
+        if not stat.S_ISLNK(st.st_mode):
+            cur = nxt
+            continue
+        links += 1
+        if links > max_links:
+            return False
+        target = os.readlink(nxt)
+        if os.path.isabs(target):
+            target = os.path.normpath(target)
+            if not inside(target):
+                return False
+            cur, parts = top, [x for x in os.path.relpath(target, top).split(os.sep) if x not in ("", ".")] + parts
+        else:
+            parts = [x for x in target.replace("\\", "/").split("/") if x not in ("", ".")] + parts
+    return inside(cur)

@@ -81,6 +81,12 @@ class Prompt:
         if not value.strip():
             what = "text prompt is empty" if kind is PromptKind.TEXT else f"{kind.value} prompt names no file"
             raise P.PromptError(None, what)
+        if kind is PromptKind.TEXT:
+            from motions_runtime import limits
+
+            bad = limits.text_problem(value, limits.MAX_PROMPT_CHARS)
+            if bad:
+                raise P.PromptError(None, f"text prompt {value[:40]!r} {bad}")
         object.__setattr__(self, "value", value)
 
     @classmethod
@@ -275,8 +281,6 @@ class PromptEncoder:
         try:
             max_len = int(self.manifest.configs["style_model"]["encoder"]["max_len"])
         except (KeyError, TypeError):
-            from motions_runtime.bundle import BundleError
-
             raise BundleError(self.manifest.path / "manifest.json",
                               "configs.style_model.encoder.max_len is missing (needed for motion prompts)") from None
         fps = float(self.manifest.fps)

@@ -37,6 +37,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from motions_runtime import diffusion as dif
+from motions_runtime import limits
 from motions_runtime.bundle import BundleError, Manifest, load_bundle_manifest, verify_bundle
 from motions_runtime.errors import FormatError, MotionsError, SkeletonError
 from motions_runtime.features import FeatureLayout, features_to_motion
@@ -49,7 +50,7 @@ log = logging.getLogger(__name__)
 
 __all__ = [
     "MIN_FRAMES", "MODELS_ENV", "Prompt", "StyleCode", "StylizeError", "bundle_info", "bundle_search_dirs",
-    "default_name", "find_bundle", "list_bundles", "output_paths", "stylize", "write_outputs",
+    "check_bundle_id", "check_outputs_writable", "default_name", "find_bundle", "list_bundles", "output_paths", "stylize", "write_outputs",
 ]
 
 #: Shortest clip the pipeline generates (the training side's ``sample_character`` limit).
@@ -177,6 +178,45 @@ def output_paths(character_path: str | os.PathLike, out_path: str | os.PathLike,
     return out, bvhs
 
 
+def check_outputs_writable(character_path: str | os.PathLike, out_path: str | os.PathLike,
+                           bvh_path: str | os.PathLike | None, names: Sequence[str]) -> tuple[Path, list[Path]]:
+    """Everything about the outputs that can fail, checked before any sampling: the paths
+    (:func:`output_paths`), that a file can be created in each output folder (a temporary
+    file is made and removed), that every name in ``names`` is a valid animation name
+    (UTF-8, no control characters) and that none clashes with an animation of the
+    character. Returns what :func:`output_paths` returns."""
+    import tempfile
+
+    from motions_runtime.formats.gltf import animation_names
+
+    names = list(names)
+    out, bvhs = output_paths(character_path, out_path, bvh_path, len(names))
+    for n in names:
+        _check_name(n)
+    for folder in sorted({p.parent for p in [out, *bvhs]}):
+        try:
+            fd, tmp = tempfile.mkstemp(prefix=".motions-write-check.", suffix=".tmp", dir=folder)
+            os.close(fd)
+            os.unlink(tmp)
+        except OSError as e:
+            raise StylizeError(f"{folder}: cannot write the output there: {e.strerror or e}") from None
+    for p in [out, *bvhs]:
+        if p.exists() and (p.is_dir() or not os.access(p, os.W_OK)):
+            raise StylizeError(f"{p}: exists and cannot be replaced")
+    clash = sorted(set(names) & set(animation_names(character_path)))
+    if clash:
+        raise StylizeError(f"{character_path}: animation names {clash} already exist in the file (pass --name)")
+    return out, bvhs
+
+
+def _check_name(name: str) -> None:
+    from motions_runtime import limits
+
+    bad = limits.text_problem(name, limits.MAX_NAME_CHARS)
+    if bad or not str(name).strip():
+        raise StylizeError(f"animation name {str(name)[:40]!r} {bad or 'is empty'}")
+
+
 # --------------------------------------------------------------------------- settings
 @dataclass(frozen=True)
 class SampleSettings:
@@ -208,7 +248,12 @@ def resolve_settings(manifest: Manifest, *, frames: int | None, variations: int,
     d = manifest.sampler_defaults
     frames = 2 * int(manifest.character["source_frames"]) if frames is None else frames
     frames = _int("frames", frames, MIN_FRAMES)
+    if frames > limits.MAX_OUTPUT_FRAMES:
+        raise StylizeError(f"frames must be <= {limits.MAX_OUTPUT_FRAMES} (docs/reliability.md), got {frames}")
     variations = _int("variations", variations, 1)
+    if variations * frames > 4 * limits.MAX_OUTPUT_FRAMES:
+        raise StylizeError(f"{variations} variations x {frames} frames is over the limit of "
+                           f"{4 * limits.MAX_OUTPUT_FRAMES} frames in one batch (docs/reliability.md)")
     seed = _int("seed", seed, 0)
     alpha = float(d["alpha"] if alpha is None else alpha)
     if not (np.isfinite(alpha) and 0.0 <= alpha <= 1.0):
@@ -240,17 +285,32 @@ def _load_character(path: Path):
     return read_gltf(path)
 
 
-def _resolve_bundle(character, character_path: Path, bundle_dir: str | os.PathLike | None) -> Manifest:
+def _resolve_bundle(character, character_path: Path, bundle_dir: str | os.PathLike | None,
+                    expect_sha256: str | None = None) -> Manifest:
     path = Path(bundle_dir) if bundle_dir is not None else find_bundle(character.skeleton, character_path.name)
     if not path.is_dir():
         raise BundleError(path, "bundle directory not found")
     manifest = verify_bundle(path)  # sha256 of every file before anything is loaded
+    check_bundle_id(manifest, expect_sha256)
     problems = _skeleton_problems(character.skeleton, manifest.build_skeleton())
     if problems:
         raise SkeletonError(f"{character_path}: the character's skeleton does not match bundle {manifest.name!r} "
                             f"({path}): " + "; ".join(problems[:12]) + (" ..." if len(problems) > 12 else ""))
     log.info("bundle %s (%s), verified %d files", manifest.name, path, len(manifest.files))
     return manifest
+
+
+def check_bundle_id(manifest: Manifest, expect_sha256: str | None) -> None:
+    """``BundleError`` unless the bundle's id (the sha256 of its manifest.json, which pins
+    every file's sha256) is ``expect_sha256`` (hex, any case); None checks nothing."""
+    if expect_sha256 is None:
+        return
+    want = str(expect_sha256).strip().lower()
+    if not re.fullmatch(r"[0-9a-f]{64}", want):
+        raise StylizeError(f"the expected bundle sha256 must be 64 hex digits, got {str(expect_sha256)[:70]!r}")
+    if manifest.sha256 != want:
+        raise BundleError(manifest.path / "manifest.json",
+                          f"bundle id {manifest.sha256} is not the expected {want} (another or a changed bundle)")
 
 
 def sample_motions(manifest: Manifest, denoiser: Graph, code: StyleCode, skeleton: Skeleton, settings: SampleSettings,
@@ -294,7 +354,8 @@ def stylize(character_path: str | os.PathLike, bundle_dir: str | os.PathLike | N
             alpha: float | None = None, steps: int | None = None, sampler: str | dif.Sampler | None = None, eta: float | None = None,
             in_place: bool = False, encoders_dir: str | os.PathLike | None = None,
             progress: Callable[[int, int], None] | None = None,
-            optimization: Optimization = Optimization.ALL) -> list[Motion]:
+            optimization: Optimization = Optimization.ALL,
+            expect_bundle_sha256: str | None = None) -> list[Motion]:
     """Stylize a character with a prompt (module docstring).
 
     Args:
@@ -313,6 +374,8 @@ def stylize(character_path: str | os.PathLike, bundle_dir: str | os.PathLike | N
         encoders_dir: the prompt encoders (text / image / video prompts only).
         progress: ``progress(done, total)`` after every sampling step.
         optimization: ORT graph optimisation level.
+        expect_bundle_sha256: refuse any bundle whose id (sha256 of its manifest.json,
+            shown by ``motions-runtime info``) differs: for engines that pin a bundle.
 
     Returns:
         ``variations`` Motions on the character's skeleton at the bundle's fps, named
@@ -329,15 +392,17 @@ def stylize(character_path: str | os.PathLike, bundle_dir: str | os.PathLike | N
     _int("variations", variations, 1)
     if frames is not None:
         _int("frames", frames, MIN_FRAMES)
+        if frames > limits.MAX_OUTPUT_FRAMES:
+            raise StylizeError(f"frames must be <= {limits.MAX_OUTPUT_FRAMES} (docs/reliability.md), got {frames}")
     if seconds is not None:
         if frames is not None:
             raise StylizeError("give frames or seconds, not both")
-        if not (isinstance(seconds, (int, float)) and np.isfinite(seconds) and seconds > 0):
-            raise StylizeError(f"seconds must be a positive number, got {seconds!r}")
+        if not (isinstance(seconds, (int, float)) and np.isfinite(seconds) and 0 < seconds <= limits.MAX_SECONDS):
+            raise StylizeError(f"seconds must be a positive number up to {limits.MAX_SECONDS:g}, got {seconds!r}")
     if alpha is not None and not (np.isfinite(alpha) and 0.0 <= alpha <= 1.0):
         raise StylizeError(f"alpha must be in [0, 1] (0 = content branch, 1 = stylized), got {alpha:g}")
     character = _load_character(character_path)
-    manifest = _resolve_bundle(character, character_path, bundle_dir)
+    manifest = _resolve_bundle(character, character_path, bundle_dir, expect_bundle_sha256)
     if seconds is not None:
         frames = int(round(float(seconds) * float(manifest.fps)))
         if frames < MIN_FRAMES:
@@ -378,6 +443,8 @@ def write_outputs(character_path: str | os.PathLike, motions: Sequence[Motion], 
         raise StylizeError("the animation name is empty")
     out, bvhs = output_paths(character_path, out_path, bvh_path, len(motions))
     names = [f"{name}_{i}" for i in range(len(motions))] if name is not None else [m.name for m in motions]
+    for n in names:
+        _check_name(n)
     written: list[Path] = []
     try:
         written.append(add_animations(character_path, out, motions, names, root_motion=True))
@@ -412,12 +479,16 @@ def bundle_info(bundle_dir: str | os.PathLike) -> dict:
     except BundleError as e:
         integrity = str(e)
     sk = m.build_skeleton()
-    sizes = {rel: (m.path / rel).stat().st_size if (m.path / rel).is_file() else None for rel in m.files}
+    def size(rel: str) -> int | None:  # never stats a path outside the bundle (a symlink out)
+        p = m.path / rel
+        return p.stat().st_size if limits.path_inside(m.path, rel) and p.is_file() else None
+
+    sizes = {rel: size(rel) for rel in m.files}
     sizes["manifest.json"] = (m.path / "manifest.json").stat().st_size
     styles: list[str] = []
     entries = None
     bank_path = m.path / m.style_bank["file"]
-    if bank_path.is_file():
+    if sizes.get(m.style_bank["file"]) is not None:
         try:
             with np.load(bank_path, allow_pickle=False) as d:
                 s = [str(x) for x in d["styles"]]
@@ -425,7 +496,7 @@ def bundle_info(bundle_dir: str | os.PathLike) -> dict:
         except (OSError, ValueError, KeyError):
             pass
     return {
-        "path": str(m.path), "name": m.name, "created_by": m.created_by, "format_version": m.format_version,
+        "path": str(m.path), "id": m.sha256, "name": m.name, "created_by": m.created_by, "format_version": m.format_version,
         "character": dict(m.character),
         "skeleton": {"joints": sk.num_joints, "roots": [sk.names[r] for r in sk.roots], "names": list(sk.names)},
         "fps": float(m.fps), "length_unit": float(m.length_unit), "feature_dim": FeatureLayout.from_dict(m.feature_layout).dim,

@@ -56,6 +56,7 @@ __all__ = [
     "SkinWeights",
     "read_gltf",
     "read_skin_weights",
+    "animation_names",
     "add_animations",
     "append_animation",
     "save_glb",
@@ -1054,6 +1055,13 @@ def _skin_weights(raw: _Raw, rig: _Rig) -> list[SkinWeights]:
     return out
 
 
+def animation_names(path: str | os.PathLike) -> list[str]:
+    """The names of the animations stored in a ``.glb`` / ``.gltf`` file (unnamed ones
+    skipped), read from its JSON without sampling anything: what ``add_animations`` refuses
+    to add again."""
+    return [a["name"] for a in _load(path).list("animations") if isinstance(a, dict) and a.get("name")]
+
+
 def read_skin_weights(path: str | os.PathLike, *, skin: int | str | None = None) -> list[SkinWeights]:
     """Float skin weights of every primitive of the meshes using the chosen skin (see
     ``read_gltf``), renormalised with ``renormalise_weights``. Primitives with integer
@@ -1224,8 +1232,11 @@ def save_glb(g: pygltflib.GLTF2, blob: bytes | bytearray, path: str | os.PathLik
         g.buffers[0].byteLength = len(blob)
         g.buffers[0].uri = None
     g.set_binary_blob(bytes(blob))
-    fd, tmp = tempfile.mkstemp(prefix=f".{dst.name}.", suffix=".tmp", dir=dst.parent)
-    os.close(fd)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{dst.name}.", suffix=".tmp", dir=dst.parent)
+        os.close(fd)
+    except OSError as e:
+        raise FormatError(dst, f"cannot write: {e.strerror or e}") from None
     try:
         if not g.save_binary(tmp):
             raise FormatError(dst, "pygltflib could not write the file")
