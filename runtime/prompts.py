@@ -22,9 +22,12 @@ function needs them, and a missing one raises :class:`PromptDependencyError`. Ba
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import logging
 import os
+import struct
+import warnings
 from collections.abc import Sequence
 from functools import lru_cache
 from importlib import resources
@@ -185,20 +188,34 @@ def load_image(path: PathLike, crop_fraction: float = CROP_FRACTION) -> np.ndarr
     path = os.fspath(path)
     _check_image_file(path, "image")
     try:
-        with Image.open(path) as im:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)  # checked just below, by our limit
+            im = Image.open(path)
+        with im:
             _check_pixels(path, im.size)  # the header only: nothing is decoded yet
             im = ImageOps.exif_transpose(im)
             im = im.convert("RGBA") if ("A" in im.getbands() or "transparency" in im.info) else im.convert("RGB")
             pixels = np.asarray(im)
     except FileNotFoundError as e:
         raise PromptError(path, "image file not found") from e
-    except (OSError, ValueError, Image.DecompressionBombError, SyntaxError) as e:
-        # UnidentifiedImageError is an OSError; truncated files raise OSError/SyntaxError
-        raise PromptError(path, f"cannot read image: {e}") from e
+    except _DECODE_ERRORS + (Image.DecompressionBombError,) as e:
+        # UnidentifiedImageError is an OSError; truncated or corrupt files raise any of these
+        raise PromptError(path, f"cannot read image: {_first_line(e)}") from e
     try:
         return prepare_image(pixels, crop_fraction)
     except PromptError as e:
         raise PromptError(path, e.problem) from e
+
+
+#: What Pillow / imageio raise on corrupt or truncated files (their plugins parse headers
+#: with ``struct`` and index tables without checking them first).
+_DECODE_ERRORS = (OSError, ValueError, RuntimeError, IndexError, KeyError, TypeError, SyntaxError, EOFError,
+                  ZeroDivisionError, struct.error)
+
+
+def _first_line(e: BaseException) -> str:
+    """The first line of an error (ffmpeg appends its whole log), or its type."""
+    return (str(e).strip().splitlines() or [type(e).__name__])[0][:200]
 
 
 def _check_image_file(path: str, what: str) -> None:
@@ -271,23 +288,51 @@ def load_video_frames(path: PathLike, n: int = N_VIDEO_FRAMES, crop_fraction: fl
     _check_image_file(path, "video")
     _check_first_frame(path)
     try:
-        n_total = _count_frames(iio, path)
-        want = video_frame_indices(n_total, n)
-        picked: dict[int, np.ndarray] = {}
-        for i, frame in enumerate(iio.imiter(path)):
-            if i in want:
-                picked[i] = prepare_image(frame, crop_fraction)
-            if i >= want[-1]:
-                break
+        with _pillow_pixel_limit():
+            n_total = _count_frames(iio, path)
+            want = video_frame_indices(n_total, n)
+            picked: dict[int, np.ndarray] = {}
+            for i, frame in enumerate(iio.imiter(path)):
+                if i in want:
+                    _check_pixels(path, (frame.shape[1], frame.shape[0]) if frame.ndim >= 2 else (0, 0))
+                    picked[i] = prepare_image(frame, crop_fraction)
+                if i >= want[-1]:
+                    break
     except PromptError as e:
         raise PromptError(path, e.problem) from e
-    except (OSError, ValueError, RuntimeError, IndexError, SyntaxError) as e:
-        first_line = (str(e).strip().splitlines() or [type(e).__name__])[0]  # ffmpeg appends its whole log
-        raise PromptError(path, f"cannot read video: {first_line}") from e
+    except _DECODE_ERRORS + _bomb_errors() as e:
+        raise PromptError(path, f"cannot read video: {_first_line(e)}") from e
     missing = [int(i) for i in want if int(i) not in picked]
     if missing:
         raise PromptError(path, f"video ended early: frames {missing} of {n_total} could not be decoded")
     return np.stack([picked[int(i)] for i in want])  # (n, 224, 224, 3)
+
+
+def _bomb_errors() -> tuple:
+    try:
+        from PIL import Image
+    except ImportError:
+        return ()
+    return (Image.DecompressionBombError,)
+
+
+@contextlib.contextmanager
+def _pillow_pixel_limit():
+    """Pillow refuses frames over ``limits.MAX_IMAGE_PIXELS`` while decoding (it raises at
+    twice its ``MAX_IMAGE_PIXELS``); restored afterwards."""
+    from motions_runtime import limits
+
+    try:
+        from PIL import Image
+    except ImportError:
+        yield
+        return
+    old = Image.MAX_IMAGE_PIXELS
+    Image.MAX_IMAGE_PIXELS = limits.MAX_IMAGE_PIXELS // 2
+    try:
+        yield
+    finally:
+        Image.MAX_IMAGE_PIXELS = old
 
 
 def _check_first_frame(path: str) -> None:
@@ -299,7 +344,7 @@ def _check_first_frame(path: str) -> None:
     try:
         with Image.open(path) as im:
             size = im.size
-    except (OSError, ValueError, SyntaxError, Image.DecompressionBombError):
+    except _DECODE_ERRORS + (Image.DecompressionBombError,):
         return  # not a Pillow format (MP4, ...): imageio's properties are checked instead
     _check_pixels(path, size)
 

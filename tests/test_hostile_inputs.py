@@ -1,0 +1,399 @@
+"""Hostile inputs (issue 12): resource limits checked before allocating, one schema check
+for glTF JSON and the bundle manifest, degenerate rest data, and the CLI's one-line
+failures (Ctrl-C, SIGTERM, unwritable output, name clashes, bad prompts and names, pinned
+bundle ids). Each case is one the issue or the fuzzer (benchmarks/fuzz_inputs.py) found."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import signal
+import struct
+import sys
+import zlib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import REPO
+from motions_runtime import limits
+from motions_runtime.bundle import BundleError, load_bundle_manifest
+from motions_runtime.cli import main
+from motions_runtime.errors import FormatError, MotionsError, SkeletonError
+from motions_runtime.formats.bvh import read_bvh
+from motions_runtime.formats.deepmimic import read_deepmimic
+from motions_runtime.formats.egg import parse_egg
+from motions_runtime.formats.gltf import add_animations, read_gltf
+from motions_runtime.prompts import PromptError, load_image
+from motions_runtime.stylize import bundle_info
+from test_gltf import _glb, _tiny_character, _write_glb
+
+BUNDLE = REPO / "models" / "bundles" / "wuson-walk"
+WUSON = REPO / "data" / "characters" / "wuson" / "Testwuson.glb"
+DEEPMIMIC = REPO / "data" / "human" / "deepmimic"
+
+BVH_HEAD = "HIERARCHY\nROOT Hips\n{\n OFFSET 0 0 0\n CHANNELS 3 Xposition Yposition Zposition\n End Site\n {\n  OFFSET 0 1 0\n }\n}\nMOTION\n"
+
+
+def _one_line(e: pytest.ExceptionInfo) -> str:
+    msg = str(e.value)
+    assert "\n" not in msg and msg.strip()
+    return msg
+
+
+# ------------------------------------------------------------------ resource limits
+@pytest.mark.parametrize("motion, match", [
+    ("Frames: 10000000\nFrame Time: 0.0333\n", "over the limit"),  # 151 bytes, no channels
+    ("Frames: 1\nFrame Time: 1000\n0 0 0\n", r"Frame Time 1000 s is outside"),
+    ("Frames: 1\nFrame Time: 1e-300\n0 0 0\n", r"Frame Time 1e-300 s is outside"),
+])
+def test_bvh_declared_frames_and_frame_times(tmp_path, motion, match):
+    head = BVH_HEAD if "10000000" not in motion else BVH_HEAD.replace(" CHANNELS 3 Xposition Yposition Zposition\n", "")
+    p = tmp_path / "x.bvh"
+    p.write_text(head + motion)
+    with pytest.raises(FormatError, match=match) as e:
+        read_bvh(p)
+    _one_line(e)
+
+
+def test_deepmimic_huge_frame_duration(tmp_path):
+    doc = json.loads((DEEPMIMIC / "humanoid3d_walk.txt").read_text())
+    doc["Frames"] = doc["Frames"][:3]
+    for f in doc["Frames"]:
+        f[0] = 1e6
+    p = tmp_path / "clip.txt"
+    p.write_text(json.dumps(doc))
+    with pytest.raises(FormatError, match="duration 1e\\+06 s is outside"):
+        read_deepmimic(p, DEEPMIMIC / "humanoid.urdf")
+
+
+def test_motion_resample_refuses_huge_clips():
+    from motions_runtime.motion import Motion
+    from motions_runtime.skeleton import Skeleton
+
+    sk = Skeleton(("a", "b"), np.array([-1, 0]), np.zeros((2, 3)))
+    m = Motion(sk, np.tile([0, 0, 0, 1.0], (3, 2, 1)), np.zeros((3, 3)), 0.001)  # 2000 s
+    with pytest.raises(SkeletonError, match="over the limit"):
+        m.resample(1000.0)
+    with pytest.raises(SkeletonError, match="over the limit"):
+        m.time_scaled(1e9)
+
+
+def test_egg_zlib_bomb_is_refused_before_inflating(tmp_path, monkeypatch):
+    monkeypatch.setattr(limits, "MAX_TEXT_BYTES", 1 << 20)
+    p = tmp_path / "bomb-walk.egg.pz"
+    p.write_bytes(zlib.compress(b"<Table> {" + b" 0" * (1 << 20), 9))  # 2 MB of text in ~2 KB
+    with pytest.raises(FormatError, match="inflates to more than the limit") as e:
+        parse_egg(p)
+    _one_line(e)
+
+
+def test_egg_deep_nesting(tmp_path):
+    p = tmp_path / "deep.egg"
+    p.write_text("<Group> g {" * 2000 + "}" * 2000)
+    with pytest.raises(FormatError, match="nest deeper"):
+        parse_egg(p)
+
+
+def _png_header(w: int, h: int) -> bytes:
+    def chunk(t: bytes, d: bytes) -> bytes:
+        return struct.pack(">I", len(d)) + t + d + struct.pack(">I", zlib.crc32(t + d) & 0xFFFFFFFF)
+
+    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0))
+            + chunk(b"IDAT", zlib.compress(b"\0" * 64)) + chunk(b"IEND", b""))
+
+
+def test_image_pixel_limit_before_decoding(tmp_path):
+    pytest.importorskip("PIL")
+    p = tmp_path / "big.png"
+    p.write_bytes(_png_header(12000, 12000))  # 144 M pixels, under Pillow's own error limit
+    assert 12000 * 12000 > limits.MAX_IMAGE_PIXELS
+    with pytest.raises(PromptError, match="12000 x 12000 pixels is outside") as e:
+        load_image(p)
+    _one_line(e)
+    fifo = tmp_path / "pipe.png"
+    if hasattr(os, "mkfifo"):
+        os.mkfifo(fifo)
+        with pytest.raises(PromptError, match="not a regular file"):
+            load_image(fifo)
+
+
+def test_corrupt_gif_prompt_is_one_line(tmp_path):
+    """fuzzer: a mutated GIF made imageio raise struct.error (a traceback before)."""
+    pytest.importorskip("imageio")
+    from motions_runtime.prompts import load_video_frames
+
+    p = tmp_path / "x.gif"
+    p.write_bytes(b"GIF89a\x14\x00\x0c\x00\xf7\x00")
+    with pytest.raises(PromptError) as e:
+        load_video_frames(p)
+    _one_line(e)
+
+
+# ------------------------------------------------------------------ glTF schema and limits
+def _edit(tmp_path: Path, edit) -> Path:
+    doc, blob = _glb(_tiny_character(tmp_path))
+    doc = json.loads(json.dumps(doc))
+    out = edit(doc)
+    p = tmp_path / "edited.glb"
+    if isinstance(out, bytes):  # the JSON chunk itself
+        js = out + b" " * (-len(out) % 4)
+        blob = blob + b"\0" * (-len(blob) % 4)
+        p.write_bytes(b"glTF" + struct.pack("<II", 2, 28 + len(js) + len(blob)) + struct.pack("<I", len(js)) + b"JSON"
+                      + js + struct.pack("<I", len(blob)) + b"BIN\0" + blob)
+        return p
+    return _write_glb(p, doc, blob)
+
+
+def _set(path: str, value):
+    def edit(doc):
+        keys = [int(k) if k.isdigit() else k for k in path.split(".")]
+        d = doc
+        for k in keys[:-1]:
+            d = d[k]
+        d[keys[-1]] = value
+    return edit
+
+
+@pytest.mark.parametrize("edit, match", [
+    (_set("nodes.0.children", 7), r"nodes\[0\].children must be a list of indices"),
+    (_set("buffers", [1]), r"buffers\[0\] must be an object"),
+    (_set("buffers.0.byteLength", "abc"), r"buffers\[0\].byteLength must be an integer >= 0"),
+    (_set("bufferViews.1.byteOffset", -12), r"bufferViews\[1\].byteOffset must be an integer >= 0"),
+    (_set("accessors.1.byteOffset", -12), r"accessors\[1\].byteOffset must be an integer >= 0"),
+    (_set("accessors.1.count", -1), r"accessors\[1\].count must be an integer >= 0"),
+    (_set("accessors.1.count", 2_000_000_000), r"accessors\[1\].count 2000000000 is over the limit"),
+    (_set("nodes.2.rotation", [0, 0, 0, 0]), "zero quaternion"),
+    (_set("nodes.2.scale", [1, 0, 1]), "zero component"),
+    (_set("nodes.2.translation", [0, "x", 0]), r"nodes\[2\].translation must be a list of 3 finite numbers"),
+    (_set("animations.0.samplers.0.interpolation", ["LINEAR"]), "interpolation must be one of"),
+    (_set("skins.0.joints", [2, 99]), r"skins\[0\].joints\[1\] must be an index into 'nodes'"),
+    (_set("extras", json.loads("[" * 500 + "]" * 500)), "nests deeper than"),
+    (lambda doc: json.dumps(doc).replace('"extras"', '"x"').encode()[:-1] + b', "extras": ' + b"[" * 100000
+     + b"]" * 100000 + b"}", "nests deeper than"),
+    (lambda doc: json.dumps(doc).replace('"asset": {', '"asset": {"extras": NaN, ').encode(), "NaN is not a JSON number"),
+])
+def test_gltf_type_confusion_is_one_format_error(tmp_path, edit, match):
+    p = _edit(tmp_path, edit)
+    with pytest.raises(FormatError, match=match) as e:
+        read_gltf(p)
+    _one_line(e)
+
+
+def test_gltf_key_times_and_bufferless_accessors(tmp_path):
+    # a key time of 1e7 s, NaN key times, an accessor of 2e8 elements with no bufferView
+    doc, blob = _glb(_tiny_character(tmp_path))
+    t_acc = doc["animations"][0]["samplers"][0]["input"]
+    view = doc["bufferViews"][doc["accessors"][t_acc]["bufferView"]]
+    for value, match in ((1e7, "over the limit of 86400 s"), (float("nan"), "NaN or infinite")):
+        b = bytearray(blob)
+        struct.pack_into("<f", b, view.get("byteOffset", 0) + 8, value)
+        p = _write_glb(tmp_path / "t.glb", doc, bytes(b))
+        with pytest.raises(FormatError, match=match):
+            read_gltf(p)
+    d2 = json.loads(json.dumps(doc))
+    d2["accessors"][t_acc] = {"componentType": 5126, "count": 50_000_000, "type": "SCALAR"}
+    with pytest.raises(FormatError, match="no bufferView and declares 50000000"):
+        read_gltf(_write_glb(tmp_path / "z.glb", d2, blob))
+
+
+def test_gltf_long_node_chain_is_linear(tmp_path):
+    """A chain of 20 000 nodes: the cycle check is linear (it was quadratic: a hang)."""
+    doc, blob = _glb(_tiny_character(tmp_path))
+    n0 = len(doc["nodes"])
+    chain = [{"name": f"c{i}", "children": [n0 + i + 1]} for i in range(20000)] + [{"name": "end"}]
+    doc["nodes"] += chain
+    doc["scenes"][0]["nodes"].append(n0)
+    c = read_gltf(_write_glb(tmp_path / "chain.glb", doc, blob), fps=20)
+    assert c.skeleton.num_joints == 4
+
+
+# ------------------------------------------------------------------ manifest schema
+def _bundle_copy(tmp_path: Path, edit) -> Path:
+    dst = tmp_path / "bundle"
+    shutil.copytree(BUNDLE, dst)
+    d = json.loads((dst / "manifest.json").read_text())
+    edit(d)
+    (dst / "manifest.json").write_text(json.dumps(d))
+    return dst
+
+
+@pytest.mark.parametrize("edit, match", [
+    (_set("fps", "abc"), "fps must be a number"),
+    (_set("schedule.num_steps", "many"), "schedule.num_steps must be an integer"),
+    (_set("sampler_defaults", {}), "sampler_defaults: missing key 'sampler'"),
+    (_set("configs", {"style_model": 7}), "configs.style_model must be an object"),
+    (_set("character.source_frames", 10 ** 9), "character.source_frames must be an integer in 1..100000"),
+    (_set("norm.std", [0.0]), "norm.std must be a list of"),
+    (_set("skeleton.parents", "x"), "skeleton.parents must be a list"),
+    (_set("files", {"/etc/passwd": "0" * 64}), "not a relative path inside the directory"),
+])
+def test_manifest_type_confusion_is_one_bundle_error(tmp_path, capsys, edit, match):
+    b = _bundle_copy(tmp_path, edit)
+    with pytest.raises(BundleError, match=match) as e:
+        load_bundle_manifest(b)
+    _one_line(e)
+    assert main(["info", str(b)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and match.split(" ")[0] in err[0]
+
+
+def test_manifest_configs_without_style_model_loads(tmp_path):
+    b = _bundle_copy(tmp_path, _set("configs", {}))
+    assert load_bundle_manifest(b).configs == {}
+
+
+@pytest.mark.skipif(sys.platform == "win32", reason="symlinks")
+def test_info_never_touches_paths_outside_the_bundle(tmp_path, monkeypatch):
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    b = _bundle_copy(tmp_path, lambda d: d["files"].update({"extra.bin": "0" * 64}))
+    (b / "extra.bin").symlink_to(outside / "secret.bin")
+    assert not limits.path_inside(b, "extra.bin")
+    assert limits.path_inside(b, "denoiser.onnx") and not limits.path_inside(b, "../outside")
+    seen = []
+    real_stat, real_lstat = os.stat, os.lstat
+
+    def spy(fn):
+        def inner(p, *a, **k):
+            seen.append(os.fspath(p))
+            return fn(p, *a, **k)
+        return inner
+
+    monkeypatch.setattr(os, "stat", spy(real_stat))
+    monkeypatch.setattr(os, "lstat", spy(real_lstat))
+    info = bundle_info(b)
+    monkeypatch.undo()
+    assert "symbolic link out" in info["integrity"] and info["files"]["extra.bin"] is None
+    assert not [p for p in seen if str(outside) in p]
+    assert len(info["id"]) == 64
+
+
+# ------------------------------------------------------------------ CLI
+def _cli(capsys, *args: str) -> tuple[int, list[str], str]:
+    rc = main(list(args))
+    out = capsys.readouterr()
+    return rc, [ln for ln in out.err.splitlines() if ln.strip()], out.out
+
+
+def test_info_shows_the_bundle_id_and_stylize_pins_it(tmp_path, capsys):
+    rc, err, out = _cli(capsys, "info", str(BUNDLE))
+    sha = load_bundle_manifest(BUNDLE).sha256
+    assert rc == 0 and f"id         sha256 {sha}" in out
+    rc, err, _ = _cli(capsys, "stylize", str(WUSON), "--bundle", str(BUNDLE), "--style", "old man",
+                      "--expect-bundle-sha256", "0" * 64, "-o", str(tmp_path / "o.glb"))
+    assert rc == 2 and len(err) == 1 and f"bundle id {sha} is not the expected" in err[0]
+    assert not (tmp_path / "o.glb").exists()
+
+
+@pytest.mark.parametrize("args, match", [
+    (["--style", "old\udcffman"], "not valid UTF-8"),
+    (["--style", "old\x1b[31m man"], "control character"),
+    (["--style", "walk", "--name", "a\nb"], "control character"),
+    (["--style", "walk", "--name", "x\ud800"], "not valid UTF-8"),
+    (["--style", "walk", "--name", "lin"], r"animation names \['lin_0'\] already exist"),
+    (["--style", "walk", "--frames", "100000000"], "frames must be <="),
+])
+def test_stylize_bad_prompts_names_and_clashes_fail_before_sampling(tmp_path, capsys, monkeypatch, args, match):
+    import motions_runtime.stylize as S
+
+    src = _tiny_character(tmp_path)
+    ch = tmp_path / "clash.glb"
+    add_animations(src, ch, [read_gltf(src, fps=20).animations["lin"].replace(name="lin_0")])
+    if "--frames" not in args:  # the real stylize checks frames before reading anything
+        monkeypatch.setattr(S, "stylize", lambda *a, **k: (_ for _ in ()).throw(AssertionError("sampled")))
+    rc, err, _ = _cli(capsys, "stylize", str(ch), *args, "--bundle", str(BUNDLE), "-o", str(tmp_path / "o.glb"))
+    assert rc == 2 and len(err) == 1, err
+    assert re.search(match, err[0]) and "\x1b" not in err[0]
+    assert not (tmp_path / "o.glb").exists()
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="/proc refuses new files")
+def test_unwritable_output_folder_fails_before_sampling(tmp_path, capsys, monkeypatch):
+    import motions_runtime.stylize as S
+
+    monkeypatch.setattr(S, "stylize", lambda *a, **k: (_ for _ in ()).throw(AssertionError("sampled")))
+    rc, err, _ = _cli(capsys, "stylize", str(_tiny_character(tmp_path)), "--style", "walk", "-o", "/proc/x.glb")
+    assert rc == 2 and len(err) == 1 and "cannot write the output there" in err[0]
+
+
+def _fake_stylize(src: Path):
+    m = read_gltf(src, fps=20).animations["lin"]
+    return lambda *a, **k: [m.replace(name="s_0")]
+
+
+def test_ctrl_c_exits_130_with_one_line(tmp_path, capsys, monkeypatch):
+    import motions_runtime.stylize as S
+
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(S, "stylize", interrupted)
+    rc, err, _ = _cli(capsys, "stylize", str(_tiny_character(tmp_path)), "--style", "walk", "-o",
+                      str(tmp_path / "o.glb"))
+    assert rc == 130 and err == ["motions-runtime: interrupted; no output written"]
+
+
+@pytest.mark.skipif(not hasattr(signal, "SIGTERM") or sys.platform == "win32", reason="POSIX signals")
+def test_sigterm_while_writing_removes_the_temporary_file(tmp_path, capsys, monkeypatch):
+    import pygltflib
+
+    import motions_runtime.stylize as S
+
+    src = _tiny_character(tmp_path)
+    monkeypatch.setattr(S, "stylize", _fake_stylize(src))
+    real = pygltflib.GLTF2.save_binary
+
+    def killed_midway(self, path):
+        Path(path).write_bytes(b"glTF partial")
+        os.kill(os.getpid(), signal.SIGTERM)
+        return real(self, path)
+
+    monkeypatch.setattr(pygltflib.GLTF2, "save_binary", killed_midway)
+    out = tmp_path / "out"
+    out.mkdir()
+    rc, err, _ = _cli(capsys, "stylize", str(src), "--style", "walk", "-o", str(out / "o.glb"))
+    assert rc == 143 and err == ["motions-runtime: terminated; no output written"]
+    assert list(out.iterdir()) == []
+    assert signal.getsignal(signal.SIGTERM) is not None
+
+
+def test_oserror_at_output_is_one_line(tmp_path, capsys, monkeypatch):
+    import pygltflib
+
+    import motions_runtime.stylize as S
+
+    src = _tiny_character(tmp_path)
+    monkeypatch.setattr(S, "stylize", _fake_stylize(src))
+
+    def disk_full(self, path):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(pygltflib.GLTF2, "save_binary", disk_full)
+    rc, err, _ = _cli(capsys, "stylize", str(src), "--style", "walk", "-o", str(tmp_path / "o.glb"))
+    assert rc == 2 and len(err) == 1 and "No space left on device" in err[0]
+    assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp") or p.name == "o.glb"]
+
+
+def test_data_root_lists_the_rest_and_reports_the_bad_file(tmp_path, capsys):
+    root = tmp_path / "data"
+    root.mkdir()
+    shutil.copy(_tiny_character(tmp_path), root / "good.glb")
+    (root / "bad.bvh").write_text(BVH_HEAD + "Frames: 1\nFrame Time: 1e-300\n0 0 0\n")
+    (root / "worse.glb").write_bytes(b"glTF" + struct.pack("<II", 2, 30) + b"\xff" * 18)
+    rc, err, out = _cli(capsys, "data", "--root", str(root))
+    assert rc == 0 and "good.glb" in out and "2 clips in 1 files" in out
+    assert len(err) == 2 and err[0].startswith("motions-runtime: skipped bad.bvh: Frame Time")
+    assert err[1].startswith("motions-runtime: skipped worse.glb:")
+
+
+def test_prompt_api_validates_text():
+    from motions_runtime.prompt_encoding import Prompt
+
+    for bad in ("a\x00b", "x\udcff", "y" * (limits.MAX_PROMPT_CHARS + 1)):
+        with pytest.raises(MotionsError):
+            Prompt.text(bad)
+    assert Prompt.text("an old man, très lent").value == "an old man, très lent"
