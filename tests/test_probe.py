@@ -1,0 +1,68 @@
+"""Known answers of the motion probe (training/probe.py)."""
+
+import numpy as np
+import pytest
+
+from motions_runtime import rotations as rot
+from motions_runtime.motion import Motion
+from motions_runtime.skeleton import Skeleton
+from motions_training import probe as pr
+
+
+def _skeleton(j: int = 3) -> Skeleton:
+    offs = np.array([[0, 0, 0]] + [[0, 1, 0]] * (j - 1), float)
+    return Skeleton(tuple(f"j{i}" for i in range(j)), tuple([-1] + list(range(j - 1))), offs)
+
+
+def _swing(frames: int = 60, amp: float = 0.5, phase: float = 0.0, fps: float = 30.0) -> Motion:
+    ang = amp * np.sin(2 * np.pi * np.arange(frames) / frames + phase)   # one cycle per clip
+    q = rot.axis_angle_q(np.array([1.0, 0, 0]), ang[:, None] * np.ones((1, 3)))
+    return Motion(_skeleton(), q, np.zeros((frames, 3)), fps)
+
+
+def test_static_clip_has_speed_and_spread_zero():
+    src = _swing()
+    static = Motion(src.skeleton, np.repeat(src.local_rot[:1], 60, 0), np.zeros((60, 3)), 30.0)
+    f = pr.probe(src, [static, static])
+    assert f.speed_ratio == pytest.approx(0.0, abs=1e-9)
+    assert f.spread_ratio == pytest.approx(0.0, abs=1e-6)
+    assert f.seed_distance == pytest.approx(0.0, abs=1e-9)
+
+
+def test_copy_of_source_has_ratios_one_and_seed_distance_zero():
+    src = _swing()
+    f = pr.probe(src, [src, src])
+    assert f.speed_ratio == pytest.approx(1.0)
+    assert f.spread_ratio == pytest.approx(1.0)
+    assert f.seed_distance == pytest.approx(0.0, abs=1e-9)
+
+
+def test_half_cycle_shift_has_seed_distance_one():
+    src = _swing(frames=60)
+    shifted = Motion(src.skeleton, np.roll(src.local_rot, 30, axis=0), np.zeros((60, 3)), 30.0)
+    # a copy against itself rolled by half the clip is exactly the self-distance scale
+    assert pr.probe(src, [src, shifted]).seed_distance == pytest.approx(1.0)
+
+
+def test_time_shift_distance_known_answer():
+    # angle between two 1-joint rotations about x: |a sin(w t) - a sin(w t + phi)| averaged
+    src = _swing(frames=300, amp=0.4)
+    shifted = _swing(frames=300, amp=0.4, phase=np.pi)             # opposite phase: 2a|sin|
+    d = pr.clip_distance(src, shifted)
+    ref = np.mean(np.abs(2 * 0.4 * np.sin(2 * np.pi * np.arange(300) / 300)))   # angle between ±a sin = 2a|sin|
+    assert d == pytest.approx(ref, rel=1e-6)
+
+
+def test_speed_doubles_with_frequency_and_spread_scales_with_amplitude():
+    slow = _swing(amp=0.2)
+    fast = Motion(slow.skeleton, slow.local_rot, np.zeros((60, 3)), 60.0)   # the same frames played twice as fast
+    assert pr.angular_speed(fast) == pytest.approx(2 * pr.angular_speed(slow))
+    big = _swing(amp=0.4)
+    assert pr.pose_spread(big) == pytest.approx(2 * pr.pose_spread(slow), rel=0.02)
+
+
+def test_style_separation():
+    a = [_swing(amp=0.3, phase=p) for p in (0.0, 0.1)]
+    b = [_swing(amp=0.8, phase=p) for p in (0.0, 0.1)]
+    assert pr.style_separation({"a": a, "b": b}) > 1.5
+    assert pr.style_separation({"a": a, "b": a[::-1]}) == pytest.approx(1.0)
