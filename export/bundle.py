@@ -54,7 +54,7 @@ PARITY_FRAMES = (37, 96)
 PARITY_BATCH = 2
 TRAJECTORY_STEPS = 20
 DYNAMIC_DIMS = frozenset({"batch", "frames"})
-SAMPLER_DEFAULTS = {"sampler": "ddim", "steps": 50, "eta": 0.0, "alpha": 1.0}
+SAMPLER_DEFAULTS = {"sampler": "ddim", "steps": 50, "eta": 0.0, "alpha": 1.0, "guidance": 1.0}
 
 Progress = Callable[[str], None]
 

@@ -39,6 +39,9 @@ def _parser() -> argparse.ArgumentParser:
     g.add_argument("--style-image", metavar="FILE", help="an image (anything Pillow reads)")
     g.add_argument("--style-video", metavar="FILE", help="a video or animated image (GIF, MP4, ...)")
     s.add_argument("--alpha", type=float, default=None, help="0 = content only .. 1 = fully stylized (default: bundle's)")
+    s.add_argument("--guidance", type=float, default=None,
+                   help="classifier-free guidance on the style: 1 = none, >1 = stronger style at twice the cost per "
+                        "step (default: bundle's)")
     n = s.add_mutually_exclusive_group()
     n.add_argument("--seconds", type=float, default=None, help="clip length in seconds")
     n.add_argument("--frames", type=int, default=None, help="clip length in frames (default: 2x the training clip)")
@@ -96,7 +99,7 @@ def _cmd_stylize(args) -> int:
         motions = stylize(args.character, args.bundle, prompt, frames=args.frames, seconds=args.seconds,
                           variations=args.variations,
                           seed=args.seed, alpha=args.alpha, steps=args.steps, sampler=args.sampler, eta=args.eta,
-                          in_place=args.in_place, encoders_dir=args.encoders, progress=progress)
+                          guidance=args.guidance, in_place=args.in_place, encoders_dir=args.encoders, progress=progress)
     finally:
         for bar in bars:
             bar.close()
@@ -136,7 +139,8 @@ def _cmd_info(args) -> int:
           f"length unit {info['length_unit']:.6g}")
     sd = info["sampler_defaults"]
     sch = info["schedule"]
-    print(f"sampling   {sd['sampler']} {sd['steps']} steps, eta {sd['eta']:g}, alpha {sd['alpha']:g}; "
+    print(f"sampling   {sd['sampler']} {sd['steps']} steps, eta {sd['eta']:g}, alpha {sd['alpha']:g}, "
+          f"guidance {sd.get('guidance', 1.0):g}; "
           f"{sch.get('kind')} schedule of {sch.get('num_steps')} steps, predicts {info['prediction']}")
     sb = info["style_bank"]
     print(f"style bank {sb.get('entries')} entries, k {sb.get('k')}, temperature {sb.get('temperature')}: "

@@ -374,6 +374,35 @@ def sample(
     return x.astype(np.float32)
 
 
+# --------------------------------------------------------------------------- guidance
+
+
+def guided_denoiser(denoise_at: Callable[[np.ndarray, int, np.ndarray], np.ndarray], alpha: float,
+                    guidance: float) -> Callable[[np.ndarray, int], np.ndarray]:
+    """Classifier-free guidance on the style (Ho & Salimans 2022; as MDM / SMooDi use it).
+
+    ``denoise_at(x_t, t, alpha_rows)`` runs the denoiser with a per-row α (B,). The
+    content branch (α = 0) is the model with the style dropped, so
+
+        x̂0 = x̂0(α = 0) + guidance · (x̂0(α) − x̂0(α = 0))
+
+    ``guidance`` 1 is one plain call at α (no extra cost); otherwise both are evaluated in
+    one call of batch 2B (the unconditioned rows first). Returns ``denoise(x_t, t)`` for
+    :func:`sample`."""
+    if not (np.isfinite(guidance) and guidance >= 0):
+        raise MotionsError(f"guidance must be >= 0, got {guidance}")
+
+    def denoise(x_t: np.ndarray, t: int) -> np.ndarray:
+        b = x_t.shape[0]
+        if guidance == 1.0 or alpha == 0.0:
+            return denoise_at(x_t, t, np.full((b,), alpha, np.float32))
+        a = np.concatenate([np.zeros(b, np.float32), np.full(b, alpha, np.float32)])
+        out = np.asarray(denoise_at(np.concatenate([x_t, x_t]), t, a), dtype=np.float64)
+        return out[:b] + guidance * (out[b:] - out[:b])
+
+    return denoise
+
+
 # ----------------------------------------------------------------------------- ILVR
 
 

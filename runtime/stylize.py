@@ -190,6 +190,7 @@ class SampleSettings:
     sampler: dif.Sampler
     eta: float
     in_place: bool
+    guidance: float = 1.0
 
 
 def _int(name: str, v, lo: int) -> int:
@@ -202,7 +203,7 @@ def _int(name: str, v, lo: int) -> int:
 
 def resolve_settings(manifest: Manifest, *, frames: int | None, variations: int, seed: int, alpha: float | None,
                      steps: int | None, sampler: str | dif.Sampler | None, eta: float | None,
-                     in_place: bool) -> SampleSettings:
+                     in_place: bool, guidance: float | None = None) -> SampleSettings:
     """Validate the settings; None takes the manifest's value (``sampler_defaults``;
     frames: 2 × ``character.source_frames``)."""
     d = manifest.sampler_defaults
@@ -226,7 +227,11 @@ def resolve_settings(manifest: Manifest, *, frames: int | None, variations: int,
     steps = _int("steps", steps, 1)
     if steps > total:
         raise StylizeError(f"steps must be <= {total} (the schedule's length), got {steps}")
-    return SampleSettings(frames, variations, seed, alpha, steps, sampler, eta, bool(in_place))
+    # bundles before classifier-free guidance have no "guidance" default: 1 = no guidance
+    guidance = float(d.get("guidance", 1.0) if guidance is None else guidance)
+    if not (np.isfinite(guidance) and 0.0 <= guidance <= 10.0):
+        raise StylizeError(f"guidance must be in [0, 10] (1 = none), got {guidance:g}")
+    return SampleSettings(frames, variations, seed, alpha, steps, sampler, eta, bool(in_place), guidance)
 
 
 # --------------------------------------------------------------------------- pipeline
@@ -260,7 +265,9 @@ def sample_motions(manifest: Manifest, denoiser: Graph, code: StyleCode, skeleto
     module docstring). ``skeleton`` must hold the bundle's joints in the bundle's order.
 
     The denoiser is called once per step on the whole batch: x_s (B, F, N·6+3) float32,
-    s = t (B,) float32, f_p / mu / sigma (B, C) the code repeated, alpha (B,).
+    s = t (B,) float32, f_p / mu / sigma (B, C) the code repeated, alpha (B,); with
+    ``settings.guidance`` ≠ 1 on a batch of 2B, the first B rows at alpha 0
+    (``diffusion.guided_denoiser``).
     """
     layout = manifest.build_layout()
     if layout.num_joints != skeleton.num_joints:
@@ -271,11 +278,14 @@ def sample_motions(manifest: Manifest, denoiser: Graph, code: StyleCode, skeleto
         raise BundleError(manifest.path, f"norm stats have {norm.dim} channels, the feature layout {layout.dim}")
     b, f = settings.variations, settings.frames
     rep = {k: np.repeat(getattr(code, k)[None], b, axis=0) for k in ("f_p", "mu", "sigma")}  # (B, C) each
-    alpha = np.full((b,), settings.alpha, np.float32)
 
-    def denoise(x_t: np.ndarray, t: int) -> np.ndarray:
+    def denoise_at(x_t: np.ndarray, t: int, alpha: np.ndarray) -> np.ndarray:
+        n = x_t.shape[0] // b                       # 2 with guidance: the code repeats
         s = np.full((x_t.shape[0],), float(t), np.float32)
-        return denoiser.run(x_s=x_t, s=s, alpha=alpha, **rep)["x0"]
+        code_rows = {k: np.concatenate([v] * n) for k, v in rep.items()}
+        return denoiser.run(x_s=x_t, s=s, alpha=alpha, **code_rows)["x0"]
+
+    denoise = dif.guided_denoiser(denoise_at, settings.alpha, settings.guidance)
 
     rng = np.random.default_rng(settings.seed)
     x = dif.sample(denoise, schedule, (b, f, layout.dim), sampler=settings.sampler, steps=settings.steps,
@@ -292,7 +302,7 @@ def sample_motions(manifest: Manifest, denoiser: Graph, code: StyleCode, skeleto
 def stylize(character_path: str | os.PathLike, bundle_dir: str | os.PathLike | None, prompt: Prompt, *,
             frames: int | None = None, seconds: float | None = None, variations: int = 1, seed: int = 0,
             alpha: float | None = None, steps: int | None = None, sampler: str | dif.Sampler | None = None, eta: float | None = None,
-            in_place: bool = False, encoders_dir: str | os.PathLike | None = None,
+            guidance: float | None = None, in_place: bool = False, encoders_dir: str | os.PathLike | None = None,
             progress: Callable[[int, int], None] | None = None,
             optimization: Optimization = Optimization.ALL) -> list[Motion]:
     """Stylize a character with a prompt (module docstring).
@@ -308,7 +318,8 @@ def stylize(character_path: str | os.PathLike, bundle_dir: str | os.PathLike | N
         variations: clips to sample (one batch).
         seed: seeds the one ``numpy.random.Generator`` of the whole batch.
         alpha: content (0) to stylized (1) blend; steps, sampler, eta: the sampler
-            (DESIGN §7). None: the manifest's ``sampler_defaults`` (DDPM: every step).
+            (DESIGN §7); guidance: classifier-free guidance scale on the style (1 = none).
+            None: the manifest's ``sampler_defaults`` (DDPM: every step).
         in_place: no horizontal root motion.
         encoders_dir: the prompt encoders (text / image / video prompts only).
         progress: ``progress(done, total)`` after every sampling step.
@@ -344,7 +355,7 @@ def stylize(character_path: str | os.PathLike, bundle_dir: str | os.PathLike | N
             raise StylizeError(f"{seconds:g} s is {frames} frames at {float(manifest.fps):g} fps; "
                                f"at least {MIN_FRAMES} frames are needed")
     settings = resolve_settings(manifest, frames=frames, variations=variations, seed=seed, alpha=alpha, steps=steps,
-                                sampler=sampler, eta=eta, in_place=in_place)
+                                sampler=sampler, eta=eta, in_place=in_place, guidance=guidance)
     code = PromptEncoder(manifest, encoders_dir, optimization=optimization).encode(prompt)
     denoiser = Graph.from_manifest_entry(manifest.path, manifest.graphs["denoiser"], optimization=optimization)
     bundle_sk = manifest.build_skeleton()

@@ -241,3 +241,23 @@ def test_sample_clip_and_progress_and_errors():
         D.sample(ok, SCHED, (3, 2), steps=4, rng=np.random.RandomState(0))
     with pytest.raises(ValueError):
         D.sample(ok, SCHED, (3, 2), steps=4, rng=rng, sampler="euler")
+
+
+# ----------------------------------------------------------------------------- guidance
+def test_guided_denoiser_known_answers():
+    calls = []
+
+    def denoise_at(x, t, alpha):
+        calls.append(alpha.copy())
+        return np.where(alpha[:, None, None] > 0, 3.0, 1.0) * np.ones_like(x)   # cond 3, uncond 1
+
+    x = np.zeros((2, 5, 4), np.float32)
+    plain = D.guided_denoiser(denoise_at, 1.0, 1.0)(x, 10)
+    assert np.allclose(plain, 3.0) and len(calls) == 1 and calls[0].shape == (2,)
+    g = D.guided_denoiser(denoise_at, 1.0, 2.5)(x, 10)
+    assert np.allclose(g, 1.0 + 2.5 * (3.0 - 1.0))                       # uncond + w (cond - uncond)
+    assert calls[-1].tolist() == [0, 0, 1, 1]                            # one call of 2B, uncond first
+    zero = D.guided_denoiser(denoise_at, 0.0, 4.0)(x, 10)               # alpha 0: content branch only
+    assert np.allclose(zero, 1.0)
+    with pytest.raises(MotionsError):
+        D.guided_denoiser(denoise_at, 1.0, -1.0)

@@ -92,6 +92,13 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--clip-style", action="store_true", help="ablation: MotionCLIP-style, no f_p in the decoder keys")
     c.add_argument("--nu-tr", type=float, default=None,
                    help="weight of our posture-transfer loss L_tr (default 1000; 0 = the paper's Eq. 11)")
+    c.add_argument("--style-target", choices=["body_parts", "paper"], default=None,
+                   help="stylised branch objective: body_parts (default: restyled source, style dropout) or "
+                        "paper (Eq. 8-11 + L_tr)")
+    c.add_argument("--p-uncond", type=float, default=None, help="body_parts: share of style-dropout samples (0.2)")
+    c.add_argument("--drop-path", type=float, default=None, help="QnA stochastic depth (default: the preset's)")
+    c.add_argument("--absolute-time", action="store_true", default=None,
+                   help="the paper's absolute frame positions in D and the decoder (default: none)")
     c.add_argument("--resume", action="store_true")
 
     m = sub.add_parser("sample", help="generate stylised variations with a trained character model (torch)")
@@ -105,6 +112,9 @@ def _parser() -> argparse.ArgumentParser:
     m.add_argument("--seed", type=int, default=0)
     m.add_argument("--alpha", type=float, default=1.0)
     m.add_argument("--steps", type=int, default=50, help="DDIM steps")
+    m.add_argument("--guidance", type=float, default=1.0,
+                   help="classifier-free guidance scale on the style (1 = none; the content branch is the "
+                        "unconditioned model)")
     m.add_argument("--name", default="stylized", help="animation name prefix")
 
     ce = sub.add_parser("character-eval", help="checks of trained character models (motion, diversity, content, style)")
@@ -259,6 +269,9 @@ def _cmd_character(args, argv) -> int:
             over["max_minutes"] = args.max_minutes
         if args.nu_tr is not None:
             over["nu_tr"] = args.nu_tr
+        for k in ("style_target", "p_uncond", "drop_path", "absolute_time"):
+            if getattr(args, k) is not None:
+                over[k] = getattr(args, k)
         cfg = CharacterTrainConfig.from_dict(CharacterTrainConfig().to_dict() | over)
         src = {"file": _portable(args.source), "animation": args.animation}
     motion = load_motion(_resolve(src["file"]), src["animation"])
@@ -349,7 +362,8 @@ def _cmd_sample(args, argv) -> int:
     frames = args.frames or 2 * int(extra["source_frames"])
     bar = ProgressBar("sampling", args.steps, unit="step")
     motions = sample_character(model, extra, f_p, mu, sigma, frames=frames, variations=args.variations,
-                               seed=args.seed, alpha=args.alpha, steps=args.steps, progress=bar.update)
+                               seed=args.seed, alpha=args.alpha, steps=args.steps, guidance=args.guidance,
+                               progress=bar.update)
     bar.close()
     names = [f"{args.name}_{i}" for i in range(len(motions))]
     if src_file.suffix.lower() in (".glb", ".gltf"):

@@ -214,10 +214,13 @@ class QnADenoiserEncoder(nn.Module):
         self.out_norm = AdaLN(cfg.dim, cfg.c_time)
         self.out_proj = nn.Linear(cfg.dim, cfg.c_out)
 
-    def forward(self, x_s: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
-        """x_s (B, T, in_dim) noised motion features, s (B,) float diffusion step
-        -> f_x (B, T, c_out)."""
+    def forward(self, x_s: torch.Tensor, s: torch.Tensor, cond: torch.Tensor | None = None) -> torch.Tensor:
+        """x_s (B, T, in_dim) noised motion features, s (B,) float diffusion step, cond
+        (B, c_time) an optional condition embedding added to the step embedding (as MDM adds
+        its condition to the step token) -> f_x (B, T, c_out)."""
         e = self.time(s)  # (B, c_time)
+        if cond is not None:
+            e = e + cond
         h = self.in_proj(x_s)  # (B, T, dim)
         for blk in self.blocks:
             h = blk(h, e)

@@ -379,10 +379,15 @@ class CanonicalDecoder(nn.Module):
         return memory, mask
 
     def forward(self, f_p: torch.Tensor, f_m: torch.Tensor,
-                padding_mask: torch.Tensor | None = None) -> torch.Tensor:
+                padding_mask: torch.Tensor | None = None, absolute_time: bool = True) -> torch.Tensor:
+        """f_p (B, C), f_m (B, T, C) → f_Ω (B, T, NΩ, C). ``absolute_time=False`` gives every
+        frame the time code of frame 0: a single-clip model that sees absolute frame
+        positions can tie the clip's phase to them (docs/training.md, "Why α = 1 was static")."""
         b, t = f_m.shape[0], f_m.shape[1]
         memory, mask = self._memory(f_p, f_m, padding_mask)
         pos = torch.arange(t, device=f_m.device, dtype=torch.float32)
+        if not absolute_time:
+            pos = pos * 0.0
         time = self.time_proj(self.time_code(pos))                        # (T, C)
         q = self.tet().unsqueeze(0) + time.unsqueeze(1)                   # (T, NΩ, C)
         h = q.unsqueeze(0).expand(b, -1, -1, -1)                          # (B, T, NΩ, C)

@@ -72,18 +72,36 @@ class CharacterTrainConfig:
     use_tet: bool = True
     use_gcl: bool = True
     clip_style: bool = False
-    checkpoint_every: int = 500
+    # ours (issue 10): "body_parts" trains the stylised branch as a conditional diffusion
+    # model on the source restyled in the character's own body parts (char_styles), with
+    # style dropout for classifier-free guidance; "paper" = Eq. 8-11 (+ L_tr).
+    style_target: str = "body_parts"
+    p_uncond: float = 0.2            # body_parts: share of content-branch (α = 0) samples
+    style_cond: bool = True          # body_parts: the style also conditions the encoder and root net
+    drop_path: float | None = None   # override the preset's QnA stochastic depth (None = preset)
+    absolute_time: bool = False      # ours: no absolute frame position in D or the decoder (True = paper)
+    checkpoint_every: int = 250
     log_every: int = 25
     max_minutes: float | None = None  # stop (and save) when the wall-clock budget is spent
+
+    def __post_init__(self) -> None:
+        if self.style_target not in STYLE_TARGETS:
+            raise MotionsError(f"style_target must be one of {STYLE_TARGETS}, got {self.style_target!r}")
+        if not 0.0 <= self.p_uncond < 1.0:
+            raise MotionsError(f"p_uncond must be in [0, 1), got {self.p_uncond}")
 
     def to_dict(self) -> dict:
         return asdict(self)
 
     @classmethod
     def from_dict(cls, d: dict) -> "CharacterTrainConfig":
-        # runs saved before L_tr existed were trained without it
-        d = {"nu_tr": 0.0} | dict(d)
+        # runs saved before L_tr / the body-part style targets existed were trained without them
+        d = {"nu_tr": 0.0, "style_target": "paper", "style_cond": False, "absolute_time": True} | dict(d)
         return cls(**{k: v for k, v in d.items() if k in cls.__dataclass_fields__})
+
+
+#: the stylised branch's training objectives (CharacterTrainConfig.style_target)
+STYLE_TARGETS = ("body_parts", "paper")
 
 
 class CharacterTrainError(MotionsError):
@@ -203,19 +221,19 @@ class ClipSampler:
         return min(self.cfg.crop, int(self.x.shape[0] * self.cfg.resize_min))
 
     def batch(self, b: int) -> np.ndarray:
-        t = self.crop_length()
-        out = np.empty((b, t, self.x.shape[1]), np.float32)
-        n = self.x.shape[0]
-        for i in range(b):
-            scale = self.rng.uniform(self.cfg.resize_min, self.cfg.resize_max)
-            span = min(n - 1, (t - 1) / scale)
-            start = self.rng.uniform(0, n - 1 - span)
-            pos = start + np.arange(t) * (span / max(t - 1, 1))
-            i0 = np.floor(pos).astype(int)
-            i1 = np.minimum(i0 + 1, n - 1)
-            w = (pos - i0)[:, None]
-            out[i] = self.x[i0] * (1 - w) + self.x[i1] * w
-        return out
+        return np.stack([self.crop(self.x, self.crop_length()) for _ in range(b)])
+
+    def crop(self, x: np.ndarray, t: int) -> np.ndarray:
+        """One random crop of ``t`` frames of clip ``x`` (F, D), resized ×resize_min..max."""
+        n = x.shape[0]
+        scale = self.rng.uniform(self.cfg.resize_min, self.cfg.resize_max)
+        span = min(n - 1, (t - 1) / scale)
+        start = self.rng.uniform(0, n - 1 - span)
+        pos = start + np.arange(t) * (span / max(t - 1, 1))
+        i0 = np.floor(pos).astype(int)
+        i1 = np.minimum(i0 + 1, n - 1)
+        w = (pos - i0)[:, None]
+        return (x[i0] * (1 - w) + x[i1] * w).astype(np.float32)
 
 
 def source_features(motion: Motion, fps: float) -> tuple[np.ndarray, float]:
@@ -223,6 +241,23 @@ def source_features(motion: Motion, fps: float) -> tuple[np.ndarray, float]:
     m = motion.resample(fps)
     unit = character_length(m.skeleton)
     return motion_to_features(m, unit), unit
+
+
+def styled_targets(motion: Motion, fps: float, unit: float, styles: list[str]) -> dict[str, np.ndarray]:
+    """The stylised branch's targets: for each bank style with a character profile
+    (``char_styles.PROFILES``), the source restyled in the character's body parts, as
+    features (F_k, D) (not normalised)."""
+    from motions_training.char_styles import PROFILES, character_frame, stylize_character
+
+    m = motion.resample(fps)
+    frame = character_frame(m.skeleton)
+    out = {}
+    for name in styles:
+        if name in PROFILES:
+            st = stylize_character(m, name, 1.0, frame)
+            out[name] = motion_to_features(st, unit)
+    log.info("style targets: %s", ", ".join(f"{k} ({v.shape[0]} frames)" for k, v in out.items()))
+    return out
 
 
 # ----------------------------------------------------------------------------- loop
@@ -397,14 +432,17 @@ def train_character(run: Path, motion: Motion, style_model_path: Path, cfg: Char
     feats, unit = source_features(motion, cfg.fps)
     if feats.shape[0] < 8:
         raise CharacterTrainError(f"the clip has {feats.shape[0]} frames at {cfg.fps:g} fps; at least 8 are needed")
-    stats = NormStats.fit([feats])
+    body = cfg.style_target == "body_parts"
+    if prompts is None:
+        prompts = PromptSet.load(run / "prompts.npz")
+    styled_raw = styled_targets(motion, cfg.fps, unit, prompts.styles) if body else {}
+    stats = NormStats.fit([feats, *styled_raw.values()])      # the targets share the source's channels
     xn = stats.normalize(feats).astype(np.float32)
+    styled = {k: stats.normalize(v).astype(np.float32) for k, v in styled_raw.items()}
     sk = motion.skeleton
     layout = FeatureLayout(sk.num_joints)
     parts = body_parts(sk)
     pm = torch.tensor(parts.matrix(), dtype=torch.float32)
-    if prompts is None:
-        prompts = PromptSet.load(run / "prompts.npz")
     ckpt = run / "checkpoint.safetensors"
     step = 0
     rng = np.random.default_rng(cfg.seed)
@@ -413,8 +451,12 @@ def train_character(run: Path, motion: Motion, style_model_path: Path, cfg: Char
         step = int(extra["step"])
         rng = np.random.default_rng([cfg.seed, step])
     else:
-        model = TSDModel(tsd_config(cfg.model, sk.num_joints, use_tet=cfg.use_tet, use_gcl=cfg.use_gcl,
-                                    clip_style=cfg.clip_style), sk.adjacency(), style_model.decoder)
+        over = dict(use_tet=cfg.use_tet, use_gcl=cfg.use_gcl, clip_style=cfg.clip_style,
+                    style_cond=cfg.style_cond and cfg.style_target == "body_parts",
+                    absolute_time=cfg.absolute_time, time_code=cfg.absolute_time)
+        if cfg.drop_path is not None:
+            over["qna"] = {"drop_path": cfg.drop_path}
+        model = TSDModel(tsd_config(cfg.model, sk.num_joints, **over), sk.adjacency(), style_model.decoder)
         model.set_style_reference(prompts.bank.mu.mean(0), prompts.bank.sigma.mean(0))
     ema = {k: v.detach().clone() for k, v in model.state_dict().items()}
     if resume and (run / "model.safetensors").exists():
@@ -430,7 +472,12 @@ def train_character(run: Path, motion: Motion, style_model_path: Path, cfg: Char
     sampler = ClipSampler(xn, cfg, rng)
     mean_t = torch.tensor(stats.mean, dtype=torch.float32)
     std_t = torch.tensor(stats.std, dtype=torch.float32)
-    transfer = TransferLoss(sk, unit) if cfg.nu_tr > 0 else None
+    crop_t = min([sampler.crop_length()] + [int(v.shape[0] * cfg.resize_min) for v in styled.values()])
+    usable = (np.flatnonzero(np.isin(prompts.style, [prompts.styles.index(k) for k in styled])) if body
+              else np.arange(len(prompts.x)))
+    if body and usable.size == 0:
+        raise CharacterTrainError("no prompt of the bank has a character style profile (char_styles.PROFILES)")
+    transfer = TransferLoss(sk, unit) if cfg.nu_tr > 0 and not body else None
     deltas = torch.from_numpy(style_posture_deltas(prompts, style_stats)) if transfer is not None else None
     px = torch.from_numpy(prompts.x)
     pdev = torch.from_numpy(prompts.r6_dev)
@@ -444,26 +491,74 @@ def train_character(run: Path, motion: Motion, style_model_path: Path, cfg: Char
     logf = open(run / "log.jsonl", "a", encoding="utf-8")
     model.train()
     t0 = time.perf_counter()
+    cpu0 = time.process_time()
+
+    def _after_step(step: int, t0: float, vals: dict) -> None:
+        if step % cfg.log_every == 0 or step == cfg.steps:
+            logf.write(json.dumps({"step": step, "time": round(time.perf_counter() - t0, 2),
+                                   "cpu": round(time.process_time() - cpu0, 2),
+                                   **{k: round(v, 6) for k, v in vals.items()}}) + "\n")
+            logf.flush()
+        if progress:
+            progress(step, cfg.steps, vals)
+
+    def _checkpoint(step: int) -> bool:
+        """Save when due; True when the time budget is spent (the loop stops)."""
+        out_of_time = cfg.max_minutes is not None and time.perf_counter() - t0 > 60 * cfg.max_minutes
+        if step % cfg.checkpoint_every == 0 or step == cfg.steps or out_of_time:
+            _save(ckpt, model, extra_base | {"step": step})
+            _save(run / "model.safetensors", model, extra_base | {"step": step, "ema": cfg.ema}, state=ema)
+            tmp = run / "optimizer.pt.tmp"
+            torch.save(opt.state_dict(), tmp)
+            os.replace(tmp, run / "optimizer.pt")
+        if out_of_time:
+            log.warning("stopping at step %d of %d: the %.1f-minute budget is spent", step, cfg.steps,
+                        cfg.max_minutes)
+        return out_of_time
     try:
         while step < cfg.steps:
             b = cfg.batch
-            x0 = torch.from_numpy(sampler.batch(b))                                 # (B, T, D)
-            t = torch.from_numpy(rng.integers(0, sched.num_steps, size=b))
-            noise = torch.randn_like(x0)
-            x_t = sqrt_ab[t][:, None, None] * x0 + sqrt_1m[t][:, None, None] * noise
             # style prompts: a motion window, or a text turned into (f_p, μ, σ) by the bank
-            pi = rng.integers(0, len(prompts.x), size=b)
+            pi = rng.choice(usable, size=b)
             with torch.no_grad():
                 f_p, _, mu, sigma = style_model.encoder(px[pi])
             use_text = rng.random(b) < cfg.text_prompt_prob
             for i in np.flatnonzero(use_text):
                 li = rng.integers(len(prompts.texts))
                 k = prompts.text_style[li]
+                if body and prompts.styles[k] not in styled:
+                    continue
                 pi[i] = rng.choice(by_style[k])
                 fp_i, mu_i, sg_i = bank.lookup(prompts.text_emb[li])
                 f_p[i], mu[i], sigma[i] = torch.from_numpy(fp_i), torch.from_numpy(mu_i), torch.from_numpy(sg_i)
             for g in opt.param_groups:
                 g["lr"] = _lr(step, cfg)
+            t = torch.from_numpy(rng.integers(0, sched.num_steps, size=b))
+            if body:
+                # the prompt's style target (or, for style dropout, the source on the content branch)
+                uncond = rng.random(b) < cfg.p_uncond
+                x0 = torch.from_numpy(np.stack([
+                    sampler.crop(xn if u else styled[prompts.styles[prompts.style[k]]], crop_t)
+                    for u, k in zip(uncond, pi)]))                                   # (B, T, D)
+                x_t = torch.from_numpy(dif.q_sample(sched, x0.numpy(), t.numpy(), rng.standard_normal(x0.shape)
+                                                    .astype(np.float32)))
+                alpha = torch.from_numpy((~uncond).astype(np.float32))
+                pred = model.denoise(x_t, t.float(), f_p, mu, sigma, alpha)
+                loss = F.mse_loss(pred, x0)                                          # Eq. 8 on both branches
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                torch.nn.utils.clip_grad_norm_(model.trainable_parameters(), 1.0)
+                opt.step()
+                step += 1
+                ema_update(ema, model, cfg.ema)
+                vals = {"loss": loss.item(), "con": loss.item(), "eng": 0.0, "sty": 0.0, "tr": 0.0}
+                _after_step(step, t0, vals)
+                if _checkpoint(step):
+                    break
+                continue
+            x0 = torch.from_numpy(sampler.batch(b))                                 # (B, T, D)
+            noise = torch.randn_like(x0)
+            x_t = sqrt_ab[t][:, None, None] * x0 + sqrt_1m[t][:, None, None] * noise
             out = model(x_t, t.float(), f_p, mu, sigma)
             target = F.interpolate(pdev[pi].flatten(2).transpose(1, 2), size=x0.shape[1], mode="linear",
                                    align_corners=True).transpose(1, 2).unflatten(2, (5, 6))
@@ -480,22 +575,8 @@ def train_character(run: Path, motion: Motion, style_model_path: Path, cfg: Char
             ema_update(ema, model, cfg.ema)
             vals = {"loss": loss.item(), "con": l_con.item(), "eng": l_eng.item(), "sty": l_sty.item(),
                     "tr": l_tr.item()}
-            if step % cfg.log_every == 0 or step == cfg.steps:
-                logf.write(json.dumps({"step": step, "time": round(time.perf_counter() - t0, 2),
-                                       **{k: round(v, 6) for k, v in vals.items()}}) + "\n")
-                logf.flush()
-            if progress:
-                progress(step, cfg.steps, vals)
-            out_of_time = cfg.max_minutes is not None and time.perf_counter() - t0 > 60 * cfg.max_minutes
-            if step % cfg.checkpoint_every == 0 or step == cfg.steps or out_of_time:
-                _save(ckpt, model, extra_base | {"step": step})
-                _save(run / "model.safetensors", model, extra_base | {"step": step, "ema": cfg.ema}, state=ema)
-                tmp = run / "optimizer.pt.tmp"
-                torch.save(opt.state_dict(), tmp)
-                os.replace(tmp, run / "optimizer.pt")
-            if out_of_time:
-                log.warning("stopping at step %d of %d: the %.1f-minute budget is spent", step, cfg.steps,
-                            cfg.max_minutes)
+            _after_step(step, t0, vals)
+            if _checkpoint(step):
                 break
     finally:
         logf.close()
@@ -505,7 +586,8 @@ def train_character(run: Path, motion: Motion, style_model_path: Path, cfg: Char
 # ----------------------------------------------------------------------------- sampling
 def sample_character(model: TSDModel, extra: dict, f_p: np.ndarray, mu: np.ndarray, sigma: np.ndarray, *,
                      frames: int, variations: int = 1, seed: int = 0, alpha: float = 1.0, steps: int = 50,
-                     sampler: dif.Sampler = dif.Sampler.DDIM, progress=None) -> list[Motion]:
+                     sampler: dif.Sampler = dif.Sampler.DDIM, guidance: float = 1.0, progress=None
+                     ) -> list[Motion]:
     """Generate ``variations`` clips of ``frames`` frames (torch eager denoiser, the
     runtime's numpy sampler). Returns Motions on the character's skeleton."""
     from motions_runtime.features import features_to_motion
@@ -523,13 +605,15 @@ def sample_character(model: TSDModel, extra: dict, f_p: np.ndarray, mu: np.ndarr
     fp = torch.from_numpy(np.repeat(np.asarray(f_p, np.float32)[None], b, 0))
     mu_t = torch.from_numpy(np.repeat(np.asarray(mu, np.float32)[None], b, 0))
     sg = torch.from_numpy(np.repeat(np.asarray(sigma, np.float32)[None], b, 0))
-    al = torch.full((b,), float(alpha))
 
     @torch.no_grad()
-    def denoise(x_t: np.ndarray, t: int) -> np.ndarray:
+    def denoise_at(x_t: np.ndarray, t: int, al: np.ndarray) -> np.ndarray:
+        n = x_t.shape[0] // b                       # 1, or 2 with guidance (rows repeat the code)
         s = torch.full((x_t.shape[0],), float(t))
-        return model.denoise(torch.from_numpy(x_t), s, fp, mu_t, sg, al).numpy()
+        return model.denoise(torch.from_numpy(x_t), s, fp.repeat(n, 1), mu_t.repeat(n, 1), sg.repeat(n, 1),
+                             torch.from_numpy(al)).numpy()
 
+    denoise = dif.guided_denoiser(denoise_at, float(alpha), float(guidance))
     x = dif.sample(denoise, sched, (b, frames, d), sampler=sampler, steps=steps, rng=np.random.default_rng(seed),
                    progress=progress)
     feats = stats.denormalize(x)

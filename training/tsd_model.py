@@ -112,6 +112,16 @@ class TSDConfig:
         dec_self_attention: decoder layers with self-attention over the N joint tokens
             (True, a mirror of D) or cross-attention + FFN only (False: the paper's
             "cross-attention block" of §3.2, about half the cost per layer).
+        style_cond: also condition the QnA encoder and the root net on the style: an MLP
+            of (f_p, μ, σ), scaled by α, is added to their step embeddings (ours, issue 10:
+            with the style only after the encoder, the stylised branch could change
+            postures but not the tempo or the root's travel of a style). False = the
+            paper's TSD, where the style enters only through D's f_p key and AdaIN.
+        absolute_time: D's queries carry the absolute frame position (as in stage 1).
+            False gives D every frame the code of frame 0 (use with ``time_code=False``):
+            with crops nearly as long as the clip, absolute positions let the model tie
+            the clip's phase to the frame index, and two seeds then give nearly the same
+            clip (docs/training.md, "Why α = 1 was static").
     """
 
     char_dim: int
@@ -132,6 +142,8 @@ class TSDConfig:
     joint_stride: int = 1
     time_code: bool = True
     dec_self_attention: bool = True
+    style_cond: bool = False
+    absolute_time: bool = True
 
     def __post_init__(self) -> None:
         if isinstance(self.qna, dict):
@@ -348,12 +360,14 @@ class RootConvNet(nn.Module):
         self.convs = nn.ModuleList(
             nn.Conv1d(dims[i], dims[i + 1], kernel, padding=kernel // 2) for i in range(layers))
 
-    def forward(self, x_s: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
+    def forward(self, x_s: torch.Tensor, s: torch.Tensor, cond: torch.Tensor | None = None) -> torch.Tensor:
+        """cond (B, hidden): an optional condition embedding added to the step embedding."""
         h = x_s.transpose(1, 2)                                             # (B, D, T)
         for i, conv in enumerate(self.convs):
             h = conv(h)
             if i == 0 and len(self.convs) > 1:
-                h = h + self.time(s).unsqueeze(-1)                          # (B, hidden, T)
+                e = self.time(s) if cond is None else self.time(s) + cond
+                h = h + e.unsqueeze(-1)                                     # (B, hidden, T)
             if i < len(self.convs) - 1:
                 h = F.silu(h)
         return h.transpose(1, 2)                                            # (B, T, 3)
@@ -399,6 +413,13 @@ class TSDModel(nn.Module):
         self.canonical.eval()
         self.decoder: nn.Module = DiffusionDecoder(c, adj) if c.use_tet else FlatDecoder(c)
         self.root_net = RootConvNet(c.char_dim, c.root_hidden, c.root_conv_layers, c.root_kernel)
+        if c.style_cond:
+            e_dim = c.qna.c_time
+            self.style_embed = nn.Sequential(nn.Linear(3 * c.dim, e_dim), nn.SiLU(), nn.Linear(e_dim, e_dim))
+            self.style_root = nn.Linear(e_dim, c.root_hidden)
+            for lin in (self.style_embed[2], self.style_root):       # zero at init: starts as the paper's TSD
+                nn.init.zeros_(lin.weight)
+                nn.init.zeros_(lin.bias)
         # the reference style statistics for relative AdaIN (set from the prompt bank)
         self.register_buffer("style_mu_ref", torch.zeros(c.dim))
         self.register_buffer("style_sigma_ref", torch.ones(c.dim))
@@ -460,15 +481,22 @@ class TSDModel(nn.Module):
         if s.dim() != 1:
             raise MotionsError(f"TSDModel: s must be (B,), got {tuple(s.shape)}")
 
-    def _canonical(self, x_s: torch.Tensor, s: torch.Tensor, f_p: torch.Tensor
+    def _canonical(self, x_s: torch.Tensor, s: torch.Tensor, f_p: torch.Tensor,
+                   style: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None
                    ) -> tuple[torch.Tensor, torch.Tensor]:
-        """(f_Ω (B, T', NΩ, C), root (B, T, 3))."""
-        f_x = self.encoder(x_s, s)                                          # (B, T, C)
-        root = self.root_net(x_s, s)                                        # (B, T, 3)
+        """(f_Ω (B, T', NΩ, C), root (B, T, 3)); ``style`` = (μ, σ, α) for ``style_cond``."""
+        cond = cond_root = None
+        if self.config.style_cond and style is not None:
+            mu, sigma, alpha = style
+            e = self.style_embed(torch.cat([f_p, mu, sigma], dim=-1))      # (B, c_time)
+            cond = alpha.to(e.dtype).reshape(-1, 1) * e                      # α = 0: unconditioned
+            cond_root = self.style_root(cond)                                # (B, root_hidden)
+        f_x = self.encoder(x_s, s, cond)                                    # (B, T, C)
+        root = self.root_net(x_s, s, cond_root)                             # (B, T, 3)
         f_x = temporal_downsample(f_x, self.config.joint_stride)            # (B, T', C)
         if self.config.clip_style:
             f_p = torch.zeros_like(f_p)
-        return self.canonical(f_p, f_x), root                               # Eq. 3 with f_x
+        return self.canonical(f_p, f_x, absolute_time=self.config.absolute_time), root   # Eq. 3 with f_x
 
     def _joints(self, f: torch.Tensor, t: int | torch.SymInt) -> torch.Tensor:
         """Diffusion decoder + heads on (B, T', NΩ, C) → (B, t, N·6) rotation channels."""
@@ -502,7 +530,7 @@ class TSDModel(nn.Module):
         This is the graph exported as ``denoiser.onnx``."""
         self._check(x_s, s)
         t = x_s.shape[1]
-        f_omega, root = self._canonical(x_s, s, f_p)
+        f_omega, root = self._canonical(x_s, s, f_p, (mu, sigma, alpha))
         styled = self._stylise(f_omega, mu, sigma)
         a = alpha.to(f_omega.dtype).reshape(-1, 1, 1, 1)
         f = (1.0 - a) * f_omega + a * styled

@@ -1,0 +1,83 @@
+"""Style targets in a character's own body parts (training/char_styles.py): known answers on
+a generated biped and on real characters (a quadruped and a 0 A.D. human)."""
+
+import numpy as np
+import pytest
+
+from motions_runtime.formats import load_motion
+from motions_training import char_styles as cs
+from motions_training import probe as pr
+from conftest import REPO
+
+DATA = REPO / "data"
+
+
+@pytest.fixture(scope="module")
+def wuson():
+    return load_motion(DATA / "characters/wuson/Testwuson.glb", animation="Wuson_Walk").resample(30.0)
+
+
+@pytest.fixture(scope="module")
+def spearman():
+    return load_motion(DATA / "characters/zeroad/human_male_spearman.glb", animation="walk").resample(30.0)
+
+
+def _head_offset(m, fr):
+    p = m.positions()
+    return (p[:, fr.spine[-1]] - p[:, 0]).mean(0)
+
+
+def test_every_style_op_has_a_profile():
+    from motions_training.style_ops import STYLES
+
+    assert set(STYLES) == set(cs.PROFILES)
+
+
+def test_neutral_and_zero_intensity_are_the_identity(wuson):
+    assert cs.stylize_character(wuson, "neutral") is wuson
+    assert cs.stylize_character(wuson, "old", 0.0) is wuson
+
+
+def test_tempo_changes_the_length(wuson):
+    old = cs.stylize_character(wuson, "old")
+    fast = cs.stylize_character(wuson, "energetic")
+    assert old.num_frames == pytest.approx(wuson.num_frames * 1.5, abs=2)
+    assert fast.num_frames == pytest.approx(wuson.num_frames / 1.35, abs=2)
+
+
+@pytest.mark.parametrize("which", ["wuson", "spearman"])
+def test_hunch_lowers_and_pride_raises_the_head(which, request):
+    m = request.getfixturevalue(which)
+    fr = cs.character_frame(m.skeleton)
+    base = _head_offset(m, fr)
+    down = lambda st: float((_head_offset(cs.stylize_character(m, st), fr) - base) @ (fr.forward - fr.up))  # noqa: E731
+    assert down("old") > 0.02 * fr.length
+    assert down("sad") > 0.02 * fr.length
+    assert down("proud") < 0
+
+
+def test_amplitude_scales_the_spread(spearman):
+    sad = cs.stylize_character(spearman, "sad")
+    # every part at 0.6 amplitude (joint 0 kept): the spread shrinks, the clip still moves
+    assert 0.4 < pr.pose_spread(sad) / pr.pose_spread(spearman) < 0.9
+    assert pr.angular_speed(sad) > 0
+
+
+def test_zombie_raises_the_arms_forward(spearman):
+    fr = cs.character_frame(spearman.skeleton)
+    z = cs.stylize_character(spearman, "zombie")
+    hands = list(fr.parts.hands)
+    before = (spearman.positions()[:, hands] - spearman.positions()[:, :1]).mean((0, 1))
+    after = (z.positions()[:, hands] - z.positions()[:, :1]).mean((0, 1))
+    assert float((after - before) @ fr.forward) > 0.05 * fr.length
+
+
+def test_gait_period_of_a_looped_clip(spearman):
+    twice = spearman.replace(local_rot=np.concatenate([spearman.local_rot] * 3),
+                             root_pos=np.concatenate([spearman.root_pos] * 3))
+    assert cs.gait_period(twice) == pytest.approx(spearman.num_frames, abs=2)
+
+
+def test_unknown_style_is_a_clear_error(wuson):
+    with pytest.raises(Exception, match="no character style profile"):
+        cs.stylize_character(wuson, "moonwalk")

@@ -1,0 +1,280 @@
+"""Style targets in the character's own body parts (issue 10, "Fix it in the method").
+
+The style operators of ``style_ops`` act on canonical human motion only. A quadruped, a
+bird or a six-bone toy has no "spine2" or "l_knee", but it has the five body parts of
+``motions_runtime.bodyparts`` (torso, arms, legs; a quadruped's forelegs are its arms, a
+bird's wings are arms), a tempo, a root that travels and bobs. A :class:`StyleProfile`
+says what each style does in those terms, with the parameters of the canonical operator
+it mirrors (``style_ops.old`` hunches the spine by 28°, shrinks the leg swing by 45 % and
+plays 1.5× slower; ``old``'s profile does the same to any skeleton):
+
+- ``tempo``: playback ×tempo slower (``Motion.time_scaled``);
+- ``amplitude``: per part, the joints' rotation deviations from their clip mean are scaled
+  (axis-angle about the mean), so a sad character moves less, a proud one swings its arms;
+- ``torso_pitch`` / ``head_pitch`` (degrees): the joints on the path from the root to the
+  head bend about the character's left axis, positive = the head end goes forward/down
+  (hunched); the last two joints of that path carry ``head_pitch``;
+- ``arm_raise`` (degrees): each arm's first joint turns about the left axis, positive =
+  the arm's end goes forward/up (zombie); ``arm_out``: outwards about the forward axis;
+- ``stride``: the root's horizontal travel is scaled; ``bounce`` / ``sway``: a vertical
+  bob at twice the gait frequency / a slow lateral sway of the root, in character lengths,
+  with a torso roll (``roll``, degrees) in phase;
+- ``hold``: stepped timing (every pose held ``hold`` frames), ``limp``: the right leg's
+  swing shrinks by that fraction.
+
+Signs are decided on the rest pose by forward kinematics, not by joint names, so the same
+profile hunches a biped's vertical spine and lowers a quadruped's neck. Axes come from
+``retarget.limb_facing`` (left, up, forward) or, where no limbs can be mapped, glTF's
+convention (+X left, +Y up, +Z forward).
+
+These are the *training targets* of the stylised branch (``train_character``): the
+network learns to generate them from noise; nothing here runs at inference.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from motions_runtime import rotations as rot
+from motions_runtime.bodyparts import BODY_PARTS, BodyParts, body_parts
+from motions_runtime.errors import MotionsError
+from motions_runtime.features import character_length
+from motions_runtime.motion import Motion
+from motions_runtime.skeleton import Skeleton
+
+log = logging.getLogger(__name__)
+
+__all__ = ["PROFILES", "CharacterFrame", "StyleProfile", "character_frame", "gait_period", "stylize_character"]
+
+
+@dataclass(frozen=True)
+class StyleProfile:
+    """What one style does to any skeleton (module docstring). Neutral = all defaults."""
+
+    tempo: float = 1.0
+    amplitude: dict[str, float] = field(default_factory=dict)   # part name or "arms"/"legs"/"all" -> factor
+    torso_pitch: float = 0.0
+    head_pitch: float = 0.0
+    arm_raise: float = 0.0
+    arm_out: float = 0.0
+    stride: float = 1.0
+    bounce: float = 0.0
+    sway: float = 0.0
+    roll: float = 0.0
+    hold: int = 1
+    limp: float = 0.0
+
+    def part_amplitude(self, part: str) -> float:
+        a = self.amplitude
+        side = "arms" if part.endswith("arm") else "legs" if part.endswith("leg") else part
+        return float(a.get(part, a.get(side, a.get("all", 1.0))))
+
+
+#: One profile per style of ``style_ops.STYLES``, with the canonical operators' parameters.
+PROFILES: dict[str, StyleProfile] = {
+    "neutral": StyleProfile(),
+    "old": StyleProfile(tempo=1.5, amplitude={"legs": 0.55, "arms": 0.5, "torso": 0.7}, torso_pitch=28,
+                        head_pitch=-10, stride=0.55),
+    "proud": StyleProfile(amplitude={"arms": 1.8, "legs": 1.1}, torso_pitch=-12, head_pitch=-8, stride=1.1),
+    "sad": StyleProfile(tempo=1.4, amplitude={"all": 0.6}, torso_pitch=14, head_pitch=28, stride=0.65),
+    "bouncy": StyleProfile(tempo=1 / 1.3, amplitude={"arms": 1.3}, bounce=0.03),
+    "zombie": StyleProfile(tempo=1.6, amplitude={"arms": 0.3, "legs": 0.6}, torso_pitch=6, head_pitch=10,
+                           arm_raise=75, stride=0.6),
+    "sneaky": StyleProfile(tempo=1.7, amplitude={"legs": 0.7, "arms": 0.6}, torso_pitch=18, head_pitch=-10,
+                           arm_raise=20, stride=0.65),
+    "robotic": StyleProfile(amplitude={"torso": 0.15, "arms": 0.5}, hold=5),
+    "drunk": StyleProfile(tempo=1.15, amplitude={"arms": 1.2}, sway=0.06, roll=6),
+    "arms_behind_back": StyleProfile(amplitude={"arms": 0.15}, arm_raise=-35),
+    "hands_on_hips": StyleProfile(amplitude={"arms": 0.15}, arm_out=35),
+    "limping": StyleProfile(tempo=1.1, limp=0.6, roll=8),
+    "energetic": StyleProfile(tempo=1 / 1.35, amplitude={"legs": 1.3, "arms": 1.5}, torso_pitch=5, stride=1.3),
+    "heavy": StyleProfile(tempo=1.35, amplitude={"legs": 0.85}, arm_out=18, roll=5, stride=0.8),
+    "tiptoe": StyleProfile(tempo=1.2, amplitude={"legs": 0.8, "arms": 0.7}, bounce=0.01, stride=0.8),
+}
+
+
+@dataclass(frozen=True)
+class CharacterFrame:
+    """The character's rest-pose directions and the joint sets a profile acts on."""
+
+    left: np.ndarray             # (3,) world
+    up: np.ndarray
+    forward: np.ndarray
+    parts: BodyParts
+    spine: tuple[int, ...]       # root -> head path (joint 0 excluded), torso joints only
+    arm_roots: tuple[int, ...]   # first joint of each arm chain
+    leg_roots: tuple[int, ...]
+    length: float                # character length (file units)
+
+
+def _children(parents: np.ndarray) -> list[list[int]]:
+    ch: list[list[int]] = [[] for _ in parents]
+    for j, p in enumerate(parents):
+        if p >= 0:
+            ch[p].append(j)
+    return ch
+
+
+def character_frame(skeleton: Skeleton) -> CharacterFrame:
+    """Directions and joint sets of ``skeleton`` (see :class:`CharacterFrame`)."""
+    from motions_runtime.retarget import limb_facing
+
+    try:
+        facing = limb_facing(skeleton)
+        left, up, fwd = (np.asarray(facing[i], np.float64) for i in range(3))
+    except MotionsError as e:
+        log.info("%s: no limb facing (%s); using +X left, +Y up, +Z forward", skeleton.names[0], e)
+        left, up, fwd = np.eye(3)
+    parts = body_parts(skeleton)
+    pos, _ = skeleton.rest_global()
+    parents = np.asarray(skeleton.parents)
+    torso = list(parts.groups["torso"])
+    spine: tuple[int, ...] = ()
+    if torso:
+        root = pos[0]
+        head = max(torso, key=lambda j: float((pos[j] - root) @ (fwd + up)))
+        path = []
+        j = head
+        while j > 0:
+            path.append(j)
+            j = int(parents[j])
+        spine = tuple(reversed(path))
+    roots = {}
+    for name in BODY_PARTS:
+        g = set(parts.groups[name])
+        roots[name] = tuple(j for j in sorted(g) if parents[j] not in g)
+    arm_roots = roots["left_arm"][:1] + roots["right_arm"][:1]
+    leg_roots = roots["left_leg"][:1] + roots["right_leg"][:1]
+    return CharacterFrame(left / np.linalg.norm(left), up / np.linalg.norm(up), fwd / np.linalg.norm(fwd),
+                          parts, spine, arm_roots, leg_roots, character_length(skeleton))
+
+
+def gait_period(motion: Motion) -> float:
+    """The clip's main cycle in frames: the first autocorrelation peak of its joint-rotation
+    signal (lags 8 .. F/1.2), or the clip length when none stands out."""
+    q = rot.q_continuous(motion.local_rot, axis=0)
+    x = q.reshape(q.shape[0], -1)
+    x = x - x.mean(0)
+    f = x.shape[0]
+    lags = np.arange(8, max(9, int(f / 1.2)))
+    if f < 20 or not np.any(x):
+        return float(f)
+    ac = np.array([np.sum(x[:-k] * x[k:]) / (f - k) for k in lags]) / max(np.mean(np.sum(x * x, 1)), 1e-12)
+    peaks = [i for i in range(1, len(ac) - 1) if ac[i] >= ac[i - 1] and ac[i] >= ac[i + 1] and ac[i] > 0.3]
+    return float(lags[peaks[0]]) if peaks else float(f)
+
+
+def _scale_about_mean(q: np.ndarray, factor: float) -> np.ndarray:
+    """(F, 4) rotations with their axis-angle deviation from the chordal mean scaled."""
+    sign = np.where(np.sum(q * q[:1], -1, keepdims=True) < 0, -1.0, 1.0)
+    m = (q * sign).mean(0)
+    m = m / max(float(np.linalg.norm(m)), 1e-12)
+    dev = rot.q_mul(rot.q_conj(m)[None], q)
+    return rot.q_mul(m[None], rot.a_to_q(rot.q_to_a(dev) * factor))
+
+
+def _end_of(j: int, ch: list[list[int]], pos: np.ndarray, allowed: set[int] | None) -> int:
+    """The descendant of j (within ``allowed``) farthest from it in the rest pose."""
+    best, stack = j, [j]
+    while stack:
+        k = stack.pop()
+        if np.linalg.norm(pos[k] - pos[j]) > np.linalg.norm(pos[best] - pos[j]):
+            best = k
+        stack.extend(c for c in ch[k] if allowed is None or c in allowed)
+    return best
+
+
+def _offset(skeleton: Skeleton, q: np.ndarray, joint: int, axis_world: np.ndarray, angle: float,
+            want: np.ndarray, allowed: set[int] | None = None) -> np.ndarray:
+    """Turn ``joint`` by ``angle`` (rad) about a world axis (expressed in the joint's rest
+    frame), the sign chosen so that the end of its subtree moves along ``want``."""
+    if abs(angle) < 1e-9:
+        return q
+    pos, grot = skeleton.rest_global()
+    ch = _children(np.asarray(skeleton.parents))
+    end = _end_of(joint, ch, pos, allowed)
+    axis_local = rot.q_rotate(rot.q_conj(grot[joint]), axis_world)
+    arm = pos[end] - pos[joint]
+    move = np.cross(axis_world, arm)              # where +angle moves the end (small angles)
+    if float(move @ want) < 0:
+        angle = -angle
+    off = rot.axis_angle_q(axis_local, angle)
+    out = np.array(q)
+    out[:, joint] = rot.q_mul(q[:, joint], off[None])
+    return out
+
+
+def stylize_character(motion: Motion, style: str, intensity: float = 1.0, frame: CharacterFrame | None = None
+                      ) -> Motion:
+    """``motion`` in ``style`` (a key of :data:`PROFILES`) at ``intensity`` in [0, 1]:
+    a new Motion on the same skeleton (possibly of another length: ``tempo``)."""
+    if style not in PROFILES:
+        raise MotionsError(f"no character style profile {style!r}; profiles are {sorted(PROFILES)}")
+    if not 0.0 <= intensity <= 1.0:
+        raise MotionsError(f"intensity must be in [0, 1], got {intensity}")
+    p = PROFILES[style]
+    if style == "neutral" or intensity == 0.0:
+        return motion
+    fr = frame or character_frame(motion.skeleton)
+    sk = motion.skeleton
+    i = float(intensity)
+    lerp = lambda v, one=1.0: one + (v - one) * i  # noqa: E731
+    q = np.array(motion.local_rot)
+    # amplitude per part (joint 0 keeps its heading)
+    for name in BODY_PARTS:
+        a = lerp(p.part_amplitude(name))
+        if name.startswith("right_leg") and p.limp:
+            a *= 1.0 - p.limp * i
+        if abs(a - 1.0) > 1e-6:
+            for j in fr.parts.groups[name]:
+                if j > 0:
+                    q[:, j] = _scale_about_mean(q[:, j], a)
+    # posture: spine pitch, head pitch, arms
+    torso = set(fr.parts.groups["torso"])
+    down_fwd = fr.forward - fr.up
+    if fr.spine:
+        body, head = (fr.spine[:-2], fr.spine[-2:]) if len(fr.spine) > 2 else (fr.spine, ())
+        for j in body:
+            q = _offset(sk, q, j, fr.left, np.deg2rad(p.torso_pitch * i) / max(len(body), 1), down_fwd, torso)
+        for j in head:
+            q = _offset(sk, q, j, fr.left, np.deg2rad(p.head_pitch * i) / len(head), down_fwd, torso)
+    for j in fr.arm_roots:
+        arm = set(fr.parts.groups["left_arm"]) | set(fr.parts.groups["right_arm"])
+        q = _offset(sk, q, j, fr.left, np.deg2rad(p.arm_raise * i), fr.forward + fr.up, arm)
+        pos, _ = sk.rest_global()
+        out_dir = fr.left * np.sign(float((pos[j] - pos[0]) @ fr.left) or 1.0)
+        q = _offset(sk, q, j, fr.forward, np.deg2rad(p.arm_out * i), out_dir, arm)
+    # root: stride, bounce, sway (+ roll of joint 0 about forward)
+    r = np.array(motion.root_pos)
+    f = r.shape[0]
+    period = gait_period(motion)
+    ph = 2 * np.pi * np.arange(f) / max(period, 1.0)
+    if p.stride != 1.0:
+        hor = r - r[:1]
+        hor -= np.outer(hor @ fr.up, fr.up)
+        r = r + hor * (lerp(p.stride) - 1.0)
+    unit = fr.length
+    # the root's local translation lives in the parent (base) frame: use world directions
+    # through the base's rotation when there is one
+    base = np.eye(3) if sk.base is None else np.linalg.inv(np.asarray(sk.base, np.float64)[:3, :3])
+    if p.bounce:
+        r = r + np.outer(p.bounce * i * unit * (0.5 - 0.5 * np.cos(2 * ph)), base @ fr.up)
+    if p.sway:
+        t = np.arange(f) / motion.fps
+        lat = p.sway * i * unit * (np.sin(2 * np.pi * 0.35 * t) + 0.4 * np.sin(2 * np.pi * 0.21 * t + 1.3))
+        r = r + np.outer(lat, base @ fr.left)
+    if p.roll:
+        axis0 = rot.q_rotate(rot.q_conj(sk.rest_global()[1][0]), fr.forward)
+        roll = rot.axis_angle_q(np.broadcast_to(axis0, (f, 3)), np.deg2rad(p.roll * i) * np.sin(ph))
+        q[:, 0] = rot.q_mul(q[:, 0], roll)
+    m = motion.replace(local_rot=q, root_pos=r, name=f"{motion.name}+{style}@{i:g}")
+    if p.hold > 1:
+        h = 1 + int(round((p.hold - 1) * i))
+        idx = (np.arange(m.num_frames) // h) * h
+        m = m.replace(local_rot=m.local_rot[idx], root_pos=m.root_pos[idx])
+    if abs(lerp(p.tempo) - 1.0) > 1e-6:
+        m = m.time_scaled(lerp(p.tempo))
+    return m
