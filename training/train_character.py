@@ -246,14 +246,21 @@ def source_features(motion: Motion, fps: float) -> tuple[np.ndarray, float]:
 def styled_targets(motion: Motion, fps: float, unit: float, styles: list[str]) -> dict[str, np.ndarray]:
     """The stylised branch's targets: for each bank style with a character profile
     (``char_styles.PROFILES``), the source restyled in the character's body parts, as
-    features (F_k, D) (not normalised)."""
+    features (F_k, D) (not normalised). A canonical human gets the style library's own
+    operator (``style_ops.apply_style``) instead of the profile."""
     from motions_training.char_styles import PROFILES, character_frame, stylize_character
 
+    from motions_runtime.canonical import CANONICAL_JOINTS
+    from motions_training.style_ops import STYLES, apply_style
+
     m = motion.resample(fps)
-    frame = character_frame(m.skeleton)
+    canonical = tuple(m.skeleton.names) == CANONICAL_JOINTS
+    frame = None if canonical else character_frame(m.skeleton)
     out = {}
     for name in styles:
-        if name in PROFILES:
+        if canonical and name in STYLES:       # a canonical human: the style library's own operator
+            out[name] = motion_to_features(apply_style(m, name, 1.0), unit)
+        elif name in PROFILES and not canonical:
             st = stylize_character(m, name, 1.0, frame)
             out[name] = motion_to_features(st, unit)
     log.info("style targets: %s", ", ".join(f"{k} ({v.shape[0]} frames)" for k, v in out.items()))
