@@ -12,6 +12,12 @@ A frame's feature vector is, in this order (:class:`FeatureLayout`):
   one scale whatever its file units. Frame ``f > 0`` holds ``p[f] - p[f-1]``; frame 0
   holds a copy of frame 1's displacement (0 for a one-frame clip) so that the channel has
   no artificial zero; :func:`features_to_motion` ignores frame 0's displacement.
+- ``trans`` (3 * K, only when the layout has ``translated`` joints): per animated joint
+  other than 0 (``Motion.translated``), its local translation divided by the character
+  length: in its parent's frame for a joint with a parent, and relative to joint 0
+  (``t_j - root_pos``, the roots' space) for an extra root, so that an extra root that
+  travels with the body is not a world position. Layouts without ``translated`` (every
+  bundle and checkpoint before it existed) have none of these channels: dim = J * 6 + 3.
 
 Because the root is a velocity, a generated clip of any length can be re-integrated in
 place or with root motion.
@@ -44,14 +50,26 @@ class FeatureLayout:
         num_joints: J.
         root_channels: names of the root channels (only ``("vx", "vz", "y")`` exists).
         rot_repr: rotation representation (only ``"r6"`` exists).
+        translated: joints (sorted, distinct, in ``1 .. J-1``) whose local translation has
+            3 channels each after the root channels (module docstring); ``()`` by default.
     """
 
     num_joints: int
     root_channels: tuple[str, ...] = ROOT_CHANNELS
     rot_repr: str = ROT_REPR
+    translated: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "root_channels", tuple(self.root_channels))
+        try:
+            tr = tuple(int(i) for i in self.translated)
+        except (TypeError, ValueError):
+            raise MotionsError(f"feature layout: translated must be joint indices, got {self.translated!r}") from None
+        j = self.num_joints if isinstance(self.num_joints, (int, np.integer)) else 0
+        if list(tr) != sorted(set(tr)) or any(not 1 <= i < j for i in tr):
+            raise MotionsError(f"feature layout: translated must be sorted distinct joint indices in 1..{j - 1}, "
+                               f"got {tr}")
+        object.__setattr__(self, "translated", tr)
         if isinstance(self.num_joints, bool) or not isinstance(self.num_joints, (int, np.integer)) or self.num_joints < 1:
             raise MotionsError(f"feature layout: num_joints must be a positive integer, got {self.num_joints!r}")
         object.__setattr__(self, "num_joints", int(self.num_joints))
@@ -60,10 +78,15 @@ class FeatureLayout:
         if self.rot_repr != ROT_REPR:
             raise MotionsError(f"feature layout: rot_repr must be {ROT_REPR!r}, got {self.rot_repr!r}")
 
+    @classmethod
+    def for_motion(cls, motion: Motion) -> "FeatureLayout":
+        """The layout that holds every channel ``motion`` animates (its ``translated`` joints)."""
+        return cls(motion.skeleton.num_joints, translated=motion.translated)
+
     @property
     def dim(self) -> int:
-        """Channels per frame: J * 6 + 3."""
-        return self.num_joints * 6 + len(self.root_channels)
+        """Channels per frame: J * 6 + 3 + 3 * len(translated)."""
+        return self.num_joints * 6 + len(self.root_channels) + 3 * len(self.translated)
 
     @property
     def rot(self) -> slice:
@@ -73,18 +96,36 @@ class FeatureLayout:
     @property
     def root(self) -> slice:
         """The root channels ``vx, vz, y``."""
-        return slice(self.num_joints * 6, self.dim)
+        start = self.num_joints * 6
+        return slice(start, start + len(self.root_channels))
+
+    @property
+    def trans(self) -> slice:
+        """The 3 * K joint-translation channels (``translated[k]`` at ``start + 3k .. + 3``)."""
+        return slice(self.root.stop, self.dim)
+
+    @property
+    def root_net_dim(self) -> int:
+        """Channels after the rotations (root + joint translations): what the root net predicts."""
+        return self.dim - self.rot.stop
 
     def to_dict(self) -> dict:
         return {"num_joints": self.num_joints, "root_channels": list(self.root_channels),
-                "rot_repr": self.rot_repr, "dim": self.dim}
+                "rot_repr": self.rot_repr, "translated": list(self.translated), "dim": self.dim}
 
     @classmethod
     def from_dict(cls, d: dict) -> "FeatureLayout":
+        """Inverse of :meth:`to_dict`; a dict without ``translated`` (manifests and
+        checkpoints written before it existed) reads as ``()``."""
+        if not isinstance(d, dict):
+            raise MotionsError(f"feature layout must be a dict, got {type(d).__name__}")
         try:
-            out = cls(d["num_joints"], tuple(d.get("root_channels", ROOT_CHANNELS)), d.get("rot_repr", ROT_REPR))
+            out = cls(d["num_joints"], tuple(d.get("root_channels", ROOT_CHANNELS)), d.get("rot_repr", ROT_REPR),
+                      tuple(d.get("translated", ())))
         except KeyError as e:
             raise MotionsError(f"feature layout lacks field {e}") from None
+        except TypeError:
+            raise MotionsError(f"feature layout: bad field types in {d}") from None
         if "dim" in d and int(d["dim"]) != out.dim:
             raise MotionsError(f"feature layout: dim {d['dim']} does not match {out.num_joints} joints ({out.dim})")
         return out
@@ -115,20 +156,29 @@ def _check_length(length_unit: float) -> float:
     return length_unit
 
 
-def motion_to_features(motion: Motion, length_unit: float) -> np.ndarray:
+def motion_to_features(motion: Motion, length_unit: float, layout: FeatureLayout | None = None) -> np.ndarray:
     """The network features of a clip (layout in the module docstring).
 
     Args:
         motion: the clip (F frames, J joints).
         length_unit: a character length in file units (e.g. :func:`character_length`);
-            root displacements and height are divided by it.
+            root displacements, height and joint translations are divided by it.
+        layout: which joint translations to encode: ``layout.translated`` joints take the
+            motion's animated translation, or their rest offset when the motion does not
+            animate them (e.g. a clip retargeted onto the character). ``None``: the
+            rotation + root layout (``FeatureLayout(J)``); use
+            ``FeatureLayout.for_motion(motion)`` for every channel the clip animates.
+            Animated translations of joints the layout lacks are dropped (debug log).
 
     Returns:
-        (F, J * 6 + 3) float32.
+        (F, layout.dim) float32 (J * 6 + 3 without translated joints).
     """
     length_unit = _check_length(length_unit)
     sk = motion.skeleton
     f, j = motion.local_rot.shape[:2]
+    layout = FeatureLayout(j) if layout is None else layout
+    if layout.num_joints != j:
+        raise MotionsError(f"feature layout has {layout.num_joints} joints, the motion {j}")
     r6 = rot.q_to_r6(motion.local_rot).reshape(f, j * 6)
     world = motion.root_pos @ sk.base[:3, :3].T + sk.base[:3, 3]  # (F, 3), joint 0 in world
     vel = np.zeros((f, 2))
@@ -136,7 +186,18 @@ def motion_to_features(motion: Motion, length_unit: float) -> np.ndarray:
         vel[1:] = np.diff(world[:, [0, 2]], axis=0)
         vel[0] = vel[1]
     root = np.concatenate([vel, world[:, 1:2]], axis=1) / length_unit
-    return np.concatenate([r6, root], axis=1).astype(np.float32)
+    parts = [r6, root]
+    dropped = sorted(set(motion.translated) - set(layout.translated))
+    if dropped:
+        log.debug("motion %r: animated translations of joints %s are not in the feature layout (dropped)",
+                  motion.name, [sk.names[i] for i in dropped[:8]])
+    if layout.translated:
+        tr = list(layout.translated)
+        t = motion.local_translations()[:, tr]                                   # (F, K, 3)
+        extra_root = sk.parents[tr] < 0
+        t[:, extra_root] -= motion.root_pos[:, None]                             # root-relative
+        parts.append(t.reshape(f, 3 * len(tr)) / length_unit)
+    return np.concatenate(parts, axis=1).astype(np.float32)
 
 
 def features_to_motion(
@@ -148,6 +209,7 @@ def features_to_motion(
     start_xz: Sequence[float] = (0.0, 0.0),
     root_motion: bool = True,
     name: str = "",
+    layout: FeatureLayout | None = None,
 ) -> Motion:
     """Invert :func:`motion_to_features`.
 
@@ -156,19 +218,26 @@ def features_to_motion(
     horizontal position starts at ``start_xz`` (world x, z in file units) and integrates
     the displacements of frames 1..F-1 (frame 0's is ignored); with ``root_motion=False``
     it stays at ``start_xz`` (in-place). The height is ``y * length_unit``. The world root
-    is mapped back through ``skeleton.base`` to ``Motion.root_pos``.
+    is mapped back through ``skeleton.base`` to ``Motion.root_pos``. The joint translations
+    of ``layout.translated`` (times ``length_unit``; an extra root's plus the decoded
+    ``root_pos``) become ``Motion.translated`` / ``joint_pos``.
 
     Args:
-        feats: (F, J * 6 + 3) features (any float dtype), J = ``skeleton.num_joints``.
+        feats: (F, layout.dim) features (any float dtype).
+        layout: the features' layout; ``None`` = ``FeatureLayout(skeleton.num_joints)``
+            (J * 6 + 3 channels, no joint translations).
 
     Returns:
         a ``Motion`` of F frames at ``fps``.
     """
     length_unit = _check_length(length_unit)
-    layout = FeatureLayout(skeleton.num_joints)
+    layout = FeatureLayout(skeleton.num_joints) if layout is None else layout
+    if layout.num_joints != skeleton.num_joints:
+        raise MotionsError(f"feature layout has {layout.num_joints} joints, the skeleton {skeleton.num_joints}")
     x = np.asarray(feats, dtype=np.float64)
     if x.ndim != 2 or x.shape[1] != layout.dim or x.shape[0] < 1:
-        raise MotionsError(f"features must be (F, {layout.dim}) for {skeleton.num_joints} joints, got {x.shape}")
+        raise MotionsError(f"features must be (F, {layout.dim}) for {skeleton.num_joints} joints"
+                           f"{f' and {len(layout.translated)} translated' if layout.translated else ''}, got {x.shape}")
     if not np.all(np.isfinite(x)):
         raise MotionsError("features contain NaN or inf")
     start = np.asarray(start_xz, dtype=np.float64)
@@ -187,7 +256,13 @@ def features_to_motion(
         local = np.linalg.solve(base[:3, :3], (world - base[:3, 3]).T).T
     except np.linalg.LinAlgError:
         raise SkeletonError("skeleton.base is singular: cannot map the root back to its local space") from None
-    return Motion(skeleton, q, local, fps, name)
+    if not layout.translated:
+        return Motion(skeleton, q, local, fps, name)
+    tr = list(layout.translated)
+    t = x[:, layout.trans].reshape(f, len(tr), 3) * length_unit
+    extra_root = skeleton.parents[tr] < 0
+    t[:, extra_root] += local[:, None]
+    return Motion(skeleton, q, local, fps, name, layout.translated, t)
 
 
 @dataclass(frozen=True, eq=False)

@@ -5,17 +5,21 @@ from __future__ import annotations
 import numpy as np
 
 from motions_runtime import rotations as rot
+from motions_runtime.errors import SkeletonError
 
 
-def fk(skeleton, local_rot: np.ndarray, root_pos: np.ndarray, world: bool = True) -> tuple[np.ndarray, np.ndarray]:
+def fk(skeleton, local_rot: np.ndarray, root_pos: np.ndarray, world: bool = True,
+       local_pos: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Global joint positions and rotations from local rotations.
 
     Args:
         skeleton: a ``Skeleton`` (offsets, rest scale and base are used).
         local_rot: (..., J, 4) local rotations, xyzw.
-        root_pos: (..., 3) local translation of joint 0 (the first root); other roots keep
-            their rest offset.
+        root_pos: (..., 3) local translation of joint 0 (the first root).
         world: apply ``skeleton.base`` (the transform above the roots).
+        local_pos: (..., J, 3) local translation of every joint (``Motion.local_translations``,
+            animated joint translations); ``None``: joints other than 0 keep their rest
+            offset. Joint 0 always takes ``root_pos``.
 
     Returns:
         positions (..., J, 3) and rotations (..., J, 4) in world (or skeleton root) space.
@@ -35,9 +39,18 @@ def fk(skeleton, local_rot: np.ndarray, root_pos: np.ndarray, world: bool = True
     base_q = rot.r_to_q(_orthonormal(base_lin))
     r_local = rot.q_to_r(local_rot)  # (..., J, 3, 3)
     scale = skeleton.rest_scale
+    if local_pos is not None:
+        local_pos = np.asarray(local_pos, dtype=np.float64)
+        if local_pos.shape[-2:] != (j, 3):
+            raise SkeletonError(f"local_pos must be (..., {j}, 3), got {local_pos.shape}")
     for i in range(j):
         p = skeleton.parents[i]
-        t = root_pos if i == 0 else np.broadcast_to(skeleton.offsets[i], lead + (3,))
+        if i == 0:
+            t = root_pos
+        elif local_pos is not None:
+            t = local_pos[..., i, :]
+        else:
+            t = np.broadcast_to(skeleton.offsets[i], lead + (3,))
         m_local = r_local[..., i, :, :] * scale[i][None, :]
         if p < 0:
             pos[..., i, :] = t @ base_lin.T + base_t

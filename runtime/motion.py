@@ -1,4 +1,5 @@
-"""A motion clip: local joint rotations and root translation over time (DESIGN §2)."""
+"""A motion clip: local joint rotations, the root translation and, where the source
+animates them, the translations of other joints, over time (DESIGN §2)."""
 
 from __future__ import annotations
 
@@ -23,6 +24,14 @@ class Motion:
         root_pos: (F, 3) local translation of joint 0, in the skeleton's units.
         fps: frames per second (> 0).
         name: the clip's name (the glTF animation name, the file stem, ...).
+        translated: indices (sorted, distinct, in ``1 .. J-1``) of the joints other than
+            joint 0 whose local translation the clip animates (0 A.D. pelvis, leg and ear
+            bones, the wolf's extra roots, BVH joints with position channels); ``()`` for
+            most clips: every other joint keeps its rest offset.
+        joint_pos: (F, len(translated), 3) local translation of those joints, in the
+            skeleton's units and in the same space as ``skeleton.offsets`` (the parent's
+            frame; for an extra root, the roots' space like ``root_pos``). ``None`` when
+            ``translated`` is empty.
     """
 
     skeleton: Skeleton
@@ -30,6 +39,8 @@ class Motion:
     root_pos: np.ndarray
     fps: float
     name: str = ""
+    translated: tuple[int, ...] = ()
+    joint_pos: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         j = self.skeleton.num_joints
@@ -48,9 +59,26 @@ class Motion:
             raise SkeletonError("root_pos contains NaN or inf")
         if not (np.isfinite(self.fps) and self.fps > 0):
             raise SkeletonError(f"fps must be a positive number, got {self.fps}")
+        tr = tuple(int(i) for i in self.translated)
+        if list(tr) != sorted(set(tr)) or any(not 1 <= i < j for i in tr):
+            raise SkeletonError(f"translated must be sorted distinct joint indices in 1..{j - 1}, got {tr}")
+        jp = None
+        if tr:
+            if self.joint_pos is None:
+                raise SkeletonError(f"translated names {len(tr)} joints but joint_pos is None")
+            jp = np.asarray(self.joint_pos, dtype=np.float64)
+            if jp.shape != (f, len(tr), 3):
+                raise SkeletonError(f"joint_pos must be ({f}, {len(tr)}, 3), got {jp.shape}")
+            if not np.all(np.isfinite(jp)):
+                raise SkeletonError("joint_pos contains NaN or inf")
+            jp = _frozen(jp.copy())
+        elif self.joint_pos is not None and np.asarray(self.joint_pos).size:
+            raise SkeletonError(f"joint_pos {np.asarray(self.joint_pos).shape} given without translated joints")
         object.__setattr__(self, "local_rot", _frozen(rot.q_normalize(q)))
         object.__setattr__(self, "root_pos", _frozen(p.copy()))  # never freeze the caller's array
         object.__setattr__(self, "fps", float(self.fps))
+        object.__setattr__(self, "translated", tr)
+        object.__setattr__(self, "joint_pos", jp)
 
     # ------------------------------------------------------------------ basics
     @property
@@ -66,13 +94,29 @@ class Motion:
         return (self.num_frames - 1) / self.fps
 
     def replace(self, **kw) -> "Motion":
-        d = dict(skeleton=self.skeleton, local_rot=self.local_rot, root_pos=self.root_pos, fps=self.fps, name=self.name)
+        d = dict(skeleton=self.skeleton, local_rot=self.local_rot, root_pos=self.root_pos, fps=self.fps, name=self.name,
+                 translated=self.translated, joint_pos=self.joint_pos)
         d.update(kw)
         return Motion(**d)
 
+    def local_translations(self) -> np.ndarray:
+        """(F, J, 3) local translation of every joint: ``root_pos`` for joint 0,
+        ``joint_pos`` for the ``translated`` joints, the rest offset for the others."""
+        out = np.array(np.broadcast_to(self.skeleton.offsets, (self.num_frames,) + self.skeleton.offsets.shape))
+        out[:, 0] = self.root_pos
+        if self.translated:
+            out[:, list(self.translated)] = self.joint_pos
+        return out
+
+    def without_joint_translations(self) -> "Motion":
+        """The clip with every joint but 0 at its rest offset (today's ``Motion``)."""
+        return self.replace(translated=(), joint_pos=None) if self.translated else self
+
     def fk(self, world: bool = True) -> tuple[np.ndarray, np.ndarray]:
-        """Global positions (F, J, 3) and rotations (F, J, 4)."""
-        return fk(self.skeleton, self.local_rot, self.root_pos, world=world)
+        """Global positions (F, J, 3) and rotations (F, J, 4) (the animated joint
+        translations included)."""
+        local_pos = self.local_translations() if self.translated else None
+        return fk(self.skeleton, self.local_rot, self.root_pos, world=world, local_pos=local_pos)
 
     def positions(self, world: bool = True) -> np.ndarray:
         return self.fk(world)[0]
@@ -89,14 +133,18 @@ class Motion:
         return self.sample_at(np.arange(n) / fps, fps)
 
     def sample_at(self, times: np.ndarray, fps: float | None = None) -> "Motion":
-        """Interpolate the clip at ``times`` (seconds, clamped to the clip)."""
+        """Interpolate the clip at ``times`` (seconds, clamped to the clip): slerp for
+        rotations, linear for the root and the joint translations."""
         src = np.clip(np.asarray(times, np.float64) * self.fps, 0, self.num_frames - 1)
         i0 = np.floor(src).astype(np.int64)
         i1 = np.minimum(i0 + 1, self.num_frames - 1)
         w = src - i0
         q = rot.q_slerp(self.local_rot[i0], self.local_rot[i1], w[:, None, None])
         p = self.root_pos[i0] * (1 - w[:, None]) + self.root_pos[i1] * w[:, None]
-        return self.replace(local_rot=q, root_pos=p, fps=fps if fps is not None else self.fps)
+        jp = None
+        if self.translated:
+            jp = self.joint_pos[i0] * (1 - w[:, None, None]) + self.joint_pos[i1] * w[:, None, None]
+        return self.replace(local_rot=q, root_pos=p, joint_pos=jp, fps=fps if fps is not None else self.fps)
 
     def time_scaled(self, factor: float) -> "Motion":
         """Play ``factor`` times slower (factor > 1 lengthens the clip), same fps."""
@@ -110,7 +158,8 @@ class Motion:
         stop = self.num_frames if stop is None else stop
         if not (0 <= start < stop <= self.num_frames):
             raise SkeletonError(f"bad frame range [{start}, {stop}) for a clip of {self.num_frames} frames")
-        return self.replace(local_rot=self.local_rot[start:stop], root_pos=self.root_pos[start:stop])
+        jp = self.joint_pos[start:stop] if self.translated else None
+        return self.replace(local_rot=self.local_rot[start:stop], root_pos=self.root_pos[start:stop], joint_pos=jp)
 
     def windows(self, length: int, stride: int) -> list["Motion"]:
         """Overlapping windows of ``length`` frames every ``stride`` frames (clips shorter
@@ -126,7 +175,9 @@ class Motion:
 
         Exact for skeletons whose rest pose is itself mirror-symmetric with identity rest
         rotations (BVH, the canonical skeleton); for others it mirrors the deviation from
-        the rest pose."""
+        the rest pose. An animated joint translation is mirrored the same way: its
+        deviation from the rest offset, x negated, is put on the mirrored joint's rest
+        offset (so ``translated`` becomes the mirror image of the set)."""
         sk = self.skeleton
         m = sk.mirror_map()
         rest = sk.rest_rot
@@ -136,4 +187,13 @@ class Motion:
         dev = dev * np.array([1.0, -1.0, -1.0, 1.0])
         q = rot.q_mul(rest[m][None], dev[:, m])
         p = self.root_pos * np.array([-1.0, 1.0, 1.0])
-        return self.replace(local_rot=q, root_pos=p)
+        if not self.translated:
+            return self.replace(local_rot=q, root_pos=p)
+        flip = np.array([-1.0, 1.0, 1.0])
+        src = np.asarray(self.translated)
+        dst = m[src]
+        order = np.argsort(dst)
+        dev = (self.joint_pos - sk.offsets[src][None]) * flip                 # (F, K, 3)
+        jp = sk.offsets[dst][None] + dev
+        return self.replace(local_rot=q, root_pos=p, translated=tuple(int(i) for i in dst[order]),
+                            joint_pos=jp[:, order])

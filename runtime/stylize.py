@@ -280,12 +280,12 @@ def sample_motions(manifest: Manifest, denoiser: Graph, code: StyleCode, skeleto
     rng = np.random.default_rng(settings.seed)
     x = dif.sample(denoise, schedule, (b, f, layout.dim), sampler=settings.sampler, steps=settings.steps,
                    eta=settings.eta, rng=rng, prediction=dif.Prediction(manifest.prediction), progress=progress)
-    feats = norm.denormalize(x)  # (B, F, N·6+3)
+    feats = norm.denormalize(x)  # (B, F, N·6+3+3·K), K = len(layout.translated)
     rest_pos, _ = skeleton.rest_global()
     start_xz = (float(rest_pos[0, 0]), float(rest_pos[0, 2]))  # world x, z of joint 0 at rest
     names = list(names) if names is not None else [f"motion_{i}" for i in range(b)]
     return [features_to_motion(feats[i], skeleton, float(manifest.fps), float(manifest.length_unit),
-                               start_xz=start_xz, root_motion=not settings.in_place, name=names[i])
+                               start_xz=start_xz, root_motion=not settings.in_place, name=names[i], layout=layout)
             for i in range(b)]
 
 

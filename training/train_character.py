@@ -219,10 +219,11 @@ class ClipSampler:
 
 
 def source_features(motion: Motion, fps: float) -> tuple[np.ndarray, float]:
-    """Features (F, N·6+3) of the clip at ``fps`` and the length unit used."""
+    """Features (F, N·6+3+3·K) of the clip at ``fps`` (every channel it animates,
+    ``FeatureLayout.for_motion``) and the length unit used."""
     m = motion.resample(fps)
     unit = character_length(m.skeleton)
-    return motion_to_features(m, unit), unit
+    return motion_to_features(m, unit, FeatureLayout.for_motion(m)), unit
 
 
 # ----------------------------------------------------------------------------- loop
@@ -400,7 +401,7 @@ def train_character(run: Path, motion: Motion, style_model_path: Path, cfg: Char
     stats = NormStats.fit([feats])
     xn = stats.normalize(feats).astype(np.float32)
     sk = motion.skeleton
-    layout = FeatureLayout(sk.num_joints)
+    layout = FeatureLayout.for_motion(motion)
     parts = body_parts(sk)
     pm = torch.tensor(parts.matrix(), dtype=torch.float32)
     if prompts is None:
@@ -414,7 +415,8 @@ def train_character(run: Path, motion: Motion, style_model_path: Path, cfg: Char
         rng = np.random.default_rng([cfg.seed, step])
     else:
         model = TSDModel(tsd_config(cfg.model, sk.num_joints, use_tet=cfg.use_tet, use_gcl=cfg.use_gcl,
-                                    clip_style=cfg.clip_style), sk.adjacency(), style_model.decoder)
+                                    clip_style=cfg.clip_style, translated=layout.translated),
+                         sk.adjacency(), style_model.decoder)
         model.set_style_reference(prompts.bank.mu.mean(0), prompts.bank.sigma.mean(0))
     ema = {k: v.detach().clone() for k, v in model.state_dict().items()}
     if resume and (run / "model.safetensors").exists():
@@ -518,7 +520,8 @@ def sample_character(model: TSDModel, extra: dict, f_p: np.ndarray, mu: np.ndarr
     sched = dif.Schedule.from_dict(extra["schedule"])
     sk = Skeleton.from_dict(extra["skeleton"])
     stats = NormStats(np.asarray(extra["norm_mean"]), np.asarray(extra["norm_std"]))
-    d = FeatureLayout(sk.num_joints).dim
+    layout = FeatureLayout.from_dict(extra["layout"])
+    d = layout.dim
     b = variations
     fp = torch.from_numpy(np.repeat(np.asarray(f_p, np.float32)[None], b, 0))
     mu_t = torch.from_numpy(np.repeat(np.asarray(mu, np.float32)[None], b, 0))
@@ -533,4 +536,4 @@ def sample_character(model: TSDModel, extra: dict, f_p: np.ndarray, mu: np.ndarr
     x = dif.sample(denoise, sched, (b, frames, d), sampler=sampler, steps=steps, rng=np.random.default_rng(seed),
                    progress=progress)
     feats = stats.denormalize(x)
-    return [features_to_motion(feats[i], sk, extra["fps"], extra["length_unit"]) for i in range(b)]
+    return [features_to_motion(feats[i], sk, extra["fps"], extra["length_unit"], layout=layout) for i in range(b)]

@@ -112,6 +112,8 @@ class TSDConfig:
         dec_self_attention: decoder layers with self-attention over the N joint tokens
             (True, a mirror of D) or cross-attention + FFN only (False: the paper's
             "cross-attention block" of §3.2, about half the cost per layer).
+        translated: joints whose animated translation is a feature (``FeatureLayout``);
+            the root net predicts their 3·K channels after (vx, vz, y).
     """
 
     char_dim: int
@@ -132,13 +134,16 @@ class TSDConfig:
     joint_stride: int = 1
     time_code: bool = True
     dec_self_attention: bool = True
+    translated: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
         if isinstance(self.qna, dict):
             object.__setattr__(self, "qna", QnAConfig(**self.qna))
-        layout = FeatureLayout(self.num_joints)
+        object.__setattr__(self, "translated", tuple(self.translated))
+        layout = self.layout
         if self.char_dim != layout.dim:
-            raise MotionsError(f"TSDConfig: char_dim {self.char_dim} != num_joints·6 + 3 = {layout.dim}")
+            raise MotionsError(f"TSDConfig: char_dim {self.char_dim} != num_joints·6 + 3 + 3·len(translated) "
+                               f"= {layout.dim}")
         if self.qna.in_dim != self.char_dim:
             raise MotionsError(f"TSDConfig: qna.in_dim {self.qna.in_dim} != char_dim {self.char_dim}")
         if self.qna.c_out != self.dim:
@@ -156,7 +161,7 @@ class TSDConfig:
 
     @property
     def layout(self) -> FeatureLayout:
-        return FeatureLayout(self.num_joints)
+        return FeatureLayout(self.num_joints, translated=self.translated)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -212,7 +217,7 @@ def tsd_config(preset: str, num_joints: int, **overrides: Any) -> TSDConfig:
     q = dict(kw.pop("qna"))
     q.update(overrides.pop("qna", {}) or {})
     kw.update(overrides)
-    char_dim = FeatureLayout(num_joints).dim
+    char_dim = FeatureLayout(num_joints, translated=kw.get("translated", ())).dim
     qna = QnAConfig(in_dim=char_dim, out_dim=kw["dim"], **q)
     return TSDConfig(char_dim=char_dim, num_joints=num_joints, qna=qna, **kw)
 
@@ -398,7 +403,8 @@ class TSDModel(nn.Module):
             p.requires_grad_(False)
         self.canonical.eval()
         self.decoder: nn.Module = DiffusionDecoder(c, adj) if c.use_tet else FlatDecoder(c)
-        self.root_net = RootConvNet(c.char_dim, c.root_hidden, c.root_conv_layers, c.root_kernel)
+        self.root_net = RootConvNet(c.char_dim, c.root_hidden, c.root_conv_layers, c.root_kernel,
+                                    out=c.layout.root_net_dim)              # root + joint translations
         # the reference style statistics for relative AdaIN (set from the prompt bank)
         self.register_buffer("style_mu_ref", torch.zeros(c.dim))
         self.register_buffer("style_sigma_ref", torch.ones(c.dim))

@@ -7,13 +7,14 @@ Reading (``read_bvh``)
       degrees. Joints with fewer or repeated rotation channels are composed channel by
       channel in the same way.
     * Position channels on the (first) root give ``Motion.root_pos``; they *replace* the
-      root's OFFSET (which is 0 in every common file). Position channels on any other
-      joint cannot be animated by a ``Motion`` (only joint 0 translates), so **the first
+      root's OFFSET (which is 0 in every common file). On any other joint **the first
       frame's values become that joint's offset** (axes without a channel keep the
-      OFFSET value) and a warning is logged when they move by more than 1e-6 of the
-      skeleton's size over the clip.
+      OFFSET value); when they move by more than 1e-6 of the skeleton's size over the
+      clip the joint is animated (``Motion.translated`` / ``joint_pos``), otherwise they
+      are ignored (debug log).
     * Several ``ROOT`` blocks are allowed; the later roots are treated like the
-      non-root joints above (fixed offset, rotations animated).
+      non-root joints above (offset from the first frame, rotations and moving positions
+      animated).
     * ``End Site`` blocks are dropped by default (CMU 01_01 has 31 joints, as the
       sample data lists it). With ``end_sites=True`` they become leaf joints named
       ``<parent>_end`` with identity rotation: they carry the toe/hand/head tips.
@@ -426,6 +427,7 @@ def _build_motion(path: Path, joints: list[dict], data: np.ndarray, frame_time: 
     jn = len(keep)
     q = rot.q_identity((f, jn))
     root_pos = np.broadcast_to(offsets[0], (f, 3)).copy()
+    moving: dict[int, np.ndarray] = {}  # joint (not 0) -> (F, 3) animated offset
     by_order: dict[str, list[tuple[int, list[int]]]] = {}
     for new, old in enumerate(keep):
         ch = joints[old]["channels"]
@@ -439,8 +441,13 @@ def _build_motion(path: Path, joints: list[dict], data: np.ndarray, frame_time: 
                 cols = [col for _, col in pch]
                 moved = float(np.ptp(data[:, cols], axis=0).max()) if f > 1 else 0.0
                 if moved > 1e-6 * max(size, 1e-9):
-                    log.warning("%s: position channels of %r move by %.3g units; a Motion translates only "
-                                "the root, so the first frame's value is used as its offset", path, names[new], moved)
+                    t = np.broadcast_to(offsets[new], (f, 3)).copy()
+                    for axis, col in pch:
+                        t[:, "XYZ".index(axis)] = data[:, col]
+                    moving[new] = t
+                else:
+                    log.debug("%s: position channels of %r hold their first value (used as its offset)",
+                              path, names[new])
         order = "".join(a for a, _ in rch)
         if len(order) == 3 and len(set(order)) == 3:
             by_order.setdefault(order, []).append((new, [c for _, c in rch]))
@@ -458,7 +465,9 @@ def _build_motion(path: Path, joints: list[dict], data: np.ndarray, frame_time: 
         unit = guess_unit(height)
     try:
         sk = Skeleton(tuple(names), parents, offsets, unit=float(unit))
-        return Motion(sk, q, root_pos, snap_fps(1.0 / frame_time), path.stem)
+        tr = tuple(sorted(moving))
+        return Motion(sk, q, root_pos, snap_fps(1.0 / frame_time), path.stem, tr,
+                      np.stack([moving[i] for i in tr], axis=1) if tr else None)
     except SkeletonError as e:
         raise FormatError(path, str(e)) from None
 
@@ -471,7 +480,9 @@ def write_bvh(path: str | os.PathLike, motion: Motion, *, order: str = "ZXY", pr
     ``read_bvh(path).positions()`` equals ``motion.positions()`` (world space, file
     units) up to the written precision. Every joint gets three rotation channels in
     ``order`` (e.g. ``"ZXY"`` -> ``Zrotation Xrotation Yrotation``), the first root also
-    ``Xposition Yposition Zposition``. Leaf joints named ``<parent>_end`` are written as
+    ``Xposition Yposition Zposition``, and so does every joint the motion translates
+    (``Motion.translated``: its position channels hold the parent-relative position in
+    the parent's baked frame, so world positions are reproduced). Leaf joints named ``<parent>_end`` are written as
     ``End Site`` (their rotation moves no joint); other leaves get a zero-length End Site.
     Euler angles are unwrapped over time (no 360-degree jumps). Joints are written
     depth-first, so a skeleton whose order is not depth-first is read back reordered
@@ -509,9 +520,18 @@ def _bvh_text(path: Path, motion: Motion, order: str, precision: int) -> str:
     nonroot = np.nonzero(parents >= 0)[0]
     local[:, nonroot] = rot.q_mul(rot.q_conj(g[:, parents[nonroot]]), g[:, nonroot])
     root_pos = pos_w[:, 0]
+    # animated joint translations: the parent-relative world vector in the parent's BVH
+    # frame (its global rotation g), or the world position for an extra root
+    moving: dict[int, np.ndarray] = {}
+    for i in motion.translated:
+        p = parents[i]
+        if p < 0:
+            moving[int(i)] = pos_w[:, i]
+        else:
+            moving[int(i)] = np.einsum("fba,fb->fa", rot.q_to_r(g[:, p]), pos_w[:, i] - pos_w[:, p])
 
     # Check the bake (non-uniform rest scales are not exactly representable).
-    err = _bake_error(sk, offsets, local, root_pos, pos_w)
+    err = _bake_error(sk, offsets, local, root_pos, pos_w, moving)
     if err > 1e-6 * max(float(np.ptp(rest_pos, axis=0).max()), 1e-9):
         log.warning("%s: the skeleton's rest scales cannot be baked exactly into BVH offsets; "
                     "joint positions differ by up to %.3g units", path, err)
@@ -541,7 +561,7 @@ def _bvh_text(path: Path, motion: Motion, order: str, precision: int) -> str:
             return
         kind = "ROOT" if parents[i] < 0 else "JOINT"
         out.write(f"{ind}{kind} {clean(sk.names[i])}\n{ind}{{\n{ind}\tOFFSET {o}\n")
-        if i == 0:
+        if i == 0 or i in moving:
             out.write(f"{ind}\tCHANNELS 6 Xposition Yposition Zposition {rot_names}\n")
         else:
             out.write(f"{ind}\tCHANNELS 3 {rot_names}\n")
@@ -559,8 +579,13 @@ def _bvh_text(path: Path, motion: Motion, order: str, precision: int) -> str:
 
     e = rot.q_to_e(local[:, written], order, degrees=True)  # (F, Jw, 3)
     e = np.unwrap(e, period=360.0, axis=0)
-    cols = [root_pos] if 0 in written else []
-    cols.append(e.reshape(e.shape[0], -1))
+    cols = []
+    for k, i in enumerate(written):
+        if i == 0:
+            cols.append(root_pos)
+        elif i in moving:
+            cols.append(moving[i])
+        cols.append(e[:, k])
     data = np.concatenate(cols, axis=1)
     f = data.shape[0]
     out.write(f"MOTION\nFrames: {f}\nFrame Time: {1.0 / motion.fps:.10g}\n")
@@ -593,11 +618,17 @@ def _nearest_rotation(m: np.ndarray) -> np.ndarray:
 
 
 def _bake_error(sk: Skeleton, offsets: np.ndarray, local: np.ndarray, root_pos: np.ndarray,
-                pos_w: np.ndarray) -> float:
+                pos_w: np.ndarray, moving: dict[int, np.ndarray] | None = None) -> float:
     """Max distance between the baked skeleton's FK and the motion's world FK."""
     from motions_runtime.kinematics import fk
 
     baked = Skeleton(sk.names, sk.parents, offsets)
     step = max(1, local.shape[0] // 50)
-    p, _ = fk(baked, local[::step], root_pos[::step])
+    local_pos = None
+    if moving:
+        local_pos = np.array(np.broadcast_to(offsets, (local.shape[0],) + offsets.shape))
+        for i, t in moving.items():
+            local_pos[:, i] = t
+        local_pos = local_pos[::step]
+    p, _ = fk(baked, local[::step], root_pos[::step], local_pos=local_pos)
     return float(np.abs(p - pos_w[::step]).max())

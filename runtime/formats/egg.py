@@ -35,10 +35,10 @@ Animation (``read_egg_animation``)
     ``sphrt`` (the panda's), Panda3D negates roll (``egg-support-old-anims``, on by
     default); so do we. ``fps`` comes from the table's ``<Scalar> fps`` (default 24).
 
-    A ``Motion`` animates rotations and joint 0's translation only. Per-frame scale is
-    dropped, and so are the translations of the other joints: each uses the skeleton's
-    rest offset. A warning is logged when the tables' values differ from the rest pose by
-    more than 1e-4 of the skeleton's size (scale: relative 1e-4).
+    Rotations and joint 0's translation are always animated; the translation of another
+    joint is animated (``Motion.translated``) when its table leaves the rest offset by
+    more than 1e-4 of the skeleton's size, and otherwise ignored. Per-frame scale is
+    dropped (a warning is logged when it differs from the rest scale by a relative 1e-4).
 """
 
 from __future__ import annotations
@@ -516,6 +516,8 @@ def read_egg_animation(path: str | os.PathLike, skeleton: Skeleton, *, name: str
     q = np.zeros((frames, j, 4))
     root_pos = np.zeros((frames, 3))
     size = max(float(np.ptp(skeleton.rest_global()[0], axis=0).max()), 1e-9)
+    moving: dict[int, np.ndarray] = {}
+    quiet: list[str] = []
     for i, n in enumerate(skeleton.names):
         cols, order, _ = parsed[n]
         m, qi = _compose(cols, order, cs, frames)
@@ -529,8 +531,9 @@ def read_egg_animation(path: str | os.PathLike, skeleton: Skeleton, *, name: str
         if i == 0:
             root_pos = t.copy()
         elif np.abs(t - skeleton.offsets[i]).max() > 1e-4 * size:
-            log.warning("%s: joint %r translates in the animation (up to %.3g units from its rest offset); "
-                        "a Motion keeps the rest offset", path, n, float(np.abs(t - skeleton.offsets[i]).max()))
+            moving[i] = np.array(np.broadcast_to(t, (frames, 3)))  # animated (Motion.translated)
+        else:
+            quiet.append(n)
         if sc is None:
             sc = np.stack([cols.get(ch, np.array([_DEFAULTS[ch]])) * np.ones(frames) for ch in "ijk"], -1)
         if np.abs(sc / skeleton.rest_scale[i] - 1.0).max() > 1e-4:
@@ -538,8 +541,12 @@ def read_egg_animation(path: str | os.PathLike, skeleton: Skeleton, *, name: str
                         path, n, float(sc.min()), float(sc.max()), float(skeleton.rest_scale[i].mean()))
     if name is None:
         name = path.name.split(".")[0]
+    if quiet:
+        log.debug("%s: translations of %d joints hold their rest offset", path, len(quiet))
+    tr = tuple(sorted(moving))
     try:
-        return Motion(skeleton, q, root_pos, snap_fps(fps), name)
+        return Motion(skeleton, q, root_pos, snap_fps(fps), name, tr,
+                      np.stack([moving[i] for i in tr], axis=1) if tr else None)
     except SkeletonError as e:
         raise FormatError(path, str(e)) from None
 

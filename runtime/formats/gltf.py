@@ -12,7 +12,8 @@ animations are untouched (the exceptions, skin weights that the Khronos validato
 as non-normalised and matrix joint nodes, are documented at ``add_animations``). Each new
 animation has one shared time accessor 0..(F-1)/fps with min/max, rotations as float VEC4
 xyzw, renormalised and hemisphere-continuous, ``ANIM_LINEAR`` interpolation, channels only
-on skin joints (plus the root translation on joint 0), one channel per (node, path). The
+on skin joints (plus the root translation on joint 0 and the animated translations of other
+joints, ``Motion.translated``), one channel per (node, path). The
 file is built with pygltflib (the input's JSON is turned into pygltflib objects directly,
 ~100x faster than its own decoder), saved with ``save_binary`` into a temporary file in the
 destination folder and moved into place with ``os.replace``. ``append_animation`` and
@@ -588,6 +589,8 @@ def _sample_animation(raw: _Raw, rig: _Rig, anim: dict, ai: int, fps: float, nam
     root = np.array(np.broadcast_to(sk.offsets[0], (f, 3)))
     lin_j, lin_q0, lin_q1, lin_w = [], [], [], []
     size = max(float(np.max(np.linalg.norm(sk.offsets, axis=1))), 1e-9)
+    trans: dict[int, np.ndarray] = {}  # joint (not 0) -> (F, 3) animated local translation
+    quiet: set[str] = set()
 
     for (node, path), (smp, x) in targets.items():
         ji = jnode[node]
@@ -601,15 +604,20 @@ def _sample_animation(raw: _Raw, rig: _Rig, anim: dict, ai: int, fps: float, nam
         if out.shape != ((3 * k) if cubic else k, ncomp):
             raise fail(f"{path} output of node {node} has shape {out.shape}, expected "
                        f"({(3 * k) if cubic else k}, {ncomp}) for {k} keys ({interp})")
-        if path != "rotation" and not (path == "translation" and ji == 0):
-            # A Motion holds joint rotations and the root translation only: report the rest.
+        if path == "scale":
+            # A Motion holds no scale (no sample file animates one, docs/foundation.md): report it.
             vals = out[1::3] if cubic else out
-            ref = sk.offsets[ji] if path == "translation" else sk.rest_scale[ji]
-            tol = 1e-4 * size if path == "translation" else 1e-4
-            if np.max(np.abs(vals - ref)) > tol:
-                kind = "root translation" if (path == "translation" and sk.parents[ji] < 0) else f"joint {path}"
-                warned.setdefault(kind, set()).add(sk.names[ji])
+            if np.max(np.abs(vals - sk.rest_scale[ji])) > 1e-4:
+                warned.setdefault("joint scale", set()).add(sk.names[ji])
             continue
+        if path == "translation" and ji != 0:
+            vals = out[1::3] if cubic else out
+            if np.max(np.abs(vals - sk.offsets[ji])) <= 1e-4 * size:
+                quiet.add(sk.names[ji])  # constant at the rest offset: nothing to learn
+                continue
+            dest = trans.setdefault(ji, np.array(np.broadcast_to(sk.offsets[ji], (f, 3))))
+        else:
+            dest = root
         ck = (f, interp == "STEP", x.tobytes())
         hit = interp_cache.get(ck)
         if hit is None:
@@ -629,23 +637,27 @@ def _sample_animation(raw: _Raw, rig: _Rig, anim: dict, ai: int, fps: float, nam
             if path == "rotation":
                 local[:, ji] = rot.q_normalize(val)
             else:
-                root[:] = val
+                dest[:] = val
         elif exact:
             if path == "rotation":
                 local[:, ji] = out[i0]
             else:
-                root[:] = out[i0]
+                dest[:] = out[i0]
         elif path == "rotation":
             lin_j.append(ji)
             lin_q0.append(out[i0])
             lin_q1.append(out[i1])
             lin_w.append(w)
         else:
-            root[:] = out[i0] * (1.0 - w[:, None]) + out[i1] * w[:, None]
+            dest[:] = out[i0] * (1.0 - w[:, None]) + out[i1] * w[:, None]
     if lin_j:
         q = rot.q_slerp(np.stack(lin_q0), np.stack(lin_q1), np.stack(lin_w)[..., None])  # (C, F, 4)
         local[:, lin_j] = np.swapaxes(q, 0, 1)
-    return Motion(sk, local, root, fps, name)
+    if quiet:
+        logger.debug("%s: animation %r: translation channels of %d joints hold their rest offset (ignored): %s",
+                     raw.path, name, len(quiet), sorted(quiet)[:8])
+    tr = tuple(sorted(trans))
+    return Motion(sk, local, root, fps, name, tr, np.stack([trans[i] for i in tr], axis=1) if tr else None)
 
 
 def read_gltf(path: str | os.PathLike, *, fps: float | None = None,
@@ -670,13 +682,16 @@ def read_gltf(path: str | os.PathLike, *, fps: float | None = None,
     lerped, STEP holds, CUBICSPLINE is evaluated as a Hermite spline (rotations then
     normalised). One-key channels hold; joints without a channel keep their rest rotation;
     sparse accessors are decoded. ``root_pos`` is the translation of joint 0 (animated, else
-    its rest offset). Other channels do not fit a ``Motion``: translations of other roots
-    and of non-root joints, and scales, stay at rest, with one logged warning per file when
-    they are animated (move by more than 1e-4 of the largest offset / of the scale).
+    its rest offset). Translation channels of other joints (other roots and non-root
+    joints) that leave the rest offset by more than 1e-4 of the largest offset anywhere in
+    the clip become ``Motion.translated`` / ``joint_pos`` (0 A.D. files animate many: pelvis,
+    legs, ears, props, the wolf's extra roots; counts in docs/foundation.md); those that
+    hold the rest offset are ignored (debug log). Scale channels do not fit a ``Motion``
+    (no sample file animates one): they stay at rest, with one logged warning per file
+    when they move by more than 1e-4 of the scale.
     Channels on non-joint nodes are ignored; when they animate a node above the skeleton
     (whose rest transform is ``base``, e.g. Wuson's 'Root' bob in Wuson_Run) a warning says
-    so. 0 A.D. files animate the translations of many joints (props, ears, IK targets, the
-    wolf's extra roots): those stay at rest, as a ``Motion`` cannot hold them.
+    so.
 
     Args:
         path: the file.
@@ -899,10 +914,12 @@ def append_animation(g: pygltflib.GLTF2, blob: bytearray, joint_nodes: Sequence[
 
     One bufferView holds the animation: a shared float time accessor 0..(F-1)/fps (min/max
     set), one VEC4 float rotation accessor per joint (renormalised, hemisphere-continuous
-    in time by ``rotations.q_continuous``) and, when ``root_motion``, one VEC3 translation
-    accessor for joint 0 (``motion.root_pos``). Every channel is ``ANIM_LINEAR`` and targets
-    ``joint_nodes[j]`` (one channel per node and path). Without ``root_motion`` the root
-    keeps its rest translation in viewers (no translation channel is written).
+    in time by ``rotations.q_continuous``), when ``root_motion`` one VEC3 translation
+    accessor for joint 0 (``motion.root_pos``), and one VEC3 translation accessor per
+    animated joint translation (``motion.translated`` / ``joint_pos``, written whatever
+    ``root_motion`` says: they are the body's own motion). Every channel is ``ANIM_LINEAR``
+    and targets ``joint_nodes[j]`` (one channel per node and path). Without ``root_motion``
+    the root keeps its rest translation in viewers (no translation channel is written).
 
     Args:
         g, blob: the document being written and its single GLB buffer (mutated).
@@ -927,9 +944,15 @@ def append_animation(g: pygltflib.GLTF2, blob: bytearray, joint_nodes: Sequence[
         chunk = np.ascontiguousarray(q32[:, jj]).tobytes()
         parts.append(chunk)
         size += len(chunk)
-    if root_motion:
-        offsets.append(size)
-        parts.append(np.asarray(motion.root_pos, np.float32).tobytes())
+    # (joint, (F, 3) translation) channels: the root's, then the animated joints'
+    moves = [(0, motion.root_pos)] if root_motion else []
+    moves += [(int(jt), motion.joint_pos[:, k]) for k, jt in enumerate(motion.translated)]
+    move_offsets = []
+    for _, p in moves:
+        move_offsets.append(size)
+        chunk = np.ascontiguousarray(p, np.float32).tobytes()
+        parts.append(chunk)
+        size += len(chunk)
     view = _append_data(g, blob, b"".join(parts))
     first = len(g.accessors)
     g.accessors.append(pygltflib.Accessor(
@@ -948,16 +971,16 @@ def append_animation(g: pygltflib.GLTF2, blob: bytearray, joint_nodes: Sequence[
             sampler=len(anim.samplers) - 1,
             target=pygltflib.AnimationChannelTarget(node=int(joint_nodes[jj]), path=pygltflib.ROTATION),
         ))
-    if root_motion:
+    for (jt, _), off in zip(moves, move_offsets):
         g.accessors.append(pygltflib.Accessor(
-            bufferView=view, byteOffset=offsets[-1], componentType=pygltflib.FLOAT, count=f,
+            bufferView=view, byteOffset=off, componentType=pygltflib.FLOAT, count=f,
             type=pygltflib.VEC3,
         ))
         anim.samplers.append(pygltflib.AnimationSampler(input=first, output=len(g.accessors) - 1,
                                                         interpolation=pygltflib.ANIM_LINEAR))
         anim.channels.append(pygltflib.AnimationChannel(
             sampler=len(anim.samplers) - 1,
-            target=pygltflib.AnimationChannelTarget(node=int(joint_nodes[0]), path=pygltflib.TRANSLATION),
+            target=pygltflib.AnimationChannelTarget(node=int(joint_nodes[jt]), path=pygltflib.TRANSLATION),
         ))
     g.animations.append(anim)
     return len(g.animations) - 1
@@ -1092,7 +1115,10 @@ def add_animations(src_path: str | os.PathLike, dst_path: str | os.PathLike, mot
             if diff and diff != ["same joints in a different order"]:
                 raise FormatError(src, f"motion {n!r} is on another skeleton than the file's: " + "; ".join(diff[:10]))
             perm = [sk.index(x) for x in file_sk.names]
-            m = Motion(file_sk, m.local_rot[:, perm], m.root_pos, m.fps, m.name)
+            inv = {old: new for new, old in enumerate(perm)}
+            moved = sorted((inv[i], k) for k, i in enumerate(m.translated) if inv[i] != 0)
+            m = Motion(file_sk, m.local_rot[:, perm], m.root_pos, m.fps, m.name, tuple(i for i, _ in moved),
+                       m.joint_pos[:, [k for _, k in moved]] if moved else None)
             if perm[0] != 0:
                 logger.warning("%s: motion %r has another root joint order; its root_pos is written on %r",
                                src, n, file_sk.names[0])
