@@ -119,7 +119,7 @@ def test_euler_orders_round_trip(cmu, tmp_path, order):
     assert np.abs(back.positions() - clip.positions()).max() < 1e-5
 
 
-def test_mixed_orders_and_position_channels(tmp_path, caplog):
+def test_mixed_orders_and_position_channels(tmp_path):
     """Per-joint channel orders, position channels on a non-root joint, a known FK answer."""
     text = """HIERARCHY
 ROOT root
@@ -151,12 +151,19 @@ Frame Time: 0.04
     pos = m.positions()
     # root turned 90 degrees about Z (Y rotation 0): +X -> +Y
     assert np.allclose(pos[0, 1], [1, 2 + 5, 3]) and np.allclose(pos[0, 2], [1, 2 + 7, 3])
-    # a moving position channel on a non-root joint is reported
+    assert m.translated == ()  # position channels that hold still are no animation
+    # a moving position channel on a non-root joint is animated (Motion.translated)
     row = "0 1 2 3 90 0   5 0 0  0 0 0\n"
     p.write_text(text.replace(row * 2, row + row.replace(" 5 ", " 6 ")))
-    with caplog.at_level(logging.WARNING):
-        read_bvh(p)
-    assert "first frame" in caplog.text
+    moving = read_bvh(p, end_sites=True)
+    assert moving.translated == (1,) and np.allclose(moving.joint_pos[:, 0], [[5, 0, 0], [6, 0, 0]])
+    assert np.allclose(moving.skeleton.offsets[1], [5, 0, 0])
+    assert np.allclose(moving.positions()[1, 1], [1, 2 + 6, 3])
+    # ... and written back: the re-read clip has the same world positions
+    write_bvh(tmp_path / "back.bvh", moving)
+    back = read_bvh(tmp_path / "back.bvh", end_sites=True)
+    assert back.translated == (1,)
+    assert np.allclose(back.positions(), moving.positions(), atol=1e-5)
 
 
 def _random_motion(rng, *, rest=True, roots=1) -> Motion:

@@ -229,7 +229,11 @@ def test_reader_known_answers(tmp_path, caplog):
     np.testing.assert_allclose(_angle_about(lin.local_rot[:, 1], [1, 0, 0]), np.where(t < 0.2 - 1e-9, 10, 50), atol=1e-4)
     np.testing.assert_allclose(_angle_about(lin.local_rot[:, 3], [0, 0, 1]), 45, atol=1e-4)  # one key holds
     np.testing.assert_allclose(lin.local_rot[:, 2], np.broadcast_to(sk.rest_rot[2], (8, 4)))   # no channel: rest
-    assert any("root translation" in r.getMessage() and "'D'" in r.getMessage() for r in caplog.records)
+    # D, a second root, translates: an animated joint translation (Motion.translated)
+    assert lin.translated == (3,)
+    np.testing.assert_allclose(lin.joint_pos[:, 0], np.stack([np.full(8, 2.0), 5 * t / 0.35, np.zeros(8)], -1),
+                               atol=1e-6)
+    assert not any("translation" in r.getMessage() for r in caplog.records)
 
     cub = c.animations["animation_1"]  # unnamed animation
     assert cub.num_frames == 21
