@@ -152,6 +152,24 @@ def test_documented_ddim_and_ddpm_loops_equal_the_sampler():
         assert not np.allclose(x, x_t0)
 
 
+def test_documented_joint_translation_decode_equals_features_to_motion():
+    """§6.3's joint translations transcribed: t·L in the parent's frame, plus joint 0's
+    local translation for a joint that is itself a root."""
+    from motions_runtime.features import FeatureLayout, features_to_motion
+    from motions_runtime.skeleton import Skeleton
+
+    rng = np.random.default_rng(4)
+    n, frames, L = 4, 7, 2.5
+    sk = Skeleton(("a", "b", "c", "d"), np.array([-1, 0, 1, -1]), rng.standard_normal((n, 3)))
+    lay = FeatureLayout(n, translated=(2, 3))
+    feats = rng.standard_normal((frames, lay.dim))
+    for in_place in (False, True):
+        m = features_to_motion(feats, sk, 30.0, L, root_motion=not in_place, layout=lay)
+        t = feats[:, 6 * n + 3:].reshape(frames, 2, 3) * L
+        np.testing.assert_allclose(m.joint_pos[:, 0], t[:, 0], atol=1e-9)                 # c: has a parent
+        np.testing.assert_allclose(m.joint_pos[:, 1], t[:, 1] + m.root_pos, atol=1e-9)    # d: a root
+
+
 def test_documented_feature_decode_equals_features_to_motion():
     """§6 transcribed literally (Gram-Schmidt, Shepperd, continuity, root integration
     through base) against features.features_to_motion on a skeleton with a base."""
