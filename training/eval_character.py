@@ -81,9 +81,9 @@ def evaluate_character(run: Path, prompts=DEFAULT_PROMPTS, seeds=(0, 1), steps: 
     ps = PromptSet.load(run / "prompts.npz")
     sk = Skeleton.from_dict(extra["skeleton"])
     stats = NormStats(np.asarray(extra["norm_mean"]), np.asarray(extra["norm_std"]))
-    lay = FeatureLayout(sk.num_joints)
+    lay = FeatureLayout.from_dict(extra["layout"])              # joint translations included
     src = load_motion(_resolve(info["source"]["file"]), info["source"]["animation"]).resample(extra["fps"])
-    src_raw = motion_to_features(src, extra["length_unit"])[:, FeatureLayout(sk.num_joints).rot]
+    src_raw = motion_to_features(src, extra["length_unit"])[:, lay.rot]
     frames = 2 * src.num_frames
     enc = MiniLMEfficientNetEncoder()
     zs = enc.encode_text(list(prompts))
@@ -98,7 +98,7 @@ def evaluate_character(run: Path, prompts=DEFAULT_PROMPTS, seeds=(0, 1), steps: 
         for alpha in (1.0, 0.0):
             ms = sample_character(model, extra, f_p, mu, sigma, frames=frames, variations=len(seeds), seed=seeds[0],
                                   alpha=alpha, steps=steps)
-            feats = np.stack([stats.normalize(motion_to_features(m, extra["length_unit"])) for m in ms])
+            feats = np.stack([stats.normalize(motion_to_features(m, extra["length_unit"], lay)) for m in ms])
             x = torch.from_numpy(feats.astype(np.float32))
             # canonical view of the output (Eq. 10): E(linear(blend(f_Ω)))
             fo, _ = model._canonical(x, torch.zeros(len(ms)), torch.from_numpy(f_p[None].repeat(len(ms), 0)))

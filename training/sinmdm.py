@@ -58,9 +58,11 @@ class SinMDMModel(nn.Module):
         self.net = QnADenoiserEncoder(qna)
 
     @classmethod
-    def for_skeleton(cls, skeleton: Skeleton, preset: str = "cpu") -> "SinMDMModel":
-        """The QnA sizes of the TSD ``preset`` (same encoder as TSD), output = N·6+3."""
-        d = FeatureLayout(skeleton.num_joints).dim
+    def for_skeleton(cls, skeleton: Skeleton, preset: str = "cpu", layout: FeatureLayout | None = None
+                     ) -> "SinMDMModel":
+        """The QnA sizes of the TSD ``preset`` (same encoder as TSD), output = ``layout.dim``
+        (default ``FeatureLayout(N)``: N·6+3)."""
+        d = (layout or FeatureLayout(skeleton.num_joints)).dim
         q = dict(TSD_PRESETS[preset]["qna"])
         return cls(QnAConfig(in_dim=d, out_dim=d, **q))
 
@@ -108,14 +110,15 @@ def train_sinmdm(run: Path, motion: Motion, cfg: CharacterTrainConfig, *, source
     stats = NormStats.fit([feats])
     xn = stats.normalize(feats).astype(np.float32)
     sk = motion.skeleton
-    model = SinMDMModel.for_skeleton(sk, cfg.model)
+    layout = FeatureLayout.for_motion(motion)                    # every channel, as source_features
+    model = SinMDMModel.for_skeleton(sk, cfg.model, layout)
     ema = {k: v.detach().clone() for k, v in model.state_dict().items()}
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     sched = dif.cosine_schedule(1000)
     sqrt_ab = torch.tensor(np.sqrt(sched.alphas_cumprod), dtype=torch.float32)
     sqrt_1m = torch.tensor(np.sqrt(1 - sched.alphas_cumprod), dtype=torch.float32)
     sampler = ClipSampler(xn, cfg, rng)
-    extra = {"skeleton": sk.to_dict(), "length_unit": unit, "fps": cfg.fps, "norm_mean": stats.mean.tolist(),
+    extra = {"skeleton": sk.to_dict(), "layout": layout.to_dict(), "length_unit": unit, "fps": cfg.fps, "norm_mean": stats.mean.tolist(),
              "norm_std": stats.std.tolist(), "train": cfg.to_dict(), "schedule": sched.to_dict(),
              "source": source or {}, "source_frames": int(feats.shape[0])}
     model.train()
@@ -162,7 +165,8 @@ def sample_sinmdm(model: SinMDMModel, extra: dict, *, frames: int, variations: i
     sched = dif.Schedule.from_dict(extra["schedule"])
     sk = Skeleton.from_dict(extra["skeleton"])
     stats = NormStats(np.asarray(extra["norm_mean"]), np.asarray(extra["norm_std"]))
-    d = FeatureLayout(sk.num_joints).dim
+    layout = FeatureLayout.from_dict(extra.get("layout", {"num_joints": sk.num_joints}))
+    d = layout.dim
 
     @torch.no_grad()
     def denoise(x_t: np.ndarray, t: int) -> np.ndarray:
@@ -173,11 +177,12 @@ def sample_sinmdm(model: SinMDMModel, extra: dict, *, frames: int, variations: i
         if reference.skeleton.num_joints != sk.num_joints:
             raise CharacterTrainError(f"ILVR reference has {reference.skeleton.num_joints} joints, the model "
                                       f"{sk.num_joints}")
-        ref = motion_to_features(reference.resample(extra["fps"]), extra["length_unit"])
+        ref = motion_to_features(reference.resample(extra["fps"]), extra["length_unit"], layout)
         ref = np.concatenate([ref] * (-(-frames // ref.shape[0])))[:frames]
         guide = dif.ilvr_guide(stats.normalize(ref)[None], sched, ilvr_factor, np.random.default_rng([seed, 1]),
                                ilvr_stop_below)
     x = dif.sample(denoise, sched, (variations, frames, d), sampler=dif.Sampler.DDIM, steps=steps,
                    rng=np.random.default_rng(seed), guide=guide)
     feats = stats.denormalize(x)
-    return [features_to_motion(feats[i], sk, extra["fps"], extra["length_unit"]) for i in range(variations)]
+    return [features_to_motion(feats[i], sk, extra["fps"], extra["length_unit"], layout=layout)
+            for i in range(variations)]
