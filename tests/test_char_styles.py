@@ -73,8 +73,8 @@ def test_zombie_raises_the_arms_forward(spearman):
 
 
 def test_gait_period_of_a_looped_clip(spearman):
-    twice = spearman.replace(local_rot=np.concatenate([spearman.local_rot] * 3),
-                             root_pos=np.concatenate([spearman.root_pos] * 3))
+    m = spearman.without_joint_translations()
+    twice = m.replace(local_rot=np.concatenate([m.local_rot] * 3), root_pos=np.concatenate([m.root_pos] * 3))
     assert cs.gait_period(twice) == pytest.approx(spearman.num_frames, abs=2)
 
 

@@ -274,7 +274,8 @@ def stylize_character(motion: Motion, style: str, intensity: float = 1.0, frame:
     if p.hold > 1:
         h = 1 + int(round((p.hold - 1) * i))
         idx = (np.arange(m.num_frames) // h) * h
-        m = m.replace(local_rot=m.local_rot[idx], root_pos=m.root_pos[idx])
+        jp = m.joint_pos[idx] if m.translated else None
+        m = m.replace(local_rot=m.local_rot[idx], root_pos=m.root_pos[idx], joint_pos=jp)
     if abs(lerp(p.tempo) - 1.0) > 1e-6:
         m = m.time_scaled(lerp(p.tempo))
     return m

@@ -237,10 +237,11 @@ class ClipSampler:
 
 
 def source_features(motion: Motion, fps: float) -> tuple[np.ndarray, float]:
-    """Features (F, N·6+3) of the clip at ``fps`` and the length unit used."""
+    """Features (F, N·6+3+3·K) of the clip at ``fps`` (every channel it animates,
+    ``FeatureLayout.for_motion``) and the length unit used."""
     m = motion.resample(fps)
     unit = character_length(m.skeleton)
-    return motion_to_features(m, unit), unit
+    return motion_to_features(m, unit, FeatureLayout.for_motion(m)), unit
 
 
 def styled_targets(motion: Motion, fps: float, unit: float, styles: list[str]) -> dict[str, np.ndarray]:
@@ -254,15 +255,16 @@ def styled_targets(motion: Motion, fps: float, unit: float, styles: list[str]) -
     from motions_training.style_ops import STYLES, apply_style
 
     m = motion.resample(fps)
+    layout = FeatureLayout.for_motion(m)
     canonical = tuple(m.skeleton.names) == CANONICAL_JOINTS
     frame = None if canonical else character_frame(m.skeleton)
     out = {}
     for name in styles:
         if canonical and name in STYLES:       # a canonical human: the style library's own operator
-            out[name] = motion_to_features(apply_style(m, name, 1.0), unit)
+            out[name] = motion_to_features(apply_style(m, name, 1.0), unit, layout)
         elif name in PROFILES and not canonical:
             st = stylize_character(m, name, 1.0, frame)
-            out[name] = motion_to_features(st, unit)
+            out[name] = motion_to_features(st, unit, layout)
     log.info("style targets: %s", ", ".join(f"{k} ({v.shape[0]} frames)" for k, v in out.items()))
     return out
 
@@ -447,7 +449,7 @@ def train_character(run: Path, motion: Motion, style_model_path: Path, cfg: Char
     xn = stats.normalize(feats).astype(np.float32)
     styled = {k: stats.normalize(v).astype(np.float32) for k, v in styled_raw.items()}
     sk = motion.skeleton
-    layout = FeatureLayout(sk.num_joints)
+    layout = FeatureLayout.for_motion(motion)
     parts = body_parts(sk)
     pm = torch.tensor(parts.matrix(), dtype=torch.float32)
     ckpt = run / "checkpoint.safetensors"
@@ -460,7 +462,7 @@ def train_character(run: Path, motion: Motion, style_model_path: Path, cfg: Char
     else:
         over = dict(use_tet=cfg.use_tet, use_gcl=cfg.use_gcl, clip_style=cfg.clip_style,
                     style_cond=cfg.style_cond and cfg.style_target == "body_parts",
-                    absolute_time=cfg.absolute_time, time_code=cfg.absolute_time)
+                    absolute_time=cfg.absolute_time, time_code=cfg.absolute_time, translated=layout.translated)
         if cfg.drop_path is not None:
             over["qna"] = {"drop_path": cfg.drop_path}
         model = TSDModel(tsd_config(cfg.model, sk.num_joints, **over), sk.adjacency(), style_model.decoder)
@@ -607,7 +609,8 @@ def sample_character(model: TSDModel, extra: dict, f_p: np.ndarray, mu: np.ndarr
     sched = dif.Schedule.from_dict(extra["schedule"])
     sk = Skeleton.from_dict(extra["skeleton"])
     stats = NormStats(np.asarray(extra["norm_mean"]), np.asarray(extra["norm_std"]))
-    d = FeatureLayout(sk.num_joints).dim
+    layout = FeatureLayout.from_dict(extra["layout"])
+    d = layout.dim
     b = variations
     fp = torch.from_numpy(np.repeat(np.asarray(f_p, np.float32)[None], b, 0))
     mu_t = torch.from_numpy(np.repeat(np.asarray(mu, np.float32)[None], b, 0))
@@ -624,4 +627,4 @@ def sample_character(model: TSDModel, extra: dict, f_p: np.ndarray, mu: np.ndarr
     x = dif.sample(denoise, sched, (b, frames, d), sampler=sampler, steps=steps, rng=np.random.default_rng(seed),
                    progress=progress)
     feats = stats.denormalize(x)
-    return [features_to_motion(feats[i], sk, extra["fps"], extra["length_unit"]) for i in range(b)]
+    return [features_to_motion(feats[i], sk, extra["fps"], extra["length_unit"], layout=layout) for i in range(b)]

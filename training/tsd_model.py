@@ -122,6 +122,8 @@ class TSDConfig:
             with crops nearly as long as the clip, absolute positions let the model tie
             the clip's phase to the frame index, and two seeds then give nearly the same
             clip (docs/training.md, "Why α = 1 was static").
+        translated: joints whose animated translation is a feature (``FeatureLayout``);
+            the root net predicts their 3·K channels after (vx, vz, y).
     """
 
     char_dim: int
@@ -144,13 +146,16 @@ class TSDConfig:
     dec_self_attention: bool = True
     style_cond: bool = False
     absolute_time: bool = True
+    translated: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
         if isinstance(self.qna, dict):
             object.__setattr__(self, "qna", QnAConfig(**self.qna))
-        layout = FeatureLayout(self.num_joints)
+        object.__setattr__(self, "translated", tuple(self.translated))
+        layout = self.layout
         if self.char_dim != layout.dim:
-            raise MotionsError(f"TSDConfig: char_dim {self.char_dim} != num_joints·6 + 3 = {layout.dim}")
+            raise MotionsError(f"TSDConfig: char_dim {self.char_dim} != num_joints·6 + 3 + 3·len(translated) "
+                               f"= {layout.dim}")
         if self.qna.in_dim != self.char_dim:
             raise MotionsError(f"TSDConfig: qna.in_dim {self.qna.in_dim} != char_dim {self.char_dim}")
         if self.qna.c_out != self.dim:
@@ -168,7 +173,7 @@ class TSDConfig:
 
     @property
     def layout(self) -> FeatureLayout:
-        return FeatureLayout(self.num_joints)
+        return FeatureLayout(self.num_joints, translated=self.translated)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -224,7 +229,7 @@ def tsd_config(preset: str, num_joints: int, **overrides: Any) -> TSDConfig:
     q = dict(kw.pop("qna"))
     q.update(overrides.pop("qna", {}) or {})
     kw.update(overrides)
-    char_dim = FeatureLayout(num_joints).dim
+    char_dim = FeatureLayout(num_joints, translated=kw.get("translated", ())).dim
     qna = QnAConfig(in_dim=char_dim, out_dim=kw["dim"], **q)
     return TSDConfig(char_dim=char_dim, num_joints=num_joints, qna=qna, **kw)
 
@@ -412,7 +417,8 @@ class TSDModel(nn.Module):
             p.requires_grad_(False)
         self.canonical.eval()
         self.decoder: nn.Module = DiffusionDecoder(c, adj) if c.use_tet else FlatDecoder(c)
-        self.root_net = RootConvNet(c.char_dim, c.root_hidden, c.root_conv_layers, c.root_kernel)
+        self.root_net = RootConvNet(c.char_dim, c.root_hidden, c.root_conv_layers, c.root_kernel,
+                                    out=c.layout.root_net_dim)              # root + joint translations
         if c.style_cond:
             e_dim = c.qna.c_time
             self.style_embed = nn.Sequential(nn.Linear(3 * c.dim, e_dim), nn.SiLU(), nn.Linear(e_dim, e_dim))
