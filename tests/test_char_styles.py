@@ -41,8 +41,15 @@ def test_neutral_and_zero_intensity_are_the_identity(wuson):
 def test_tempo_changes_the_length(wuson):
     old = cs.stylize_character(wuson, "old")
     fast = cs.stylize_character(wuson, "energetic")
-    assert old.num_frames == pytest.approx(wuson.num_frames * 1.5, abs=2)
-    assert fast.num_frames == pytest.approx(wuson.num_frames / 1.35, abs=2)
+    assert old.num_frames == pytest.approx(wuson.num_frames * 1.25, abs=2)
+    assert fast.num_frames == pytest.approx(wuson.num_frames / 1.3, abs=2)
+
+
+def test_every_style_still_moves(wuson):
+    for name in cs.PROFILES:
+        m = cs.stylize_character(wuson, name)
+        assert pr.angular_speed(m) / pr.angular_speed(wuson) > 0.6, name
+        assert pr.pose_spread(m) / pr.pose_spread(wuson) > 0.6, name
 
 
 @pytest.mark.parametrize("which", ["wuson", "spearman"])
@@ -58,8 +65,8 @@ def test_hunch_lowers_and_pride_raises_the_head(which, request):
 
 def test_amplitude_scales_the_spread(spearman):
     sad = cs.stylize_character(spearman, "sad")
-    # every part at 0.6 amplitude (joint 0 kept): the spread shrinks, the clip still moves
-    assert 0.4 < pr.pose_spread(sad) / pr.pose_spread(spearman) < 0.9
+    # every part at 0.8 amplitude (joint 0 kept): the spread shrinks, the clip still moves
+    assert 0.6 < pr.pose_spread(sad) / pr.pose_spread(spearman) < 0.95
     assert pr.angular_speed(sad) > 0
 
 

@@ -6,7 +6,10 @@ bird or a six-bone toy has no "spine2" or "l_knee", but it has the five body par
 bird's wings are arms), a tempo, a root that travels and bobs. A :class:`StyleProfile`
 says what each style does in those terms, with the parameters of the canonical operator
 it mirrors (``style_ops.old`` hunches the spine by 28°, shrinks the leg swing by 45 % and
-plays 1.5× slower; ``old``'s profile does the same to any skeleton):
+plays 1.5× slower; ``old``'s profile does the same to any skeleton, milder in tempo and
+amplitude — 1.25× slower, legs at 0.8 — and stronger in posture, so that a style shows
+mostly in how the character holds itself and a stylised clip still moves: every profile
+keeps the clip's angular speed and pose spread at ≥ 0.6 of the source's):
 
 - ``tempo``: playback ×tempo slower (``Motion.time_scaled``);
 - ``amplitude``: per part, the joints' rotation deviations from their clip mean are scaled
@@ -76,23 +79,23 @@ class StyleProfile:
 #: One profile per style of ``style_ops.STYLES``, with the canonical operators' parameters.
 PROFILES: dict[str, StyleProfile] = {
     "neutral": StyleProfile(),
-    "old": StyleProfile(tempo=1.5, amplitude={"legs": 0.55, "arms": 0.5, "torso": 0.7}, torso_pitch=28,
-                        head_pitch=-10, stride=0.55),
-    "proud": StyleProfile(amplitude={"arms": 1.8, "legs": 1.1}, torso_pitch=-12, head_pitch=-8, stride=1.1),
-    "sad": StyleProfile(tempo=1.4, amplitude={"all": 0.6}, torso_pitch=14, head_pitch=28, stride=0.65),
-    "bouncy": StyleProfile(tempo=1 / 1.3, amplitude={"arms": 1.3}, bounce=0.03),
-    "zombie": StyleProfile(tempo=1.6, amplitude={"arms": 0.3, "legs": 0.6}, torso_pitch=6, head_pitch=10,
-                           arm_raise=75, stride=0.6),
-    "sneaky": StyleProfile(tempo=1.7, amplitude={"legs": 0.7, "arms": 0.6}, torso_pitch=18, head_pitch=-10,
-                           arm_raise=20, stride=0.65),
-    "robotic": StyleProfile(amplitude={"torso": 0.15, "arms": 0.5}, hold=5),
-    "drunk": StyleProfile(tempo=1.15, amplitude={"arms": 1.2}, sway=0.06, roll=6),
-    "arms_behind_back": StyleProfile(amplitude={"arms": 0.15}, arm_raise=-35),
-    "hands_on_hips": StyleProfile(amplitude={"arms": 0.15}, arm_out=35),
+    "old": StyleProfile(tempo=1.25, amplitude={"legs": 0.8, "arms": 0.7, "torso": 0.85}, torso_pitch=32,
+                        head_pitch=-10, stride=0.6),
+    "proud": StyleProfile(amplitude={"arms": 1.6, "legs": 1.1}, torso_pitch=-14, head_pitch=-10, stride=1.1),
+    "sad": StyleProfile(tempo=1.2, amplitude={"all": 0.8}, torso_pitch=16, head_pitch=32, stride=0.7),
+    "bouncy": StyleProfile(tempo=1 / 1.25, amplitude={"arms": 1.3}, bounce=0.03),
+    "zombie": StyleProfile(tempo=1.25, amplitude={"arms": 0.5, "legs": 0.85}, torso_pitch=6, head_pitch=10,
+                           arm_raise=75, stride=0.65),
+    "sneaky": StyleProfile(tempo=1.3, amplitude={"legs": 0.85, "arms": 0.75}, torso_pitch=20, head_pitch=-10,
+                           arm_raise=20, stride=0.7),
+    "robotic": StyleProfile(amplitude={"torso": 0.3, "arms": 0.6}, hold=4),
+    "drunk": StyleProfile(tempo=1.1, amplitude={"arms": 1.2}, sway=0.06, roll=6),
+    "arms_behind_back": StyleProfile(amplitude={"arms": 0.3}, arm_raise=-35),
+    "hands_on_hips": StyleProfile(amplitude={"arms": 0.3}, arm_out=35),
     "limping": StyleProfile(tempo=1.1, limp=0.6, roll=8),
-    "energetic": StyleProfile(tempo=1 / 1.35, amplitude={"legs": 1.3, "arms": 1.5}, torso_pitch=5, stride=1.3),
-    "heavy": StyleProfile(tempo=1.35, amplitude={"legs": 0.85}, arm_out=18, roll=5, stride=0.8),
-    "tiptoe": StyleProfile(tempo=1.2, amplitude={"legs": 0.8, "arms": 0.7}, bounce=0.01, stride=0.8),
+    "energetic": StyleProfile(tempo=1 / 1.3, amplitude={"legs": 1.25, "arms": 1.4}, torso_pitch=5, stride=1.3),
+    "heavy": StyleProfile(tempo=1.2, amplitude={"legs": 0.9}, arm_out=18, roll=5, stride=0.8),
+    "tiptoe": StyleProfile(tempo=1.1, amplitude={"legs": 0.85, "arms": 0.8}, bounce=0.01, stride=0.8),
 }
 
 

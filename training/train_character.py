@@ -54,7 +54,7 @@ class CharacterTrainConfig:
     """Optimisation settings of stage 2 (saved in the run's config.json)."""
 
     model: str = "cpu"               # a preset of tsd_model.TSD_PRESETS
-    steps: int = 2000
+    steps: int = 3000                # the default preset: ~15 CPU-minutes for a 37-joint character
     batch: int = 8
     crop: int = 96                   # frames per training crop (the clip if shorter)
     lr: float = 3e-4
@@ -78,7 +78,7 @@ class CharacterTrainConfig:
     style_target: str = "body_parts"
     p_uncond: float = 0.2            # body_parts: share of content-branch (α = 0) samples
     style_cond: bool = True          # body_parts: the style also conditions the encoder and root net
-    drop_path: float | None = None   # override the preset's QnA stochastic depth (None = preset)
+    drop_path: float | None = 0.1    # QnA stochastic depth for CPU budgets (None = the preset's 0.5, SinMDM's)
     absolute_time: bool = False      # ours: no absolute frame position in D or the decoder (True = paper)
     checkpoint_every: int = 250
     log_every: int = 25
