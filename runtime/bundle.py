@@ -204,10 +204,13 @@ def check_manifest_values(path: Path, d: Mapping[str, Any]) -> None:
     pos_int("feature_layout.num_joints", get("feature_layout", "num_joints"), limits.MAX_JOINTS)
     if "dim" in d["feature_layout"]:
         pos_int("feature_layout.dim", d["feature_layout"]["dim"])
-    for k in ("root_channels",):
-        if k in d["feature_layout"]:
-            v = d["feature_layout"][k]
-            need(isinstance(v, list) and all(isinstance(x, str) for x in v), f"feature_layout.{k}", "a list of strings", v)
+    fl = d["feature_layout"]
+    if "root_channels" in fl:
+        need(isinstance(fl["root_channels"], list) and all(isinstance(x, str) for x in fl["root_channels"]),
+             "feature_layout.root_channels", "a list of strings", fl["root_channels"])
+    if "translated" in fl:
+        need(isinstance(fl["translated"], list) and all(_is_int(x) for x in fl["translated"]),
+             "feature_layout.translated", "a list of joint indices", fl["translated"])
     if "rot_repr" in d["feature_layout"]:
         need(isinstance(d["feature_layout"]["rot_repr"], str), "feature_layout.rot_repr", "a string",
              d["feature_layout"]["rot_repr"])
@@ -228,6 +231,9 @@ def check_manifest_values(path: Path, d: Mapping[str, Any]) -> None:
     need(_is_num(get("sampler_defaults", "eta")) and sd["eta"] >= 0, "sampler_defaults.eta", "a number >= 0", sd["eta"])
     need(_is_num(get("sampler_defaults", "alpha")) and 0 <= sd["alpha"] <= 1, "sampler_defaults.alpha",
          "a number in 0..1", sd["alpha"])
+    if "guidance" in sd:
+        need(_is_num(sd["guidance"]) and 0 <= sd["guidance"] <= 10, "sampler_defaults.guidance", "a number in 0..10",
+             sd["guidance"])
     need(isinstance(get("style_bank", "file"), str), "style_bank.file", "a string", d["style_bank"]["file"])
     pos_int("style_bank.k", get("style_bank", "k"))
     need(_is_num(get("style_bank", "temperature")) and d["style_bank"]["temperature"] > 0, "style_bank.temperature",
