@@ -180,13 +180,18 @@ def _cmd_info(args) -> int:
 def _cmd_data(args) -> int:
     from motions_runtime.catalog import bundled_data_dir, list_data
 
-    if not args.verbose:  # readers warn about every dropped channel; a listing needs none of that
-        logging.getLogger("motions_runtime").setLevel(logging.ERROR)
     root = args.root or bundled_data_dir()
     if not root.is_dir():
         raise MotionsError(f"{root}: data folder not found")
     skipped: list[tuple[str, str]] = []
-    rows = list_data(root, skipped)
+    lib = logging.getLogger("motions_runtime")
+    level = lib.level
+    if not args.verbose:  # readers warn about every dropped channel; a listing needs none of that
+        lib.setLevel(logging.ERROR)
+    try:
+        rows = list_data(root, skipped)
+    finally:
+        lib.setLevel(level)  # main() may run in-process (tests, engines): leave logging as it was
     w = max([len(r.file) for r in rows] + [4])
     c = max([len(r.clip) for r in rows] + [4])
     print(f"{'file':<{w}}  {'kind':<9}  {'clip':<{c}}  {'joints':>6}  {'frames':>6}  {'fps':>6}  {'seconds':>7}")
