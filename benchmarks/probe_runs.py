@@ -31,9 +31,10 @@ PROMPTS = ("an old man walking", "walking like a zombie", "walking proudly with 
 
 
 def probe_run(run: Path, style_model: Path, guidance: float, seeds: int, steps: int, alpha: float = 1.0,
-              prompts: tuple[str, ...] = PROMPTS) -> tuple[dict, dict]:
+              prompts: tuple[str, ...] = PROMPTS, weights: str = "model.safetensors",
+              sampler: str = "ddim") -> tuple[dict, dict]:
     sm, _ = load_checkpoint(style_model)
-    model, extra = load_character_model(run / "model.safetensors", sm)
+    model, extra = load_character_model(run / weights, sm)
     ps = PromptSet.load(run / "prompts.npz")
     cfg = json.loads((run / "config.json").read_text())
     source = load_motion(cfg["source"]["file"], animation=cfg["source"].get("animation")).resample(extra["fps"])
@@ -44,13 +45,15 @@ def probe_run(run: Path, style_model: Path, guidance: float, seeds: int, steps: 
             raise SystemExit(f"{text!r} is not a training phrase of {run}")
         f_p, mu, sg = ps.bank.lookup(ps.text_emb[ps.texts.index(text)])
         clips[text] = sample_character(model, extra, f_p, mu, sg, frames=frames, variations=seeds, seed=0,
-                                       alpha=alpha, steps=steps, guidance=guidance)
+                                       alpha=alpha, steps=steps, guidance=guidance, sampler=sampler)
         rows[text] = pr.probe(source, clips[text]).to_dict()
     summary = {"run": str(run), "step": extra.get("step"), "guidance": guidance, "alpha": alpha,
+               "sampler": sampler, "steps": steps,
                "speed_ratio": float(np.mean([r["speed_ratio"] for r in rows.values()])),
                "spread_ratio": float(np.mean([r["spread_ratio"] for r in rows.values()])),
                "seed_distance": float(np.mean([r["seed_distance"] for r in rows.values()])),
-               "style_separation": pr.style_separation(clips), "prompts": rows}
+               "style_separation": pr.style_separation(clips),
+               "style_separation_posture": pr.style_separation(clips, "posture"), "prompts": rows}
     return summary, {"source": source, **clips}
 
 
@@ -62,19 +65,28 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--alpha", type=float, default=1.0)
     ap.add_argument("--seeds", type=int, default=2)
     ap.add_argument("--steps", type=int, default=50)
+    ap.add_argument("--sampler", default="ddim", help="a runtime.diffusion.Sampler value")
+    ap.add_argument("--weights", nargs="+", default=["model.safetensors"],
+                    help="weight files in each run (e.g. snap-1000.safetensors) for a learning curve")
     ap.add_argument("--json", type=Path)
     ap.add_argument("--sheet", default=None, help="contact sheet path pattern with {run} (first guidance only)")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
     out = []
     for run in args.runs:
-        for gi, g in enumerate(args.guidance):
+        for gi, (g, w) in enumerate((g, w) for w in args.weights for g in args.guidance):
+            if not (run / w).exists():
+                continue
             c0 = time.process_time()
-            s, clips = probe_run(run, args.style_model, g, args.seeds, args.steps, args.alpha)
+            s, clips = probe_run(run, args.style_model, g, args.seeds, args.steps, args.alpha, weights=w,
+                                 sampler=args.sampler)
+            log = [json.loads(x) for x in (run / "log.jsonl").read_text().splitlines() if x.strip()]
+            s["train_cpu_minutes"] = next((round(r["cpu"] / 60, 1) for r in log if r["step"] == s["step"]), None)
             s["cpu_seconds"] = round(time.process_time() - c0, 1)
             out.append(s)
-            print(f"{run.name:14s} step {s['step']} g={g:g}: speed x{s['speed_ratio']:.2f} spread "
-                  f"x{s['spread_ratio']:.2f} seeds {s['seed_distance']:.2f} style sep {s['style_separation']:.2f}"
+            print(f"{run.name:14s} step {s['step']} ({s['train_cpu_minutes']} cpu min) g={g:g}: speed x{s['speed_ratio']:.2f} spread "
+                  f"x{s['spread_ratio']:.2f} seeds {s['seed_distance']:.2f} style sep {s['style_separation']:.2f} (posture "
+                  f"{s['style_separation_posture']:.2f})"
                   f"  ({s['cpu_seconds']} cpu s)", flush=True)
             for text, r in s["prompts"].items():
                 print(f"    {text:40s} speed x{r['speed_ratio']:.2f} spread x{r['spread_ratio']:.2f} "

@@ -66,3 +66,15 @@ def test_style_separation():
     b = [_swing(amp=0.8, phase=p) for p in (0.0, 0.1)]
     assert pr.style_separation({"a": a, "b": b}) > 1.5
     assert pr.style_separation({"a": a, "b": a[::-1]}) == pytest.approx(1.0)
+
+
+def test_posture_separation_ignores_phase():
+    # same posture, other phase: far apart frame by frame, identical in posture
+    a = [_swing(amp=0.3, phase=p) for p in (0.0, np.pi)]
+    lean = rot.axis_angle_q(np.array([0.0, 0, 1.0]), 0.5)
+    b = [Motion(m.skeleton, rot.q_mul(lean, m.local_rot), m.root_pos, m.fps) for m in a]
+    assert pr.posture_distance(a[0], a[1]) == pytest.approx(0.0, abs=1e-6)
+    assert pr.posture_distance(a[0], b[0]) == pytest.approx(0.5, abs=0.05)
+    assert pr.style_separation({"a": a, "b": b}, distance="posture") > 10
+    with pytest.raises(Exception):
+        pr.style_separation({"a": a, "b": b}, distance="euclid")

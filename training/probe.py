@@ -18,7 +18,11 @@ any skeleton, and are given relative to the source clip:
   ``seed_distance`` = distance between two seeds' clips / that scale; a copy of the source
   is 0, GenMM reaches about 1.
 - ``style_separation``: the mean distance between clips of different prompts over the mean
-  distance between clips of the same prompt with different seeds (>= 1.5 wanted).
+  distance between clips of the same prompt with different seeds (>= 1.5 wanted), with
+  :func:`clip_distance` (frame-aligned, as the issue defines it: a style that changes the
+  tempo also shifts the phase, and the seeds' own phase differences count as "within") or
+  with :func:`posture_distance` (``distance="posture"``: the angle between the two clips'
+  per-joint mean poses, blind to phase; two seeds of one prompt hold the same posture).
 
 numpy only, no torch.
 """
@@ -39,6 +43,7 @@ __all__ = [
     "clip_distance",
     "half_clip_self_distance",
     "pose_spread",
+    "posture_distance",
     "probe",
     "quat_angle",
     "style_separation",
@@ -91,6 +96,14 @@ def clip_distance(a: Motion | np.ndarray, b: Motion | np.ndarray) -> float:
     return float(quat_angle(qa[:n], qb[:n]).mean())
 
 
+def posture_distance(a: Motion | np.ndarray, b: Motion | np.ndarray) -> float:
+    """Mean over joints of the angle (rad) between the two clips' per-joint mean poses."""
+    qa, qb = _rot(a), _rot(b)
+    if qa.shape[1] != qb.shape[1]:
+        raise MotionsError(f"probe: clips have {qa.shape[1]} and {qb.shape[1]} joints")
+    return float(quat_angle(mean_pose(qa), mean_pose(qb)).mean())
+
+
 def half_clip_self_distance(source: Motion | np.ndarray) -> float:
     """:func:`clip_distance` of the source and itself rolled by half its length."""
     q = _rot(source)
@@ -126,15 +139,20 @@ def probe(source: Motion, clips: Sequence[Motion]) -> ProbeFigures:
     return ProbeFigures(speed, spread, seed, len(clips))
 
 
-def style_separation(clips_by_prompt: Mapping[str, Sequence[Motion]]) -> float:
+def style_separation(clips_by_prompt: Mapping[str, Sequence[Motion]], distance: str = "frames") -> float:
     """Mean distance between clips of different prompts (seed i of one against seed i of
-    another) over the mean distance between different seeds of one prompt."""
+    another) over the mean distance between different seeds of one prompt; ``distance``
+    "frames" (:func:`clip_distance`) or "posture" (:func:`posture_distance`)."""
+    dist = {"frames": clip_distance, "posture": posture_distance}.get(distance)
+    if dist is None:
+        raise MotionsError(f"style_separation: distance must be 'frames' or 'posture', got {distance!r}")
+    clip_distance_ = dist
     names = list(clips_by_prompt)
     if len(names) < 2:
         raise MotionsError("style_separation needs at least two prompts")
-    within = [clip_distance(a, b) for n in names for i, a in enumerate(clips_by_prompt[n])
+    within = [clip_distance_(a, b) for n in names for i, a in enumerate(clips_by_prompt[n])
               for b in clips_by_prompt[n][i + 1:]]
-    between = [clip_distance(a, b) for i, n in enumerate(names) for m in names[i + 1:]
+    between = [clip_distance_(a, b) for i, n in enumerate(names) for m in names[i + 1:]
                for a, b in zip(clips_by_prompt[n], clips_by_prompt[m])]
     if not within or not between:
         raise MotionsError("style_separation needs >= 2 clips per prompt")
