@@ -4,6 +4,7 @@
     motions-runtime stylize CHAR.glb (--style TEXT | --style-motion F | --style-image F |
                     --style-video F) -o OUT.glb [options]   add stylized animations
     motions-runtime info BUNDLE            what a bundle is for, its skeleton, files, parity
+    motions-runtime preview FILE [--clip NAME] -o sheet.png|anim.gif   look at clips
 
 Every subcommand parses its arguments and calls one documented function; only this module
 prints.
@@ -58,7 +59,27 @@ def _parser() -> argparse.ArgumentParser:
 
     i = sub.add_parser("info", help="describe a bundle")
     i.add_argument("bundle", type=Path, help="a bundle directory")
+    _add_preview_parser(sub)
     return p
+
+
+def _add_preview_parser(sub) -> None:
+    from motions_runtime.render import VIEWS
+
+    v = sub.add_parser("preview", help="draw clips into a contact sheet (.png) or an animation (.gif)",
+                       description="Draw the clips of a motion file (the skinned mesh of a .glb, else the "
+                                   "skeleton): a .png contact sheet with one row per clip, or a .gif with the "
+                                   "clips side by side.")
+    v.add_argument("file", type=Path, help="a motion file (.glb/.gltf, .bvh, DeepMimic .txt, .egg)")
+    v.add_argument("--clip", action="append", default=None, metavar="NAME",
+                   help="a clip to draw (repeatable; default: every clip, at most 8)")
+    v.add_argument("-o", "--out", type=Path, required=True, help="output .png/.jpg (sheet) or .gif/.webp (animation)")
+    v.add_argument("--frames", type=int, default=8, help="poses per row of a sheet (default 8)")
+    v.add_argument("--size", type=int, default=None, help="cell size in pixels (default 200 sheet, 240 animation)")
+    v.add_argument("--view", choices=VIEWS, default="three-quarter", help="camera (default three-quarter)")
+    v.add_argument("--skeleton", action="store_true", help="draw the skeleton over the mesh")
+    v.add_argument("--no-mesh", action="store_true", help="draw the skeleton only")
+    v.add_argument("--fps", type=float, default=None, help="animation frame rate (default: the clip's, at most 30)")
 
 
 def _prompt(args):
@@ -167,6 +188,20 @@ def _cmd_info(args) -> int:
     return 0
 
 
+def _cmd_preview(args) -> int:
+    from motions_runtime.preview import preview
+    from motions_runtime.progress import ProgressBar
+
+    bar = ProgressBar("drawing", unit="frame", delay=2.0)
+    try:
+        out = preview(args.file, args.out, clips=args.clip, frames=args.frames, size=args.size, view=args.view,
+                      skeleton=args.skeleton, mesh=not args.no_mesh, fps=args.fps, progress=bar.update)
+    finally:
+        bar.close()
+    print(f"wrote {out}")
+    return 0
+
+
 def _cmd_data(args) -> int:
     from motions_runtime.catalog import bundled_data_dir, list_data
 
@@ -196,6 +231,8 @@ def main(argv: list[str] | None = None) -> int:
             return _cmd_stylize(args)
         if args.command == "info":
             return _cmd_info(args)
+        if args.command == "preview":
+            return _cmd_preview(args)
     except MotionsError as e:
         print(f"motions-runtime: error: {e}", file=sys.stderr)
         return 2

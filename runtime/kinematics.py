@@ -57,3 +57,27 @@ def _orthonormal(m: np.ndarray) -> np.ndarray:
         u[:, -1] *= -1
         r = u @ vt
     return r
+
+
+def fk_matrices(skeleton, local_rot: np.ndarray, root_pos: np.ndarray, world: bool = True) -> np.ndarray:
+    """Global 4x4 joint matrices (``T @ R @ S`` chained down the tree), e.g. for skinning.
+
+    Args: as ``fk``. Returns:
+        (..., J, 4, 4) matrices mapping a joint's local space to world (``world=True``,
+        ``skeleton.base`` applied) or skeleton root space; the translation column equals
+        ``fk(...)[0]`` and, unlike ``fk``'s rotations, the linear part keeps the scales.
+    """
+    local_rot = np.asarray(local_rot, dtype=np.float64)
+    root_pos = np.asarray(root_pos, dtype=np.float64)
+    lead = local_rot.shape[:-2]
+    j = skeleton.num_joints
+    m = np.zeros(lead + (j, 4, 4))
+    m[..., :3, :3] = rot.q_to_r(local_rot) * skeleton.rest_scale[:, None, :]  # (..., J, 3, 3)
+    m[..., :3, 3] = skeleton.offsets
+    m[..., 0, :3, 3] = root_pos
+    m[..., 3, 3] = 1.0
+    base = skeleton.base if world else np.eye(4)
+    g = np.zeros_like(m)
+    for i, p in enumerate(skeleton.parents):
+        g[..., i, :, :] = (base if p < 0 else g[..., p, :, :]) @ m[..., i, :, :]
+    return g

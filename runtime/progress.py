@@ -2,7 +2,8 @@
 
 Library functions take a ``progress(done, total)`` callback and never print; the CLIs pass
 ``ProgressBar(...).update``. The bar writes to stderr and draws only when stderr is a
-terminal, unless ``force=True``; otherwise it logs one line at the end.
+terminal, unless ``force=True``; piped, it is silent. With ``delay`` (seconds) it first
+draws once that much time has passed, so work that ends sooner prints nothing.
 """
 
 from __future__ import annotations
@@ -23,11 +24,12 @@ class ProgressBar:
     """``bar = ProgressBar("sampling", total=50); bar.update(k, 50); bar.close()``."""
 
     def __init__(self, desc: str, total: int | None = None, *, unit: str = "it", stream: TextIO | None = None,
-                 force: bool = False, width: int = 28, min_interval: float = 0.1):
+                 force: bool = False, width: int = 28, min_interval: float = 0.1, delay: float = 0.0):
         self.desc, self.total, self.unit = desc, total, unit
         self.stream = stream or sys.stderr
         self.enabled = force or (hasattr(self.stream, "isatty") and self.stream.isatty())
-        self.width, self.min_interval = width, min_interval
+        self.width, self.min_interval, self.delay = width, min_interval, delay
+        self._drawn = False
         self.start = time.perf_counter()
         self._last_draw = 0.0
         self.done = 0
@@ -40,8 +42,10 @@ class ProgressBar:
         if postfix:
             self.postfix = postfix
         now = time.perf_counter()
-        if self.enabled and (now - self._last_draw >= self.min_interval or done == self.total):
+        if (self.enabled and now - self.start >= self.delay
+                and (now - self._last_draw >= self.min_interval or done == self.total)):
             self._last_draw = now
+            self._drawn = True
             self.stream.write("\r" + self.render(now))
             self.stream.flush()
 
@@ -62,7 +66,7 @@ class ProgressBar:
         return text + (f" {self.postfix}" if self.postfix else "")
 
     def close(self) -> None:
-        if self.enabled:
+        if self.enabled and (self._drawn or time.perf_counter() - self.start >= self.delay):
             self.stream.write("\r" + self.render() + "\n")
             self.stream.flush()
 

@@ -8,7 +8,8 @@ content rows) without a 3-D viewer. numpy + matplotlib (Agg) only, no torch.
 Drawing choices:
 
 - Projection (``view``). Up is world +Y. The character's left-right axis ``L`` (unit,
-  horizontal) is estimated per motion by ``view_axes``: (1) if the per-frame centroid of
+  horizontal) is estimated per motion by ``view_axes`` (``motions_runtime.render``, the one
+  implementation, shared with ``motions-runtime preview``): (1) if the per-frame centroid of
   the joints travels (its horizontal spread along the first principal axis exceeds
   ``TRAVEL_FRACTION`` of the body size), forward is that principal axis (PCA of the XZ
   travel), signed along the travel, and ``L`` is perpendicular to it; (2) else the
@@ -44,6 +45,8 @@ import numpy as np
 
 from motions_runtime.errors import FormatError, MotionsError
 from motions_runtime.motion import Motion
+from motions_runtime.render import PART_COLOURS, PLAIN_COLOUR, PROP_COLOUR, TRAVEL_FRACTION, view_axes  # noqa: F401
+from motions_runtime.render import joint_colours
 
 log = logging.getLogger(__name__)
 
@@ -56,93 +59,11 @@ LABEL_IN = 1.5  # row-label column on the left
 TOP_IN = 0.1  # top margin without a title
 TITLE_IN = 0.4  # top band with a title
 MARGIN = 0.06  # fraction of a cell left empty on each side of a pose
-TRAVEL_FRACTION = 0.25  # centroid travel (fraction of body size) that counts as moving
-
-PART_COLOURS: dict[str, str] = {
-    "torso": "#333333",
-    "left_arm": "#1f5fbf",
-    "left_leg": "#4fa3e0",
-    "right_arm": "#c0281f",
-    "right_leg": "#f08a3c",
-}
-PROP_COLOUR = "#b0b0b0"
-PLAIN_COLOUR = "#333333"
-
 
 def sheet_size(n_rows: int, frames: int, title: bool) -> tuple[float, float]:
     """Figure size (width, height) in inches of a sheet of ``n_rows`` x ``frames`` cells."""
     top = TITLE_IN if title else TOP_IN
     return LABEL_IN + frames * CELL_IN, top + n_rows * (CELL_IN + TEXT_IN)
-
-
-def view_axes(motion: Motion) -> tuple[np.ndarray, np.ndarray, str]:
-    """The motion's horizontal forward and left axes and how they were found.
-
-    Returns:
-        ``(forward, left, how)``: unit (3,) world vectors with zero Y, ``forward = left x
-        up`` (left = +X gives forward = +Z), and ``how`` in ``"travel"`` (PCA of the joint
-        centroid's XZ path), ``"left-right"`` (left-minus-right body-part offset) or
-        ``"default"`` (+X left).
-    """
-    pos = motion.positions()  # (F, J, 3)
-    size = float(np.ptp(pos.reshape(-1, 3), axis=0).max()) or 1.0
-    left = None
-    how = "default"
-    cent = pos.mean(axis=1)[:, [0, 2]]  # (F, 2) XZ centroid path
-    if len(cent) >= 2:
-        d = cent - cent.mean(axis=0)
-        w, v = np.linalg.eigh(d.T @ d)
-        axis = v[:, int(np.argmax(w))]
-        proj = d @ axis
-        if np.ptp(proj) > TRAVEL_FRACTION * size:
-            if proj[-1] < proj[0]:
-                axis = -axis
-            fwd = np.array([axis[0], 0.0, axis[1]])
-            left = np.array([fwd[2], 0.0, -fwd[0]])
-            how = "travel"
-    if left is None:
-        groups = _groups(motion)
-        if groups is not None:
-            li = list(groups["left_arm"]) + list(groups["left_leg"])
-            ri = list(groups["right_arm"]) + list(groups["right_leg"])
-            if li and ri:
-                lr = (pos[:, li].mean(axis=1) - pos[:, ri].mean(axis=1)).mean(axis=0)
-                lr[1] = 0.0
-                if np.linalg.norm(lr) > 1e-3 * size:
-                    left = lr
-                    how = "left-right"
-    if left is None:
-        left = np.array([1.0, 0.0, 0.0])
-    left = left / np.linalg.norm(left)
-    fwd = np.array([-left[2], 0.0, left[0]])  # left x up
-    return fwd, left, how
-
-
-def _groups(motion: Motion) -> dict[str, tuple[int, ...]] | None:
-    """``body_parts(skeleton).groups``, or None when they cannot be found."""
-    try:
-        from motions_runtime.bodyparts import BODY_PARTS, body_parts
-
-        groups = body_parts(motion.skeleton).groups
-    except (MotionsError, ImportError) as e:
-        log.debug("no body parts for %r: %s", motion.name, e)
-        return None
-    if not all(k in groups for k in BODY_PARTS):
-        return None
-    return groups
-
-
-def _bone_colours(motion: Motion) -> list[str]:
-    """Colour of the bone ending at each joint (J,), from its body part."""
-    j = motion.skeleton.num_joints
-    groups = _groups(motion)
-    if groups is None:
-        return [PLAIN_COLOUR] * j
-    out = [PROP_COLOUR] * j
-    for part, idx in groups.items():
-        for i in idx:
-            out[i] = PART_COLOURS.get(part, PLAIN_COLOUR)
-    return out
 
 
 def _check_rows(rows: Sequence[tuple[str, Motion]]) -> list[tuple[str, Motion]]:
@@ -232,7 +153,7 @@ def contact_sheet(rows: Sequence[tuple[str, Motion]], path: str | os.PathLike, *
             idx, xy = _row_poses(motion, frames, view)
             parents = np.asarray(motion.skeleton.parents)
             child = np.flatnonzero(parents >= 0)
-            colours = _bone_colours(motion)
+            colours = joint_colours(motion.skeleton)
             y_top = top + r * (CELL_IN + TEXT_IN)
             ax = fig.add_axes(((LABEL_IN) / w_in, 1.0 - (y_top + CELL_IN) / h_in, frames * CELL_IN / w_in,
                                CELL_IN / h_in))
