@@ -50,7 +50,14 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--variations", type=int, default=1, help="how many clips to add (default 1)")
     s.add_argument("--name", default=None, help="animation base name; clips are NAME_0, NAME_1, ... "
                                                "(default: stylized_<slug of the prompt>)")
-    s.add_argument("--in-place", action="store_true", help="no horizontal root motion")
+    s.add_argument("--in-place", action="store_true", help="no horizontal root motion (= --root-motion in-place)")
+    s.add_argument("--root-motion", choices=["keep", "in-place", "bake"], default="keep",
+                   help="root motion of the written clips: keep (as sampled, default), in-place (none), bake (the "
+                        "travel the planted feet imply)")
+    s.add_argument("--loop", action="store_true",
+                   help="make seamless loops in the sampler (the clip is denoised as a circle; one extra closing frame)")
+    s.add_argument("--plant-feet", action=argparse.BooleanOptionalAction, default=True,
+                   help="lock the feet in contact with two-bone IK where the character has feet (default: on)")
     s.add_argument("--encoders", type=Path, default=None,
                    help="prompt encoders dir (default: $MOTIONS_ENCODERS, ./encoders, <repo>/encoders)")
     s.add_argument("-o", "--out", type=Path, required=True, help="output .glb (never the input)")
@@ -117,7 +124,8 @@ def _cmd_stylize(args) -> int:
         motions = stylize(args.character, args.bundle, prompt, frames=args.frames, seconds=args.seconds,
                           variations=args.variations,
                           seed=args.seed, alpha=args.alpha, steps=args.steps, sampler=args.sampler, eta=args.eta,
-                          in_place=args.in_place, encoders_dir=args.encoders, progress=progress)
+                          in_place=args.in_place, encoders_dir=args.encoders, progress=progress,
+                          plant_feet=args.plant_feet, root_motion=args.root_motion, loop=args.loop)
     finally:
         for bar in bars:
             bar.close()

@@ -81,3 +81,44 @@ def fk_matrices(skeleton, local_rot: np.ndarray, root_pos: np.ndarray, world: bo
     for i, p in enumerate(skeleton.parents):
         g[..., i, :, :] = (base if p < 0 else g[..., p, :, :]) @ m[..., i, :, :]
     return g
+
+
+def two_bone_ik(pa: np.ndarray, pb: np.ndarray, pc: np.ndarray, target: np.ndarray,
+                pole: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Analytic two-bone IK, batched over leading dims: the world rotations that bring the
+    end ``c`` of a chain a -> b -> c onto ``target``.
+
+    Args:
+        pa, pb, pc: (..., 3) world positions of the chain's joints (a and b need not be
+            parent and child: what lies between moves rigidly).
+        target: (..., 3) where c should go; out-of-reach targets are approached along the
+            a -> target line.
+        pole: (..., 3) the direction the middle joint b bends towards (e.g. ``pb - pa`` keeps
+            the current bend plane); a pole parallel to the reach keeps the current plane.
+
+    Returns:
+        ``(d1, d2)`` (..., 4) world rotations: d1 turns the chain about a (a's new global
+        rotation is ``q_mul(d1, g_a)``), then d2 turns the part below b about b (b's is
+        ``q_mul(d2, q_mul(d1, g_b))``); bone lengths are kept.
+    """
+    a, b, c = (np.asarray(x, np.float64) for x in (pa, pb, pc))
+    target = np.asarray(target, np.float64)
+    pole = np.broadcast_to(np.asarray(pole, np.float64), a.shape)
+    l1 = np.linalg.norm(b - a, axis=-1)
+    l2 = np.linalg.norm(c - b, axis=-1)
+    d = target - a
+    dist = np.linalg.norm(d, axis=-1)
+    u = d / np.maximum(dist, 1e-9)[..., None]
+    dist = np.clip(dist, np.abs(l1 - l2) + 1e-4, (l1 + l2) * 0.9999)
+    v = pole - np.sum(pole * u, -1, keepdims=True) * u
+    vn = np.linalg.norm(v, axis=-1)
+    cur = (b - a) - np.sum((b - a) * u, -1, keepdims=True) * u  # degenerate pole: the current bend plane
+    v = np.where((vn > 1e-6)[..., None], v, cur)
+    v = v / np.maximum(np.linalg.norm(v, axis=-1), 1e-9)[..., None]
+    cos_a = np.clip((l1 ** 2 + dist ** 2 - l2 ** 2) / (2 * l1 * dist), -1.0, 1.0)
+    sin_a = np.sqrt(1.0 - cos_a ** 2)
+    b_new = a + l1[..., None] * (cos_a[..., None] * u + sin_a[..., None] * v)
+    d1 = rot.q_between(b - a, b_new - a)
+    c_rot = b_new + rot.q_rotate(d1, c - b)
+    d2 = rot.q_between(c_rot - b_new, a + dist[..., None] * u - b_new)
+    return d1, d2

@@ -40,6 +40,8 @@ from motions_runtime import diffusion as dif
 from motions_runtime.bundle import BundleError, Manifest, load_bundle_manifest, verify_bundle
 from motions_runtime.errors import FormatError, MotionsError, SkeletonError
 from motions_runtime.features import FeatureLayout, features_to_motion
+from motions_runtime.footplant import RootMotion, finish_clip, source_ground
+from motions_runtime.looping import circular, close_loop
 from motions_runtime.motion import Motion
 from motions_runtime.onnx_session import Graph, Optimization
 from motions_runtime.prompt_encoding import Prompt, PromptEncoder, PromptKind, StyleCode
@@ -254,13 +256,16 @@ def _resolve_bundle(character, character_path: Path, bundle_dir: str | os.PathLi
 
 
 def sample_motions(manifest: Manifest, denoiser: Graph, code: StyleCode, skeleton: Skeleton, settings: SampleSettings,
-                   *, progress: Callable[[int, int], None] | None = None, names: Sequence[str] | None = None
-                   ) -> list[Motion]:
+                   *, progress: Callable[[int, int], None] | None = None, names: Sequence[str] | None = None,
+                   loop: bool = False) -> list[Motion]:
     """Sample ``settings.variations`` clips conditioned on ``code`` (steps 4-5 of the
     module docstring). ``skeleton`` must hold the bundle's joints in the bundle's order.
 
     The denoiser is called once per step on the whole batch: x_s (B, F, N·6+3) float32,
     s = t (B,) float32, f_p / mu / sigma (B, C) the code repeated, alpha (B,).
+
+    ``loop``: sample a loop (``looping.circular``: the clip is denoised as a circle) and
+    close it (``looping.close_loop``): F + 1 frames, the last one the first again.
     """
     layout = manifest.build_layout()
     if layout.num_joints != skeleton.num_joints:
@@ -277,10 +282,14 @@ def sample_motions(manifest: Manifest, denoiser: Graph, code: StyleCode, skeleto
         s = np.full((x_t.shape[0],), float(t), np.float32)
         return denoiser.run(x_s=x_t, s=s, alpha=alpha, **rep)["x0"]
 
+    if loop:
+        denoise = circular(denoise, f)
     rng = np.random.default_rng(settings.seed)
     x = dif.sample(denoise, schedule, (b, f, layout.dim), sampler=settings.sampler, steps=settings.steps,
                    eta=settings.eta, rng=rng, prediction=dif.Prediction(manifest.prediction), progress=progress)
     feats = norm.denormalize(x)  # (B, F, N·6+3)
+    if loop:
+        feats = close_loop(feats)  # (B, F + 1, N·6+3)
     rest_pos, _ = skeleton.rest_global()
     start_xz = (float(rest_pos[0, 0]), float(rest_pos[0, 2]))  # world x, z of joint 0 at rest
     names = list(names) if names is not None else [f"motion_{i}" for i in range(b)]
@@ -294,7 +303,8 @@ def stylize(character_path: str | os.PathLike, bundle_dir: str | os.PathLike | N
             alpha: float | None = None, steps: int | None = None, sampler: str | dif.Sampler | None = None, eta: float | None = None,
             in_place: bool = False, encoders_dir: str | os.PathLike | None = None,
             progress: Callable[[int, int], None] | None = None,
-            optimization: Optimization = Optimization.ALL) -> list[Motion]:
+            optimization: Optimization = Optimization.ALL, plant_feet: bool = True,
+            root_motion: str = "keep", loop: bool = False) -> list[Motion]:
     """Stylize a character with a prompt (module docstring).
 
     Args:
@@ -313,6 +323,12 @@ def stylize(character_path: str | os.PathLike, bundle_dir: str | os.PathLike | N
         encoders_dir: the prompt encoders (text / image / video prompts only).
         progress: ``progress(done, total)`` after every sampling step.
         optimization: ORT graph optimisation level.
+        plant_feet: lock the feet in contact (``footplant.plant_feet``, issue 15) where the
+            character has feet; the ground is the source clip's floor.
+        root_motion: ``keep`` (as sampled), ``in-place`` or ``bake`` (travel from the
+            feet), ``footplant.RootMotion``; ``in_place=True`` means ``in-place``.
+        loop: sample a loop made in the sampler (``looping``): the clip gets one more frame,
+            a copy of its first, so that it plays seamlessly from its last key to its first.
 
     Returns:
         ``variations`` Motions on the character's skeleton at the bundle's fps, named
@@ -336,6 +352,7 @@ def stylize(character_path: str | os.PathLike, bundle_dir: str | os.PathLike | N
             raise StylizeError(f"seconds must be a positive number, got {seconds!r}")
     if alpha is not None and not (np.isfinite(alpha) and 0.0 <= alpha <= 1.0):
         raise StylizeError(f"alpha must be in [0, 1] (0 = content branch, 1 = stylized), got {alpha:g}")
+    mode = _root_mode(root_motion, in_place)
     character = _load_character(character_path)
     manifest = _resolve_bundle(character, character_path, bundle_dir)
     if seconds is not None:
@@ -353,8 +370,26 @@ def stylize(character_path: str | os.PathLike, bundle_dir: str | os.PathLike | N
     base = default_name(prompt)
     log.info("sampling %d x %d frames (%s, %d steps, alpha %g, seed %d)", settings.variations, settings.frames,
              settings.sampler.value, settings.steps, settings.alpha, settings.seed)
-    return sample_motions(manifest, denoiser, code, sk, settings, progress=progress,
-                          names=[f"{base}_{i}" for i in range(settings.variations)])
+    motions = sample_motions(manifest, denoiser, code, sk, settings, progress=progress,
+                             names=[f"{base}_{i}" for i in range(settings.variations)], loop=loop)
+    return _finish(motions, character, manifest, plant_feet, mode, loop)
+
+
+def _root_mode(root_motion, in_place: bool) -> RootMotion:
+    try:
+        mode = RootMotion(root_motion)
+    except ValueError:
+        raise StylizeError(f"root_motion must be one of {[m.value for m in RootMotion]}, got {root_motion!r}") from None
+    return RootMotion.IN_PLACE if in_place else mode
+
+
+def _finish(motions: list[Motion], character, manifest: Manifest, plant: bool, mode: RootMotion,
+            loop: bool = False) -> list[Motion]:
+    """Planted feet and the root-motion mode (``footplant.finish_clip``), the ground from
+    the bundle's source clip where the character file holds it."""
+    src = character.animations.get(str(manifest.character.get("animation")))
+    ground = source_ground(src) if plant and src is not None and src.skeleton.names == motions[0].skeleton.names else None
+    return [finish_clip(m, plant=plant, root_motion=mode, ground=ground, loop=loop) for m in motions]
 
 
 def write_outputs(character_path: str | os.PathLike, motions: Sequence[Motion], out_path: str | os.PathLike, *,

@@ -22,7 +22,8 @@ from collections.abc import Iterator, Sequence
 import numpy as np
 from scipy.spatial.distance import cdist
 
-from motions_runtime.bodyparts import body_parts
+from motions_runtime.contacts import foot_contacts as runtime_foot_contacts
+from motions_runtime.contacts import foot_indices
 from motions_runtime.errors import MotionsError
 from motions_runtime.features import character_length
 from motions_runtime.motion import Motion
@@ -244,33 +245,20 @@ def global_diversity(gen: np.ndarray, src: np.ndarray, min_segment: int = 30) ->
 
 # ----------------------------------------------------------------------------- physics
 def _feet(motion: Motion, feet: Sequence[int] | None) -> np.ndarray:
-    if feet is None:
-        feet = body_parts(motion.skeleton).feet
-    idx = np.asarray(list(feet), dtype=np.int64)
-    j = motion.local_rot.shape[1]
-    if idx.size and (idx.min() < 0 or idx.max() >= j):
-        raise MotionsError(f"foot joint indices {idx.tolist()} out of range for {j} joints")
-    return idx
+    return foot_indices(motion, feet)
 
 
 def foot_contacts(motion: Motion, feet: Sequence[int] | None = None, height_tol: float = 0.05,
                   speed_tol: float | None = None) -> np.ndarray:
     """Foot contact flags (F, K) bool for the K foot joints (default: body parts' feet).
 
-    Rule: foot k is in contact at frame f when its world height (Y-up, ``motion.positions()``)
-    is within ``height_tol * character_length`` of that foot's lowest height in the clip;
-    with ``speed_tol`` also when its horizontal (XZ) speed (central differences, character
-    lengths / s) is <= speed_tol.
+    The one definition is ``motions_runtime.contacts.foot_contacts`` (also used by the
+    runtime's ``--plant-feet``): foot k is in contact at frame f when its world height
+    (Y-up, ``motion.positions()``) is within ``height_tol * character_length`` of that
+    foot's lowest height in the clip; with ``speed_tol`` also when its horizontal (XZ)
+    speed (central differences, character lengths / s) is <= speed_tol.
     """
-    idx = _feet(motion, feet)
-    pos = motion.positions()[:, idx]  # (F, K, 3)
-    unit = character_length(motion.skeleton)
-    h = pos[..., 1]
-    contact = h - h.min(axis=0, keepdims=True) <= height_tol * unit
-    if speed_tol is not None and len(pos) > 1:
-        v = np.linalg.norm(np.gradient(pos[..., [0, 2]], axis=0), axis=-1) * motion.fps / unit
-        contact &= v <= speed_tol
-    return contact
+    return runtime_foot_contacts(motion, feet, height_tol, speed_tol)
 
 
 def foot_skating(motion: Motion, feet: Sequence[int] | None = None, height_tol: float = 0.05,
@@ -311,3 +299,60 @@ def jitter(motion: Motion, per_frame: bool = False) -> float | np.ndarray:
     acc = (pos[2:] - 2.0 * pos[1:-1] + pos[:-2]) * motion.fps ** 2 / character_length(motion.skeleton)
     mag = np.linalg.norm(acc, axis=-1)  # (F-2, J)
     return mag.mean(axis=1) if per_frame else float(mag.mean())
+
+
+# ----------------------------------------------------------------------------- loops
+def loop_seam(motion: Motion, closed: bool = False) -> dict[str, float]:
+    """How well a clip loops: the jump at the seam (last frame -> first frame) against the
+    clip's own frame-to-frame change.
+
+    Poses are the world joint positions with the root's horizontal position taken out
+    (so a clip with root motion can loop), in character lengths. With ``p_f`` the pose of
+    frame f and the steps ``u_f = p_{f+1} - p_f`` (``u_{F-1} = p_0 - p_{F-1}`` the seam):
+
+    - ``pose_jump``: mean over joints of ``|u_{F-1}|``; ``mean_step``: the same averaged
+      over the F - 1 steps inside the clip; ``pose_ratio`` = pose_jump / mean_step (about 1
+      for a clip that loops, large for one that does not);
+    - ``velocity_jump``: mean over joints of the two velocity changes at the seam,
+      ``|u_{F-1} - u_{F-2}|`` and ``|u_0 - u_{F-1}|``, averaged; ``mean_velocity_change``: the
+      mean of ``|u_{f+1} - u_f|`` inside the clip (f = 0 .. F-3); ``velocity_ratio`` their ratio;
+    - ``root_velocity_jump``: ``|w_0 - w_{F-2}|`` of the root's horizontal velocity ``w``
+      (lengths per frame; the seam's own displacement is unknown, so this spans two
+      steps), and ``root_velocity_ratio`` against the mean two-step change
+      ``|w_{f+2} - w_f|`` inside the clip.
+
+    Args:
+        motion: the clip (>= 4 frames).
+        closed: the last frame repeats the first (``runtime.looping.close_loop``, how loops
+            are written for engines): it is dropped before measuring.
+
+    Returns:
+        the figures above (ratios are inf when the clip does not move at all but jumps).
+    """
+    if closed:
+        motion = motion.slice(0, motion.num_frames - 1)
+    f = motion.num_frames
+    if f < 4:
+        raise MotionsError(f"a loop needs at least 4 frames, got {f}")
+    unit = character_length(motion.skeleton)
+    pos = motion.positions() / unit  # (F, J, 3)
+    root = pos[:, 0, [0, 2]].copy()
+    pos[..., 0] -= root[:, None, 0]
+    pos[..., 2] -= root[:, None, 1]
+    u = np.roll(pos, -1, axis=0) - pos  # (F, J, 3): u[f] = p[f+1] - p[f], u[F-1] the seam
+    step = np.linalg.norm(u, axis=-1).mean(axis=1)  # (F,)
+    acc = np.linalg.norm(np.roll(u, -1, axis=0) - u, axis=-1).mean(axis=1)  # acc[f] = |u[f+1] - u[f]|
+    w = np.diff(root, axis=0)  # (F-1, 2)
+    dw = np.linalg.norm(w[2:] - w[:-2], axis=-1)
+
+    def ratio(a: float, b: float) -> float:
+        return float(a / b) if b > 1e-12 else (0.0 if a <= 1e-12 else float("inf"))
+
+    pose_jump, mean_step = float(step[-1]), float(step[:-1].mean())
+    vel_jump, mean_vel = float(0.5 * (acc[-2] + acc[-1])), float(acc[:-2].mean())
+    root_jump = float(np.linalg.norm(w[0] - w[-1]))
+    return {
+        "pose_jump": pose_jump, "mean_step": mean_step, "pose_ratio": ratio(pose_jump, mean_step),
+        "velocity_jump": vel_jump, "mean_velocity_change": mean_vel, "velocity_ratio": ratio(vel_jump, mean_vel),
+        "root_velocity_jump": root_jump, "root_velocity_ratio": ratio(root_jump, float(dw.mean()) if dw.size else 0.0),
+    }

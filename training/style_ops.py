@@ -39,6 +39,7 @@ from typing import Callable, Mapping
 
 import numpy as np
 
+from motions_runtime import kinematics
 from motions_runtime import rotations as rot
 from motions_runtime.canonical import CANONICAL_JOINTS
 from motions_runtime.errors import MotionsError
@@ -357,25 +358,7 @@ def two_bone_ik(motion: Motion, chain: tuple[str, str, str], target: np.ndarray,
     target = np.broadcast_to(np.asarray(target, np.float64), (f, 3))
     pole = np.broadcast_to(np.asarray(pole, np.float64), (f, 3))
     pos, g = motion.fk()
-    a, b, c = pos[:, a_j], pos[:, b_j], pos[:, c_j]
-    l1 = np.linalg.norm(b - a, axis=-1)
-    l2 = np.linalg.norm(c - b, axis=-1)
-    d = target - a
-    dist = np.linalg.norm(d, axis=-1)
-    u = d / np.maximum(dist, 1e-9)[:, None]
-    dist = np.clip(dist, np.abs(l1 - l2) + 1e-4, (l1 + l2) * 0.9999)
-    v = pole - np.sum(pole * u, -1, keepdims=True) * u
-    vn = np.linalg.norm(v, axis=-1)
-    # degenerate pole (parallel to the reach): keep the current bend plane
-    cur = (b - a) - np.sum((b - a) * u, -1, keepdims=True) * u
-    v = np.where((vn > 1e-6)[:, None], v, cur)
-    v = v / np.maximum(np.linalg.norm(v, axis=-1), 1e-9)[:, None]
-    cos_a = np.clip((l1**2 + dist**2 - l2**2) / (2 * l1 * dist), -1.0, 1.0)
-    sin_a = np.sqrt(1.0 - cos_a**2)
-    b_new = a + l1[:, None] * (cos_a[:, None] * u + sin_a[:, None] * v)
-    d1 = rot.q_between(b - a, b_new - a)
-    c_rot = b_new + rot.q_rotate(d1, c - b)
-    d2 = rot.q_between(c_rot - b_new, a + dist[:, None] * u - b_new)
+    d1, d2 = kinematics.two_bone_ik(pos[:, a_j], pos[:, b_j], pos[:, c_j], target, pole)
     ga = rot.q_mul(d1, g[:, a_j])
     gb = rot.q_mul(d2, rot.q_mul(d1, g[:, b_j]))
     q = np.array(motion.local_rot)

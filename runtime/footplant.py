@@ -1,0 +1,315 @@
+"""Planted feet: lock the feet in contact with analytic two-bone IK (issue 15), numpy only.
+
+``plant_feet(motion)``:
+
+1. contacts by height (``contacts.foot_contacts``) on the ground joints
+   (``contacts.ground_joints``: feet, and a quadruped's forefeet);
+2. travel (``contacts.contact_travel``): the root motion the contact feet imply. The
+   clip is cleaned in that travelling frame: for a clip animated in place (all bundled
+   walks are) the planted feet slide back at the walking speed, and they are locked after
+   the travel has been added, not to the spot;
+3. contacts again in the travelling frame: runs of frames near the ground (height rule,
+   cleaned of flicker by ``clean_contacts``) that are slow (speed <= ``speed_tol``, by
+   default ``TRAVEL_SPEED_TOL`` of the travel speed) are steps; a step grows over the low
+   frames beside it that are slower than ``EXTEND`` x that; a low fast foot is a swing;
+4. per step, the foot's horizontal position is locked at the mean x, z of its slow frames
+   for the whole run (a foot near the ground never slides; its height stays the clip's);
+   within ``blend_frames`` before and after a run, while the foot is in the air, the
+   target eases (smoothstep) between the clip's own foot path and the lock, so lifting and
+   landing do not pop;
+5. two-bone IK (``kinematics.two_bone_ik``, bending in the leg's current plane) on the top of the limb and its knee (``_chains``) moves
+   the foot onto its target; the foot keeps its world orientation (a flat hoof stays flat), every other
+   joint and the root are untouched, so the style of the clip is kept;
+6. root motion (``RootMotion``): ``bake`` keeps the travel found in 2 (feet planted in the
+   world), ``keep`` gives the root back its own path (for an in-place clip the feet then
+   slide back uniformly at the travel speed, as an engine that moves the character
+   expects), ``in-place`` removes all horizontal root motion.
+
+Skeletons without ground joints (a bird, a fish), or whose leg chain is shorter than
+three joints, are returned unchanged (``PlantResult.planted`` is False).
+"""
+
+from __future__ import annotations
+
+import enum
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+
+from motions_runtime import rotations as rot
+from motions_runtime.contacts import (HEIGHT_TOL, SPEED_TOL, clean_contacts, contact_travel, foot_contacts,
+                                      ground_joints)
+from motions_runtime.errors import MotionsError
+from motions_runtime.features import character_length
+from motions_runtime.kinematics import fk, two_bone_ik
+from motions_runtime.motion import Motion
+
+log = logging.getLogger(__name__)
+
+#: A step grows over the low frames beside it slower than EXTEND x the contact speed.
+EXTEND = 2.0
+#: Default step speed: this fraction of the travel speed (a stance foot is much slower
+#: than the body, a swinging one faster).
+TRAVEL_SPEED_TOL = 0.75
+
+__all__ = ["RootMotion", "PlantResult", "plant_feet", "with_root_motion", "add_travel",
+           "source_ground", "finish_clip"]
+
+
+class RootMotion(enum.Enum):
+    """What the root's horizontal motion of a written clip is."""
+
+    KEEP = "keep"  # as sampled
+    IN_PLACE = "in-place"  # none: the character stays on the spot
+    BAKE = "bake"  # the travel the feet in contact imply (contacts.contact_travel)
+
+
+@dataclass(frozen=True, eq=False)
+class PlantResult:
+    """What ``plant_feet`` did.
+
+    Attributes:
+        motion: the cleaned clip.
+        feet: the ground joints (K,).
+        contacts: (F, K) contact flags that were locked.
+        travel: (F, 2) world x, z root displacement per frame found from the contacts.
+        planted: False when the skeleton has no feet to plant (``motion`` is the input).
+    """
+
+    motion: Motion
+    feet: tuple[int, ...]
+    contacts: np.ndarray
+    travel: np.ndarray
+    planted: bool
+
+
+def add_travel(motion: Motion, travel: np.ndarray) -> Motion:
+    """The clip with ``cumsum(travel)`` (F, 2) world x, z added to its root path (mapped
+    through ``skeleton.base`` into ``root_pos``)."""
+    d = np.zeros((motion.num_frames, 3))
+    d[:, [0, 2]] = np.cumsum(travel, axis=0)
+    lin = motion.skeleton.base[:3, :3]
+    return motion.replace(root_pos=motion.root_pos + np.linalg.solve(lin, d.T).T)
+
+
+def with_root_motion(motion: Motion, mode: RootMotion | str, travel: np.ndarray | None = None) -> Motion:
+    """Apply a root-motion mode: ``keep`` returns ``motion``; ``in-place`` fixes the world
+    x, z of the root at frame 0's; ``bake`` adds ``travel`` (default: found from the feet,
+    ``contacts.contact_travel``) to the root path."""
+    mode = RootMotion(mode)
+    if mode is RootMotion.KEEP:
+        return motion
+    pos = motion.positions()
+    if mode is RootMotion.IN_PLACE:
+        travel = np.zeros((motion.num_frames, 2))
+        travel[1:] = -np.diff(pos[:, 0][:, [0, 2]], axis=0)
+        return add_travel(motion, travel)
+    if travel is None:
+        feet = ground_joints(motion.skeleton)
+        if not feet:
+            return motion
+        c = foot_contacts(motion, feet, HEIGHT_TOL, positions=pos)
+        travel = contact_travel(motion, feet, c, positions=pos)
+    return add_travel(motion, travel)
+
+
+def _chains(motion: Motion, feet: tuple[int, ...]) -> list[tuple[int, int, int]]:
+    """(a, b, c) per foot: c the foot, a the top of its limb (the first joint of its body
+    part below the torso), b the limb joint farthest from the line a-c in the rest pose
+    (the knee / hock). Joints between them move rigidly with a or b."""
+    from motions_runtime.bodyparts import body_parts
+
+    sk = motion.skeleton
+    labels = body_parts(sk).labels()
+    rest, _ = sk.rest_global()
+    out = []
+    for c in feet:
+        path = [c]
+        while sk.parents[path[-1]] >= 0 and labels[sk.parents[path[-1]]] == labels[c]:
+            path.append(int(sk.parents[path[-1]]))
+        if len(path) < 3:
+            log.info("foot %r: limb chain shorter than three joints; not planted", sk.names[c])
+            continue
+        a = path[-1]
+        line = rest[c] - rest[a]
+        line = line / max(np.linalg.norm(line), 1e-12)
+        inner = path[1:-1]
+        off = [np.linalg.norm((rest[i] - rest[a]) - np.dot(rest[i] - rest[a], line) * line) for i in inner]
+        b = inner[int(np.argmax(off))] if max(off) > 1e-9 else inner[len(inner) // 2]
+        out.append((a, b, c))
+    return out
+
+
+def _runs(col: np.ndarray) -> list[tuple[int, int]]:
+    out, s = [], None
+    for i in range(len(col) + 1):
+        on = i < len(col) and col[i]
+        if on and s is None:
+            s = i
+        elif not on and s is not None:
+            out.append((s, i))
+            s = None
+    return out
+
+
+def _targets(pos: np.ndarray, low: np.ndarray, slow: np.ndarray, speed: np.ndarray, ext_speed: float,
+             blend: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One foot's lock (module docstring, step 4).
+
+    Args:
+        pos: (F, 3) the foot's path; low: (F,) near the ground; slow: (F,) a step (low and
+            slow, cleaned); speed: (F,) horizontal speed; ext_speed: a step grows over
+            the low frames next to it that are slower than this.
+
+    Returns:
+        targets (F, 3) (x, z locked, y the clip's own), weights (F,) in [0, 1], and the
+        locked frames (F,) bool.
+    """
+    f = len(pos)
+    target = pos.copy()
+    weight = np.zeros(f)
+    dist = np.full(f, np.inf)
+    locked = np.zeros(f, bool)
+    for s, e in _runs(slow):
+        lock = pos[s:e, [0, 2]].mean(axis=0)
+        while s > 0 and low[s - 1] and not locked[s - 1] and speed[s - 1] <= ext_speed:
+            s -= 1
+        while e < f and low[e] and not slow[e] and speed[e] <= ext_speed:
+            e += 1
+        locked[s:e] = True
+        for i in range(max(0, s - blend), min(f, e + blend)):
+            d = 0 if s <= i < e else (s - i if i < s else i - e + 1)
+            if d < dist[i]:
+                dist[i] = d
+                x = 1.0 - d / (blend + 1)
+                weight[i] = x * x * (3 - 2 * x)  # smoothstep
+                target[i, [0, 2]] = lock
+    return target, weight, locked
+
+
+def plant_feet(motion: Motion, *, root_motion: RootMotion | str = RootMotion.KEEP, height_tol: float = HEIGHT_TOL,
+               speed_tol: float | None = None, ground: dict[int, float] | None = None, blend_frames: int = 4,
+               min_frames: int = 3) -> PlantResult:
+    """Lock the feet in contact (module docstring).
+
+    Args:
+        motion: the clip.
+        root_motion: ``keep``, ``in-place`` or ``bake`` (``RootMotion``).
+        height_tol, speed_tol: contact rule (``contacts.foot_contacts``), character
+            lengths and lengths per second; ``speed_tol`` None: ``TRAVEL_SPEED_TOL`` x
+            the clip's travel speed, at least ``SPEED_TOL``.
+        ground: ground height per ground joint, ``{joint index: world Y}`` (e.g. the
+            source clip's lowest foot heights, ``source_ground``); joints it lacks use
+            their lowest height in the clip.
+        blend_frames: frames over which a foot eases into and out of its lock.
+        min_frames: shortest contact that is locked.
+
+    Returns:
+        a ``PlantResult``.
+    """
+    mode = RootMotion(root_motion)
+    sk = motion.skeleton
+    feet = ground_joints(sk)
+    chains = _chains(motion, feet) if feet else []
+    f = motion.num_frames
+    if not chains or f < 2:
+        return PlantResult(with_root_motion(motion, mode), tuple(feet), np.zeros((f, len(feet)), bool),
+                           np.zeros((f, 2)), False)
+    if not np.allclose(sk.rest_scale[[i for ch in chains for i in ch]], 1.0, atol=1e-4):
+        raise MotionsError("plant_feet needs unscaled leg joints (glTF node scale 1)")
+    feet = tuple(c for _, _, c in chains)
+    pos0 = motion.positions()
+    if ground is not None:
+        low = pos0[:, list(feet), 1].min(axis=0)
+        ground = np.array([ground.get(c, low[k]) for k, c in enumerate(feet)])
+    c0 = foot_contacts(motion, feet, height_tol, ground=ground, positions=pos0)
+    travel = contact_travel(motion, feet, c0, positions=pos0, ground=ground)
+    moving = add_travel(motion, travel)
+    unit = character_length(sk)
+    if speed_tol is None:
+        speed_tol = max(SPEED_TOL, TRAVEL_SPEED_TOL * float(np.linalg.norm(travel, axis=1).mean()) * motion.fps / unit)
+    pos, qg = fk(sk, moving.local_rot, moving.root_pos)
+    low = foot_contacts(moving, feet, height_tol, ground=ground, positions=pos)
+    slow = clean_contacts(low & foot_contacts(moving, feet, height_tol, speed_tol, ground=ground, positions=pos),
+                          min_frames=min_frames)
+    contact = np.zeros_like(low)
+    speed = np.linalg.norm(np.gradient(pos[:, list(feet)][..., [0, 2]], axis=0), axis=-1)  # (F, K) per frame
+    local = moving.local_rot.copy()
+    for k, (a, b, c) in enumerate(chains):
+        target, w, contact[:, k] = _targets(pos[:, c], low[:, k], slow[:, k], speed[:, k], EXTEND * speed_tol * unit / motion.fps,
+                                            blend_frames)
+        on = w > 0
+        if not on.any():
+            continue
+        tgt = pos[on, c] + w[on, None] * (target[on] - pos[on, c])
+        d1, d2 = two_bone_ik(pos[on, a], pos[on, b], pos[on, c], tgt, pos[on, b] - pos[on, a])  # keep the bend plane
+        qa2 = rot.q_mul(d1, qg[on, a])
+        qb2 = rot.q_mul(d2, rot.q_mul(d1, qg[on, b]))
+        pa = sk.parents[a]
+        parent_q = qg[on, pa] if pa >= 0 else np.broadcast_to(rot.r_to_q(_rot_part(sk.base)), qa2.shape)
+        local[on, a] = rot.q_mul(rot.q_conj(parent_q), qa2)
+        # b's parent turned with a: the rigid joints between a and b keep their local rotations
+        pb_q = rot.q_mul(rot.q_mul(qa2, rot.q_conj(qg[on, a])), qg[on, sk.parents[b]])
+        local[on, b] = rot.q_mul(rot.q_conj(pb_q), qb2)
+        pc_q = rot.q_mul(rot.q_mul(qb2, rot.q_conj(qg[on, b])), qg[on, sk.parents[c]])
+        local[on, c] = rot.q_mul(rot.q_conj(pc_q), qg[on, c])  # the foot keeps its world rotation
+        # legs share no joints, so the world rotations of the other legs stay valid
+    planted = moving.replace(local_rot=local)
+    if mode is RootMotion.KEEP:
+        planted = add_travel(planted, -travel)
+    elif mode is RootMotion.IN_PLACE:
+        planted = with_root_motion(planted, RootMotion.IN_PLACE)
+    return PlantResult(planted, feet, contact, travel, True)
+
+
+def source_ground(source: Motion) -> dict[int, float]:
+    """``{ground joint: its lowest world height in the source clip}``, for ``plant_feet``."""
+    feet = ground_joints(source.skeleton)
+    if not feet:
+        return {}
+    low = source.positions()[:, list(feet), 1].min(axis=0)
+    return {int(j): float(h) for j, h in zip(feet, low)}
+
+
+def _tile_loop(motion: Motion, copies: int) -> Motion:
+    """A closed loop (last frame = first, moved on by one loop's root travel) played
+    ``copies`` times in a row, closed again: (copies * (F - 1) + 1) frames."""
+    n = motion.num_frames - 1
+    d = motion.root_pos[n] - motion.root_pos[0]
+    q = np.concatenate([motion.local_rot[:n]] * copies + [motion.local_rot[:1]])
+    p = np.concatenate([motion.root_pos[:n] + k * d for k in range(copies)] + [motion.root_pos[:1] + copies * d])
+    return motion.replace(local_rot=q, root_pos=p)
+
+
+def finish_clip(motion: Motion, *, plant: bool = True, root_motion: RootMotion | str = RootMotion.KEEP,
+                ground: dict[int, float] | None = None, loop: bool = False) -> Motion:
+    """A sampled clip made game-ready: feet planted (``plant_feet``, where the character
+    has feet) and the root motion mode applied (``with_root_motion``).
+
+    ``loop``: ``motion`` is a closed loop (``looping.close_loop``: its last frame is its
+    first). It is cleaned played three times in a row and the middle copy is kept, so a
+    step across the seam is locked as one step and the result still closes."""
+    if loop and motion.num_frames >= 3:
+        n = motion.num_frames - 1
+        done = finish_clip(_tile_loop(motion, 3), plant=plant, root_motion=root_motion, ground=ground)
+        mid = done.slice(n, 2 * n + 1)
+        q = np.array(mid.local_rot)
+        q[-1] = q[0]  # exactly closed
+        p = mid.root_pos - (done.root_pos[n] - motion.root_pos[0])
+        return mid.replace(local_rot=q, root_pos=p)
+    if plant:
+        r = plant_feet(motion, root_motion=root_motion, ground=ground)
+        if r.planted:
+            log.info("%s: planted %d feet on %.0f%% of the frames", motion.name, len(r.feet), 100 * r.contacts.mean())
+        return r.motion
+    return with_root_motion(motion, root_motion)
+
+
+def _rot_part(m: np.ndarray) -> np.ndarray:
+    u, _, vt = np.linalg.svd(m[:3, :3])
+    r = u @ vt
+    if np.linalg.det(r) < 0:
+        u[:, -1] *= -1
+        r = u @ vt
+    return r

@@ -1,0 +1,124 @@
+"""Foot contacts, planted feet and root-motion modes (issue 15)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from conftest import REPO
+from motions_runtime import contacts as ct
+from motions_runtime import rotations as rot
+from motions_runtime.footplant import RootMotion, add_travel, plant_feet, source_ground, with_root_motion
+from motions_runtime.formats import load_motion
+from motions_runtime.kinematics import two_bone_ik
+from motions_training import metrics
+from synthetic import synthetic_walk
+
+HORSE = REPO / "data" / "characters" / "zeroad" / "horse.glb"
+SPEARMAN = REPO / "data" / "characters" / "zeroad" / "human_male_spearman.glb"
+
+
+@pytest.fixture(scope="module")
+def walk():
+    return synthetic_walk(frames=90)
+
+
+def _in_place(m):
+    return with_root_motion(m, RootMotion.IN_PLACE)
+
+
+def test_ground_joints_quadruped_forefeet_human_no_hands():
+    horse = load_motion(HORSE, "walk").skeleton
+    spear = load_motion(SPEARMAN, "walk").skeleton
+    assert [horse.names[i] for i in ct.ground_joints(horse)] == ["l_hoof_back", "r_hoof_back", "l_hoof", "r_hoof"]
+    assert [spear.names[i] for i in ct.ground_joints(spear)] == ["foot_L", "foot_R"]
+
+
+def test_metrics_use_the_runtime_definition(walk):
+    for kw in ({}, {"speed_tol": 0.3}, {"height_tol": 0.02}):
+        np.testing.assert_array_equal(metrics.foot_contacts(walk, **kw), ct.foot_contacts(walk, **kw))
+
+
+def test_contacts_known_answer_and_cleaning():
+    c = np.array([1, 1, 0, 1, 1, 1, 0, 0, 0, 1, 0, 0, 0, 0], bool)[:, None]
+    out = ct.clean_contacts(c, min_frames=3, max_gap=2)[:, 0].astype(int).tolist()
+    assert out == [1, 1, 1, 1, 1, 1, 0, 0, 0, 0, 0, 0, 0, 0]  # gap of 1 filled, a lone frame dropped
+
+
+def test_two_bone_ik_reaches_keeps_lengths():
+    rng = np.random.default_rng(0)
+    a = rng.normal(size=(50, 3))
+    b = a + rng.normal(size=(50, 3))
+    c = b + rng.normal(size=(50, 3))
+    l1, l2 = np.linalg.norm(b - a, axis=1), np.linalg.norm(c - b, axis=1)
+    direction = rng.normal(size=(50, 3))
+    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    lo, hi = np.abs(l1 - l2), l1 + l2
+    reach = lo + (0.1 + 0.8 * rng.random(50)) * (hi - lo)  # strictly inside the reachable shell
+    target = a + direction * reach[:, None]
+    d1, d2 = two_bone_ik(a, b, c, target, b - a)
+    b2 = a + rot.q_rotate(d1, b - a)
+    c2 = b2 + rot.q_rotate(rot.q_mul(d2, d1), c - b)
+    np.testing.assert_allclose(c2, target, atol=1e-8)
+    np.testing.assert_allclose(np.linalg.norm(b2 - a, axis=1), l1, atol=1e-10)
+    np.testing.assert_allclose(np.linalg.norm(c2 - b2, axis=1), l2, atol=1e-10)
+
+
+def test_in_place_then_bake_recovers_the_travel(walk):
+    """The synthetic walk's stance feet do not slide; in place they slide back at the
+    walking speed; baking the travel from the feet puts the root back on its path."""
+    still = _in_place(walk)
+    xz = still.positions()[:, 0][:, [0, 2]]
+    np.testing.assert_allclose(xz - xz[0], 0.0, atol=1e-9)
+    baked = with_root_motion(still, RootMotion.BAKE)
+    p0, p1 = walk.positions()[:, 0], baked.positions()[:, 0]
+    travel0 = np.linalg.norm(p0[-1, [0, 2]] - p0[0, [0, 2]])
+    travel1 = np.linalg.norm(p1[-1, [0, 2]] - p1[0, [0, 2]])
+    assert travel1 == pytest.approx(travel0, rel=0.1)
+    assert metrics.foot_skating(baked) < 0.5 * metrics.foot_skating(still)
+
+
+def test_plant_feet_removes_added_sliding(walk):
+    """Jitter the legs of a clean walk so the stance feet slide; planting takes the sliding
+    out again and leaves the upper body and the root alone."""
+    rng = np.random.default_rng(1)
+    sk = walk.skeleton
+    legs = [sk.index(n) for n in ("l_hip", "r_hip", "l_knee", "r_knee")]
+    q = np.array(walk.local_rot)
+    wobble = rot.a_to_q(0.04 * np.sin(np.arange(walk.num_frames)[:, None, None] * 0.2 + rng.random((1, 4, 1)) * 6)
+                        * np.array([1.0, 0.0, 0.3]))
+    q[:, legs] = rot.q_mul(wobble, q[:, legs])
+    noisy = walk.replace(local_rot=q)
+    r = plant_feet(noisy, root_motion=RootMotion.BAKE)
+    assert r.planted and r.contacts.any()
+    baked = with_root_motion(noisy, RootMotion.BAKE)
+    # a tight height rule: with the evaluation's 5 % the swinging foot of this walk counts
+    # as in contact too (the clean walk scores 0.29 there)
+    for kw in ({"height_tol": 0.01}, {"speed_tol": 0.2}):
+        assert metrics.foot_skating(r.motion, **kw) < 0.5 * metrics.foot_skating(baked, **kw)
+    spine = [sk.index(n) for n in ("spine1", "spine2", "neck", "head", "l_shoulder")]
+    np.testing.assert_allclose(r.motion.local_rot[:, spine], noisy.local_rot[:, spine], atol=1e-12)
+
+
+def test_keep_mode_keeps_the_root_path(walk):
+    r = plant_feet(walk, root_motion=RootMotion.KEEP)
+    np.testing.assert_allclose(r.motion.root_pos, walk.root_pos, atol=1e-9)
+    assert metrics.foot_skating(r.motion) <= metrics.foot_skating(walk) + 1e-3
+
+
+def test_no_feet_no_change():
+    from motions_runtime.skeleton import Skeleton
+    from motions_runtime.motion import Motion
+
+    sk = Skeleton(("a", "b"), np.array([-1, 0]), np.array([[0, 0, 0], [0, 1.0, 0]]))
+    m = Motion(sk, np.tile(rot.q_identity((1, 2)), (5, 1, 1)), np.zeros((5, 3)), 30.0)
+    r = plant_feet(m)
+    assert not r.planted and r.motion is m
+
+
+def test_source_ground_and_add_travel(walk):
+    g = source_ground(walk)
+    assert set(g) == set(ct.ground_joints(walk.skeleton))
+    moved = add_travel(walk, np.tile([0.01, 0.0], (walk.num_frames, 1)))
+    d = moved.positions()[:, 0] - walk.positions()[:, 0]
+    np.testing.assert_allclose(d[:, 0], 0.01 * np.arange(1, walk.num_frames + 1), atol=1e-9)
