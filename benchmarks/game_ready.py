@@ -38,10 +38,13 @@ CHARACTERS = [
 STYLE = "data/human/deepmimic/humanoid3d_walk.txt"
 
 
-def _skate(m, feet=None) -> float:
+GATE = 0.25  # stance figure: contacts also need a speed <= this (character lengths / s)
+
+
+def _skate(m, feet=None, speed_tol=None) -> float:
     from motions_training.metrics import foot_skating
 
-    return float(foot_skating(m, feet))
+    return float(foot_skating(m, feet, speed_tol=speed_tol))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -70,23 +73,30 @@ def main(argv: list[str] | None = None) -> int:
         ground = source_ground(src)
         row = {
             "source": {"as_file": _skate(src), "baked": _skate(with_root_motion(src, "bake")),
-                       "as_file_all_feet": _skate(src, feet), "baked_all_feet": _skate(with_root_motion(src, "bake"), feet)},
+                       "as_file_all_feet": _skate(src, feet), "baked_all_feet": _skate(with_root_motion(src, "bake"), feet),
+                       "baked_stance": _skate(with_root_motion(src, "bake"), speed_tol=GATE)},
             "frames": clips[0].num_frames,
             "sampled": {}, "planted": {},
         }
         row["sampled"] = {"as_sampled": np.mean([_skate(m) for m in clips]),
                           "baked": np.mean([_skate(with_root_motion(m, "bake")) for m in clips]),
-                          "baked_all_feet": np.mean([_skate(with_root_motion(m, "bake"), feet) for m in clips])}
+                          "baked_all_feet": np.mean([_skate(with_root_motion(m, "bake"), feet) for m in clips]),
+                          "baked_stance": np.mean([_skate(with_root_motion(m, "bake"), speed_tol=GATE) for m in clips])}
         for mode in ("keep", "bake", "in-place"):
             out = [finish_clip(m, plant=True, root_motion=mode, ground=ground) for m in clips]
             row["planted"][mode] = float(np.mean([_skate(m) for m in out]))
             row["planted"][mode + "_all_feet"] = float(np.mean([_skate(m, feet) for m in out]))
+            row["planted"][mode + "_stance"] = float(np.mean([_skate(m, speed_tol=GATE) for m in out]))
         if args.loop:
             from motions_training.metrics import loop_seam
 
             looped = stylize(REPO / char, REPO / bundle, Prompt.motion(REPO / STYLE), variations=args.variations,
                              seed=args.seed, plant_feet=False, loop=True)
-            row["loop"] = {"plain": [loop_seam(m) for m in clips], "loop": [loop_seam(m) for m in looped]}
+            planted = stylize(REPO / char, REPO / bundle, Prompt.motion(REPO / STYLE), variations=args.variations,
+                              seed=args.seed, loop=True)
+            row["loop"] = {"plain": [loop_seam(m) for m in clips], "loop": [loop_seam(m, closed=True) for m in looped],
+                           "loop_planted": [loop_seam(m, closed=True) for m in planted],
+                           "loop_skating_planted": float(np.mean([_skate(with_root_motion(m, "bake")) for m in planted]))}
         row["seconds"] = time.perf_counter() - t0
         results["characters"][name] = row
         print(f"{name}: done in {row['seconds']:.0f} s", file=sys.stderr)
@@ -105,14 +115,22 @@ def main(argv: list[str] | None = None) -> int:
         s, g, p = r["source"], r["sampled"], r["planted"]
         print(f"| {name} | {s['as_file_all_feet']:.3f} | {s['baked_all_feet']:.3f} | | {g['baked_all_feet']:.3f} | "
               f"{p['keep_all_feet']:.3f} | {p['bake_all_feet']:.3f} | {p['in-place_all_feet']:.3f} |")
+    print()
+    print(f"stance figure (contacts also slower than {GATE} lengths/s), travel baked:")
+    for name, r in results["characters"].items():
+        print(f"| {name} | {r['source']['baked_stance']:.3f} | {r['sampled']['baked_stance']:.3f} | "
+              f"{r['planted']['bake_stance']:.3f} |")
     if args.loop:
         print()
-        print("| character | seam / mean step, pose (plain) | (loop) | velocity (plain) | (loop) |")
+        print("| character | pose ratio plain | --loop | --loop planted | velocity ratio plain | --loop | --loop planted "
+              "| root velocity ratio plain | --loop | --loop planted |")
         for name, r in results["characters"].items():
-            pl = r["loop"]["plain"]
-            lo = r["loop"]["loop"]
-            print(f"| {name} | {np.mean([x['pose_ratio'] for x in pl]):.2f} | {np.mean([x['pose_ratio'] for x in lo]):.2f} | "
-                  f"{np.mean([x['velocity_ratio'] for x in pl]):.2f} | {np.mean([x['velocity_ratio'] for x in lo]):.2f} |")
+            cells = []
+            for key in ("pose_ratio", "velocity_ratio", "root_velocity_ratio"):
+                for part in ("plain", "loop", "loop_planted"):
+                    v = [x[key] for x in r["loop"][part]]
+                    cells.append(f"{np.mean(v):.2f} (max {np.max(v):.2f})")
+            print(f"| {name} | " + " | ".join(cells) + " |")
     return 0
 
 

@@ -5,6 +5,7 @@
                     --style-video F) -o OUT.glb [options]   add stylized animations
     motions-runtime info BUNDLE            what a bundle is for, its skeleton, files, parity
     motions-runtime preview FILE [--clip NAME] -o sheet.png|anim.gif   look at clips
+    motions-runtime view FILE.glb          a local page playing every clip (three.js, no network)
 
 Every subcommand parses its arguments and calls one documented function; only this module
 prints.
@@ -67,6 +68,13 @@ def _parser() -> argparse.ArgumentParser:
     i = sub.add_parser("info", help="describe a bundle")
     i.add_argument("bundle", type=Path, help="a bundle directory")
     _add_preview_parser(sub)
+    w = sub.add_parser("view", help="play every animation of a .glb in a local browser page (no network)",
+                       description="Serve a page on 127.0.0.1 (a free port) that plays the file's animations on its "
+                                   "mesh: clip pickers, a second copy beside the first (source vs generated), "
+                                   "play/pause, scrubbing, speed and a skeleton overlay. Ctrl-C stops it.")
+    w.add_argument("file", type=Path, help="a .glb file (e.g. what stylize wrote)")
+    w.add_argument("--port", type=int, default=0, help="port (default: a free one)")
+    w.add_argument("--no-browser", action="store_true", help="do not open a browser, only print the address")
     return p
 
 
@@ -210,6 +218,24 @@ def _cmd_preview(args) -> int:
     return 0
 
 
+def _cmd_view(args) -> int:
+    import webbrowser
+
+    from motions_runtime.view import ViewServer
+
+    server = ViewServer(args.file, port=args.port)
+    print(f"serving {args.file} at {server.url}  (Ctrl-C to stop)", flush=True)
+    if not args.no_browser:
+        webbrowser.open(server.url)
+    try:
+        server.serve_forever()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        server.close()
+    return 0
+
+
 def _cmd_data(args) -> int:
     from motions_runtime.catalog import bundled_data_dir, list_data
 
@@ -241,6 +267,8 @@ def main(argv: list[str] | None = None) -> int:
             return _cmd_info(args)
         if args.command == "preview":
             return _cmd_preview(args)
+        if args.command == "view":
+            return _cmd_view(args)
     except MotionsError as e:
         print(f"motions-runtime: error: {e}", file=sys.stderr)
         return 2

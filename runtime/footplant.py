@@ -47,8 +47,8 @@ from motions_runtime.motion import Motion
 
 log = logging.getLogger(__name__)
 
-#: A step grows over the low frames beside it slower than EXTEND x the contact speed.
-EXTEND = 2.0
+#: A step grows over the low frames beside it slower than EXTEND x the step speed.
+EXTEND = 3.0
 #: Default step speed: this fraction of the travel speed (a stance foot is much slower
 #: than the body, a swinging one faster).
 TRAVEL_SPEED_TOL = 0.75
