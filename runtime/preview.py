@@ -130,6 +130,7 @@ def preview(path: str | os.PathLike, out: str | os.PathLike, *, clips: Sequence[
     try:
         with os.fdopen(fd, "wb") as fh:
             pics[0].save(fh, format=fmt, **kw)
+        os.chmod(tmp, os.stat(out).st_mode & 0o777 if out.exists() else 0o644)  # mkstemp makes it 0600
         os.replace(tmp, out)
     except OSError as e:
         raise FormatError(out, f"cannot write the preview: {e}") from e

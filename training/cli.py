@@ -180,7 +180,7 @@ def _cmd_style(args, argv) -> int:
     cfg_path.write_text(json.dumps({"train": cfg.to_dict(), "command": "motions-train " + shlex.join(argv or sys.argv[1:]),
                                     "windows": int(len(data.x)), "held_out": int(data.split.sum()),
                                     "styles": data.styles}, indent=2) + "\n")
-    bar = tqdm(total=cfg.steps, desc="style pre-training", unit="step", dynamic_ncols=True)
+    bar = tqdm(total=cfg.steps, desc="style pre-training", unit="step", dynamic_ncols=True, disable=None)
 
     def progress(step: int, total: int, vals: dict) -> None:
         bar.update(step - bar.n)
@@ -271,7 +271,7 @@ def _cmd_character(args, argv) -> int:
         prompts.save(run / "prompts.npz")
     cfg_path.write_text(json.dumps({"train": cfg.to_dict(), "source": src, "style_model": _portable(style_path),
                                     "command": "motions-train " + shlex.join(argv or sys.argv[1:])}, indent=2) + "\n")
-    bar = tqdm(total=cfg.steps, desc=f"training {Path(src['file']).stem}", unit="step", dynamic_ncols=True)
+    bar = tqdm(total=cfg.steps, desc=f"training {Path(src['file']).stem}", unit="step", dynamic_ncols=True, disable=None)
 
     def progress(step: int, total: int, vals: dict) -> None:
         bar.update(step - bar.n)

@@ -848,7 +848,7 @@ def evaluate(cfg: EvalConfig, out: Path, docs: Path, style_model: Path, command:
     info = prepare(cfg, out, style_model)
     prompts = build_prompts(cfg)
     jobs = plan_jobs(cfg, prompts, info)
-    bar = tqdm(total=len(jobs), desc="train + sample", unit="model", dynamic_ncols=True)
+    bar = tqdm(total=len(jobs), desc="train + sample", unit="model", dynamic_ncols=True, disable=None)
     job_log = run_jobs(jobs, cfg, out, style_model, progress=lambda i, n, d: bar.update(1))
     bar.close()
     if job_log:
@@ -857,7 +857,7 @@ def evaluate(cfg: EvalConfig, out: Path, docs: Path, style_model: Path, command:
                 f.write(json.dumps(d) + "\n")
     clf = build_classifiers(cfg, cfg.seed)
     bar = tqdm(total=len(cfg.sources) * len(cfg.methods) * len(prompts), desc="metrics", unit="row",
-               dynamic_ncols=True)
+               dynamic_ncols=True, disable=None)
     rows = evaluate_samples(cfg, out, style_model, prompts, clf, progress=lambda i, n: bar.update(1))
     bar.close()
     ranks, by_metric = mean_ranks(rows, list(cfg.methods))
