@@ -41,6 +41,9 @@ def _parser() -> argparse.ArgumentParser:
     g.add_argument("--style-image", metavar="FILE", help="an image (anything Pillow reads)")
     g.add_argument("--style-video", metavar="FILE", help="a video or animated image (GIF, MP4, ...)")
     s.add_argument("--alpha", type=float, default=None, help="0 = content only .. 1 = fully stylized (default: bundle's)")
+    s.add_argument("--guidance", type=float, default=None,
+                   help="classifier-free guidance on the style: 1 = none, >1 = stronger style at twice the cost per "
+                        "step (default: bundle's)")
     n = s.add_mutually_exclusive_group()
     n.add_argument("--seconds", type=float, default=None, help="clip length in seconds")
     n.add_argument("--frames", type=int, default=None, help="clip length in frames (default: 2x the training clip)")
@@ -64,6 +67,8 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("-o", "--out", type=Path, required=True, help="output .glb (never the input)")
     s.add_argument("--bvh", type=Path, default=None, help="also write BVH: OUT_0.bvh, OUT_1.bvh, ... "
                                                           "(the name itself for one variation)")
+    s.add_argument("--expect-bundle-sha256", metavar="HEX", default=None,
+                   help="refuse the bundle unless its id (sha256 of its manifest.json, see `info`) is HEX")
 
     i = sub.add_parser("info", help="describe a bundle")
     i.add_argument("bundle", type=Path, help="a bundle directory")
@@ -111,8 +116,8 @@ def _prompt(args):
 
 def _cmd_stylize(args) -> int:
     from motions_runtime.progress import ProgressBar
-    from motions_runtime.stylize import (StylizeError, default_name, output_paths, stylize,
-                                         write_outputs)
+    from motions_runtime.stylize import (StylizeError, check_outputs_writable, default_name, output_paths,
+                                         stylize, write_outputs)
 
     prompt = _prompt(args)
     if args.variations < 1:
@@ -121,6 +126,8 @@ def _cmd_stylize(args) -> int:
     name = args.name if args.name is not None else default_name(prompt)
     if not name.strip():
         raise StylizeError("--name is empty")
+    # writable folders, valid names, no clash with the character's animations: before sampling
+    check_outputs_writable(args.character, args.out, args.bvh, [f"{name}_{i}" for i in range(args.variations)])
     bars: list[ProgressBar] = []
 
     def progress(done: int, total: int) -> None:  # the bar starts with the first sampling step
@@ -132,7 +139,8 @@ def _cmd_stylize(args) -> int:
         motions = stylize(args.character, args.bundle, prompt, frames=args.frames, seconds=args.seconds,
                           variations=args.variations,
                           seed=args.seed, alpha=args.alpha, steps=args.steps, sampler=args.sampler, eta=args.eta,
-                          in_place=args.in_place, encoders_dir=args.encoders, progress=progress,
+                          guidance=args.guidance, in_place=args.in_place, encoders_dir=args.encoders, progress=progress,
+                          expect_bundle_sha256=args.expect_bundle_sha256,
                           plant_feet=args.plant_feet, root_motion=args.root_motion, loop=args.loop)
     finally:
         for bar in bars:
@@ -166,6 +174,7 @@ def _cmd_info(args) -> int:
     shown = ", ".join(names[:6]) + (f", ... ({len(names) - 8} more) ..., " + ", ".join(names[-2:]) if len(names) > 8
                                     else (", " + ", ".join(names[6:]) if len(names) > 6 else ""))
     print(f"bundle     {info['name']}  ({info['path']})")
+    print(f"id         sha256 {info['id']} (of manifest.json; pin it with --expect-bundle-sha256)")
     print(f"for        {ch.get('source_file')}, animation {ch.get('animation')!r}, {ch.get('source_frames')} frames "
           f"at {info['fps']:g} fps; default output {2 * int(ch.get('source_frames') or 0)} frames")
     print(f"skeleton   {sk['joints']} joints, roots {sk['roots']}: {shown}")
@@ -173,7 +182,8 @@ def _cmd_info(args) -> int:
           f"length unit {info['length_unit']:.6g}")
     sd = info["sampler_defaults"]
     sch = info["schedule"]
-    print(f"sampling   {sd['sampler']} {sd['steps']} steps, eta {sd['eta']:g}, alpha {sd['alpha']:g}; "
+    print(f"sampling   {sd['sampler']} {sd['steps']} steps, eta {sd['eta']:g}, alpha {sd['alpha']:g}, "
+          f"guidance {sd.get('guidance', 1.0):g}; "
           f"{sch.get('kind')} schedule of {sch.get('num_steps')} steps, predicts {info['prediction']}")
     sb = info["style_bank"]
     print(f"style bank {sb.get('entries')} entries, k {sb.get('k')}, temperature {sb.get('temperature')}: "
@@ -239,25 +249,47 @@ def _cmd_view(args) -> int:
 def _cmd_data(args) -> int:
     from motions_runtime.catalog import bundled_data_dir, list_data
 
-    if not args.verbose:  # readers warn about every dropped channel; a listing needs none of that
-        logging.getLogger("motions_runtime").setLevel(logging.ERROR)
     root = args.root or bundled_data_dir()
     if not root.is_dir():
         raise MotionsError(f"{root}: data folder not found")
-    rows = list_data(root)
+    skipped: list[tuple[str, str]] = []
+    lib = logging.getLogger("motions_runtime")
+    level = lib.level
+    if not args.verbose:  # readers warn about every dropped channel; a listing needs none of that
+        lib.setLevel(logging.ERROR)
+    try:
+        rows = list_data(root, skipped)
+    finally:
+        lib.setLevel(level)  # main() may run in-process (tests, engines): leave logging as it was
     w = max([len(r.file) for r in rows] + [4])
     c = max([len(r.clip) for r in rows] + [4])
     print(f"{'file':<{w}}  {'kind':<9}  {'clip':<{c}}  {'joints':>6}  {'frames':>6}  {'fps':>6}  {'seconds':>7}")
     for r in rows:
         print(f"{r.file:<{w}}  {r.kind:<9}  {r.clip:<{c}}  {r.joints:>6}  {r.frames:>6}  {r.fps:>6.1f}  {r.seconds:>7.2f}")
     print(f"{len(rows)} clips in {len({r.file for r in rows})} files under {root}")
+    for f, why in skipped:
+        print(f"motions-runtime: skipped {f}: {why}", file=sys.stderr)
     return 0
 
 
+class Terminated(BaseException):
+    """SIGTERM, raised in the main thread so that ``finally`` blocks remove temporary files."""
+
+
+def _on_sigterm(signum, frame):
+    raise Terminated()
+
+
 def main(argv: list[str] | None = None) -> int:
+    import signal
+    import threading
+
     args = _parser().parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s")
+    old = None
+    if threading.current_thread() is threading.main_thread():
+        old = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         if args.command == "data":
             return _cmd_data(args)
@@ -270,9 +302,31 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "view":
             return _cmd_view(args)
     except MotionsError as e:
-        print(f"motions-runtime: error: {e}", file=sys.stderr)
+        print(f"motions-runtime: error: {_one_line(e)}", file=sys.stderr)
         return 2
+    except OSError as e:  # the output disk, a closed pipe, ...: one line, no traceback
+        where = f"{e.filename}: " if getattr(e, "filename", None) else ""
+        print(f"motions-runtime: error: {where}{e.strerror or e}", file=sys.stderr)
+        return 2
+    except MemoryError:
+        print("motions-runtime: error: out of memory (see the limits in docs/reliability.md)", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("motions-runtime: interrupted; no output written", file=sys.stderr)
+        return 130
+    except Terminated:
+        print("motions-runtime: terminated; no output written", file=sys.stderr)
+        return 143
+    finally:
+        if old is not None:
+            signal.signal(signal.SIGTERM, old)
     return 1
+
+
+def _one_line(e: BaseException) -> str:
+    """The message on one line, with control characters shown escaped."""
+    msg = str(e)
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in msg)
 
 
 if __name__ == "__main__":

@@ -42,7 +42,7 @@ from motions_runtime.contacts import (HEIGHT_TOL, SPEED_TOL, clean_contacts, con
                                       ground_joints)
 from motions_runtime.errors import MotionsError
 from motions_runtime.features import character_length
-from motions_runtime.kinematics import fk, two_bone_ik
+from motions_runtime.kinematics import two_bone_ik
 from motions_runtime.motion import Motion
 
 log = logging.getLogger(__name__)
@@ -229,7 +229,7 @@ def plant_feet(motion: Motion, *, root_motion: RootMotion | str = RootMotion.KEE
     unit = character_length(sk)
     if speed_tol is None:
         speed_tol = max(SPEED_TOL, TRAVEL_SPEED_TOL * float(np.linalg.norm(travel, axis=1).mean()) * motion.fps / unit)
-    pos, qg = fk(sk, moving.local_rot, moving.root_pos)
+    pos, qg = moving.fk()
     low = foot_contacts(moving, feet, height_tol, ground=ground, positions=pos)
     slow = clean_contacts(low & foot_contacts(moving, feet, height_tol, speed_tol, ground=ground, positions=pos),
                           min_frames=min_frames)
@@ -279,7 +279,8 @@ def _tile_loop(motion: Motion, copies: int) -> Motion:
     d = motion.root_pos[n] - motion.root_pos[0]
     q = np.concatenate([motion.local_rot[:n]] * copies + [motion.local_rot[:1]])
     p = np.concatenate([motion.root_pos[:n] + k * d for k in range(copies)] + [motion.root_pos[:1] + copies * d])
-    return motion.replace(local_rot=q, root_pos=p)
+    jp = None if motion.joint_pos is None else np.concatenate([motion.joint_pos[:n]] * copies + [motion.joint_pos[:1]])
+    return motion.replace(local_rot=q, root_pos=p, joint_pos=jp)
 
 
 def finish_clip(motion: Motion, *, plant: bool = True, root_motion: RootMotion | str = RootMotion.KEEP,
@@ -297,7 +298,8 @@ def finish_clip(motion: Motion, *, plant: bool = True, root_motion: RootMotion |
         q = np.array(mid.local_rot)
         q[-1] = q[0]  # exactly closed
         p = mid.root_pos - (done.root_pos[n] - motion.root_pos[0])
-        return mid.replace(local_rot=q, root_pos=p)
+        jp = None if mid.joint_pos is None else np.concatenate([mid.joint_pos[:-1], mid.joint_pos[:1]])
+        return mid.replace(local_rot=q, root_pos=p, joint_pos=jp)
     if plant:
         r = plant_feet(motion, root_motion=root_motion, ground=ground)
         if r.planted:

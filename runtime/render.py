@@ -213,7 +213,8 @@ def _prepare(motion: Motion, mesh, view: str, cell: tuple[int, int], frames: np.
     ``_FIT_FRAMES`` others spread over the clip (so every picture of a clip shares it)."""
     from motions_runtime.features import character_length
 
-    g = fk_matrices(motion.skeleton, motion.local_rot, motion.root_pos)  # (F, J, 4, 4)
+    g = fk_matrices(motion.skeleton, motion.local_rot, motion.root_pos,
+                    local_pos=motion.local_translations() if motion.translated else None)  # (F, J, 4, 4)
     pos = g[..., :3, 3]
     fwd, _, how = view_axes(motion, pos)
     cam = Camera.looking_at(fwd, view)
