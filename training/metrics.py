@@ -306,8 +306,10 @@ def loop_seam(motion: Motion, closed: bool = False) -> dict[str, float]:
     """How well a clip loops: the jump at the seam (last frame -> first frame) against the
     clip's own frame-to-frame change.
 
-    Poses are the world joint positions with the root's horizontal position taken out
-    (so a clip with root motion can loop), in character lengths. With ``p_f`` the pose of
+    Poses are the world positions of joint 0 and the joints below it (other roots, such as
+    the detached IK targets of the 0 A.D. rigs, do not move with the character) with joint
+    0's horizontal position taken out (so a clip with root motion can loop), in character
+    lengths. With ``p_f`` the pose of
     frame f and the steps ``u_f = p_{f+1} - p_f`` (``u_{F-1} = p_0 - p_{F-1}`` the seam):
 
     - ``pose_jump``: mean over joints of ``|u_{F-1}|``; ``mean_step``: the same averaged
@@ -335,7 +337,12 @@ def loop_seam(motion: Motion, closed: bool = False) -> dict[str, float]:
     if f < 4:
         raise MotionsError(f"a loop needs at least 4 frames, got {f}")
     unit = character_length(motion.skeleton)
-    pos = motion.positions() / unit  # (F, J, 3)
+    parents = motion.skeleton.parents
+    tree = [0]
+    for j in range(1, len(parents)):
+        if parents[j] >= 0 and (parents[j] in tree):
+            tree.append(j)
+    pos = motion.positions()[:, tree] / unit  # (F, J', 3)
     root = pos[:, 0, [0, 2]].copy()
     pos[..., 0] -= root[:, None, 0]
     pos[..., 2] -= root[:, None, 1]
