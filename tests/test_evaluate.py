@@ -118,6 +118,7 @@ def test_sinmdm_trains_and_samples_with_ilvr(tmp_path):
     out = sample_sinmdm(model, extra, frames=40, variations=2, steps=3, reference=m)
     assert len(out) == 2 and out[0].num_frames == 40 and out[0].skeleton.names == m.skeleton.names
     assert all(np.isfinite(o.local_rot).all() for o in out)
+    assert all(o.translated == m.translated for o in out) and m.translated  # the chicken's animated translations
     with pytest.raises(MotionsError):
         load_sinmdm(tmp_path / "missing.safetensors")
 

@@ -185,43 +185,79 @@ def test_constant_rest_translation_channels_are_not_animation(tmp_path, rng):
 
 
 # ================================================================== training
-@pytest.mark.slow
-def test_tiny_training_on_a_0ad_animal_learns_and_writes_its_translations(tmp_path, tiny_style_model):
-    """A few steps of the tiny preset on the hawk: the model's layout holds the hawk's
-    animated translations, its samples carry them, and the written glb has those channels."""
+HAWK = ZEROAD / "hawk.glb"
+
+
+@pytest.fixture(scope="module")
+def hawk_run(tmp_path_factory, tiny_style_model):
+    """A 3-step tiny-preset run (``motions-train character``) on the 0 A.D. hawk's flight
+    (4 animated joint translations)."""
     import torch
 
-    from motions_runtime.formats.deepmimic import read_deepmimic
-    from motions_runtime.retarget import retarget_to_canonical
-    from motions_training.encoders import MiniLMEfficientNetEncoder
-    from motions_training.style_model import load_checkpoint
-    from motions_training.train_character import (CharacterTrainConfig, build_prompt_set, load_character_model,
-                                                  sample_character, train_character)
-    from motions_training.tsd_model import TSDConfig
-    from motions_runtime.features import NormStats
+    from motions_training.cli import main as train_main
+    from motions_training.train_character import PromptSet
 
     torch.manual_seed(0)
-    src = ZEROAD / "hawk.glb"
-    motion = read_gltf(src).animations["flight"]
-    sm, sextra = load_checkpoint(tiny_style_model)
-    walk = retarget_to_canonical(read_deepmimic(REPO / "data" / "human" / "deepmimic" / "humanoid3d_walk.txt"))
-    stats = NormStats(np.asarray(sextra["norm_mean"]), np.asarray(sextra["norm_std"]))
-    prompts = build_prompt_set(sm, stats, [walk.resample(30)], MiniLMEfficientNetEncoder())
-    cfg = CharacterTrainConfig(model="tiny", steps=3, batch=2, crop=24)
-    path = train_character(tmp_path / "run", motion, tiny_style_model, cfg, prompts=prompts)
+    run = tmp_path_factory.mktemp("hawk") / "run"
+    assert train_main(["character", str(HAWK), "--animation", "flight", "--out", str(run), "--style-model",
+                       str(tiny_style_model), "--config", "tiny", "--steps", "3", "--batch", "2"]) == 0
+    motion = read_gltf(HAWK).animations["flight"]
+    return run, run / "model.safetensors", motion, PromptSet.load(run / "prompts.npz")
+
+
+def _translation_nodes(path, name: str) -> set[int]:
+    anim = next(a for a in _glb_json(path)["animations"] if a["name"] == name)
+    return {c["target"]["node"] for c in anim["channels"] if c["target"]["path"] == "translation"}
+
+
+@pytest.mark.slow
+def test_tiny_training_on_a_0ad_animal_learns_and_writes_its_translations(tmp_path, hawk_run, tiny_style_model):
+    """The model's layout holds the hawk's animated translations, its samples carry them,
+    and the written glb has those channels."""
+    from motions_training.style_model import load_checkpoint
+    from motions_training.train_character import load_character_model, sample_character
+    from motions_training.tsd_model import TSDConfig
+
+    _, path, motion, prompts = hawk_run
+    sm, _ = load_checkpoint(tiny_style_model)
     model, extra = load_character_model(path, sm)
     lay = FeatureLayout.from_dict(extra["layout"])
     assert lay.translated == motion.translated and model.config.translated == motion.translated
     assert model.config.char_dim == lay.dim == motion.skeleton.num_joints * 6 + 3 + 3 * len(motion.translated)
+    assert model.root_net.convs[-1].out_channels == 3 + 3 * len(motion.translated)
     assert TSDConfig.from_dict(json.loads(json.dumps(model.config.to_dict()))) == model.config
     ms = sample_character(model, extra, prompts.bank.f_p[0], prompts.bank.mu[0], prompts.bank.sigma[0],
                           frames=20, variations=2, steps=2)
     assert all(m.translated == motion.translated and np.all(np.isfinite(m.joint_pos)) for m in ms)
-    out = add_animations(src, tmp_path / "hawk_new.glb", ms, ["new_0", "new_1"])
+    out = add_animations(HAWK, tmp_path / "hawk_new.glb", ms, ["new_0", "new_1"])
     ch = read_gltf(out)
     for n in ("new_0", "new_1"):
         assert ch.animations[n].translated == motion.translated
-    new = next(a for a in _glb_json(out)["animations"] if a["name"] == "new_0")
-    nodes = {c["target"]["node"] for c in new["channels"] if c["target"]["path"] == "translation"}
-    assert {ch.joint_nodes[j] for j in motion.translated} < nodes     # and joint 0's root motion
+    # the animated joints' channels, and joint 0's root motion
+    assert _translation_nodes(out, "new_0") == {ch.joint_nodes[j] for j in (0,) + motion.translated}
+    assert validate(out)["numErrors"] == 0
+
+
+@pytest.mark.slow
+def test_exported_bundle_stylizes_with_the_translations(tmp_path, hawk_run, encoders_dir):
+    """motions-export bundle carries the layout into the manifest; the torch-free runtime
+    decodes the translation channels and writes them."""
+    from motions_export.cli import main as export_main
+    from motions_runtime.bundle import load_bundle_manifest
+    from motions_runtime.stylize import Prompt, stylize, write_outputs
+
+    run, _, motion, _ = hawk_run
+    bundle = tmp_path / "bundle"
+    assert export_main(["--threads", "1", "bundle", str(run), "--out", str(bundle), "--encoders",
+                        str(encoders_dir)]) == 0
+    man = load_bundle_manifest(bundle)
+    assert man.build_layout().translated == motion.translated
+    walk = REPO / "data" / "human" / "deepmimic" / "humanoid3d_walk.txt"
+    ms = stylize(HAWK, bundle, Prompt.motion(walk), frames=16, variations=2, seed=0, steps=3,
+                 encoders_dir=encoders_dir)
+    assert all(m.translated == motion.translated for m in ms)
+    out = write_outputs(HAWK, ms, tmp_path / "hawk_styled.glb", name="styled")[0]
+    ch = read_gltf(out)
+    assert ch.animations["styled_0"].translated == motion.translated
+    assert {ch.joint_nodes[j] for j in motion.translated} <= _translation_nodes(out, "styled_0")
     assert validate(out)["numErrors"] == 0
