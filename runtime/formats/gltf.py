@@ -31,6 +31,7 @@ import functools
 import json
 import logging
 import os
+import stat
 import struct
 import tempfile
 import typing
@@ -43,6 +44,7 @@ from typing import Sequence
 import numpy as np
 import pygltflib
 
+from motions_runtime import limits
 from motions_runtime import rotations as rot
 from motions_runtime.errors import FormatError, MotionsError
 from motions_runtime.motion import Motion
@@ -55,6 +57,7 @@ __all__ = [
     "SkinWeights",
     "read_gltf",
     "read_skin_weights",
+    "animation_names",
     "add_animations",
     "append_animation",
     "save_glb",
@@ -121,6 +124,11 @@ class _Raw:
         if "bufferView" in a:
             out = self._view_array(a, index, dt, count, ncomp)
         else:
+            # all zeros (plus sparse values): bounded by the file's bytes, not only its word
+            room = max(1 << 20, sum(len(b) for b in self.buffers))
+            if count * ncomp > room:
+                raise self.fail(f"accessor {index} has no bufferView and declares {count} x {a['type']} "
+                                f"values, more than the file's {room} buffer bytes allow")
             out = np.zeros((count, ncomp), dt)
         sp = a.get("sparse")
         if sp:
@@ -207,10 +215,7 @@ class _Raw:
 def _load(path: str | os.PathLike) -> _Raw:
     """Parse a ``.glb`` or ``.gltf`` file; raises ``FormatError`` for anything else."""
     p = Path(path)
-    try:
-        data = p.read_bytes()
-    except OSError as e:
-        raise FormatError(p, f"cannot read file: {e.strerror or e}") from None
+    data = limits.read_bytes(p, limits.MAX_INPUT_BYTES, "file")
     buffers: list[bytes] = []
     if data[:4] == _GLB_MAGIC:
         if len(data) < 20:
@@ -241,35 +246,272 @@ def _load(path: str | os.PathLike) -> _Raw:
     ver = str(doc["asset"].get("version", ""))
     if not ver.startswith("2"):
         raise FormatError(p, f"glTF version {ver!r} is not supported (only 2.x)")
-    for i, b in enumerate(doc.get("buffers") or []):
+    _check_schema(p, doc)
+    bufs = doc.get("buffers", [])
+    if not isinstance(bufs, list):
+        raise FormatError(p, f"'buffers' must be a list, got {type(bufs).__name__}")
+    for i, b in enumerate(bufs):
+        if not isinstance(b, dict):
+            raise FormatError(p, f"buffer {i} must be an object, got {type(b).__name__}")
+        n = b.get("byteLength")
+        if type(n) is not int or n < 0:
+            raise FormatError(p, f"buffer {i}: byteLength must be an integer >= 0, got {n!r}")
+        if n > limits.MAX_INPUT_BYTES:
+            raise FormatError(p, f"buffer {i}: byteLength {n} is over the limit of {limits.MAX_INPUT_BYTES} bytes")
         uri = b.get("uri")
         if uri is None:
             if i != 0 or bin_chunk is None:
                 raise FormatError(p, f"buffer {i} has no uri and there is no GLB BIN chunk for it")
             blob = bin_chunk
+        elif not isinstance(uri, str):
+            raise FormatError(p, f"buffer {i}: uri must be a string, got {type(uri).__name__}")
         elif uri.startswith("data:"):
             try:
                 blob = base64.b64decode(uri.split(",", 1)[1], validate=False)
             except (IndexError, ValueError):
                 raise FormatError(p, f"buffer {i} has a malformed data URI") from None
         else:
-            ext = p.parent / urllib.parse.unquote(uri)
-            try:
-                blob = ext.read_bytes()
-            except OSError as e:
-                raise FormatError(p, f"buffer {i}: cannot read {ext}: {e.strerror or e}") from None
-        if len(blob) < int(b.get("byteLength", 0)):
-            raise FormatError(p, f"buffer {i} holds {len(blob)} bytes, byteLength says {b.get('byteLength')}")
+            blob = read_confined(p, uri, f"buffer {i}", n)
+        if len(blob) < n:
+            raise FormatError(p, f"buffer {i} holds {len(blob)} bytes, byteLength says {n}")
         buffers.append(blob)
+    images = doc.get("images", [])
+    for i, im in enumerate(images if isinstance(images, list) else []):
+        uri = im.get("uri") if isinstance(im, dict) else None
+        if uri is not None and not (isinstance(uri, str) and uri.startswith("data:")):
+            if not isinstance(uri, str):
+                raise FormatError(p, f"image {i}: uri must be a string, got {type(uri).__name__}")
+            confined_path(p, uri, f"image {i}")  # never read; copied as a uri into the output
     return _Raw(p, doc, buffers)
+
+
+def confined_path(path: str | os.PathLike, uri: str, what: str) -> Path:
+    """The file that a relative glTF ``uri`` names, if it lies inside the folder of ``path``.
+
+    The uri is percent-decoded and must be a relative path without ``..``, without a URL
+    scheme (``file:``, ``http:``, a drive letter), without a NUL, and, once symbolic links
+    are resolved, must still name something inside the folder: a file from a stranger must
+    not read (and copy into the output) whatever the user can read. Raises ``FormatError``
+    naming ``path`` and ``what`` (e.g. ``"buffer 0"``) otherwise."""
+    p = Path(path)
+    rel = urllib.parse.unquote(uri)
+    if not rel or "\0" in rel or any(ord(ch) < 32 for ch in rel):
+        raise FormatError(p, f"{what}: uri {uri!r} is empty or holds control characters")
+    if urllib.parse.urlsplit(rel).scheme or ":" in rel.split("/")[0]:
+        raise FormatError(p, f"{what}: uri {uri!r} is not a relative path (only data: and relative file uris are read)")
+    parts = rel.replace("\\", "/").split("/")
+    if rel.startswith(("/", "\\")) or ".." in parts:
+        raise FormatError(p, f"{what}: uri {uri!r} leaves the character's folder (absolute or '..')")
+    folder = p.parent.resolve()
+    target = folder.joinpath(*[x for x in parts if x not in ("", ".")])
+    real = target.resolve()
+    if real != folder and folder not in real.parents:
+        raise FormatError(p, f"{what}: uri {uri!r} is a symbolic link out of the character's folder")
+    return real
+
+
+def read_confined(path: str | os.PathLike, uri: str, what: str, length: int) -> bytes:
+    """The first ``length`` bytes of the regular file that ``uri`` names inside the folder of
+    ``path`` (see ``confined_path``). FIFOs, devices and folders are refused without
+    blocking (the file is opened non-blocking and checked with ``fstat``); a file shorter
+    than ``length`` gives its bytes (the caller reports the shortfall)."""
+    p = Path(path)
+    real = confined_path(p, uri, what)
+    flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NOCTTY", 0)
+    try:
+        fd = os.open(real, flags)
+    except OSError as e:
+        raise FormatError(p, f"{what}: cannot read {uri!r}: {e.strerror or e}") from None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise FormatError(p, f"{what}: uri {uri!r} is not a regular file")
+        chunks, left = [], length
+        while left > 0:
+            c = os.read(fd, min(left, 1 << 24))
+            if not c:
+                break
+            chunks.append(c)
+            left -= len(c)
+        return b"".join(chunks)
+    except OSError as e:
+        raise FormatError(p, f"{what}: cannot read {uri!r}: {e.strerror or e}") from None
+    finally:
+        os.close(fd)
 
 
 def _parse_json(p: Path, body: bytes, not_gltf_hint: bool = False) -> dict:
     try:
-        return json.loads(body.decode("utf-8-sig"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+        text = body.decode("utf-8-sig")
+    except UnicodeDecodeError as e:
+        what = "not a glTF or GLB file" if not_gltf_hint else "GLB JSON chunk is not UTF-8"
+        raise FormatError(p, f"{what} (UnicodeDecodeError at byte {e.start})") from None
+    try:
+        return json.loads(text, parse_constant=_no_constant)
+    except json.JSONDecodeError as e:
         what = "not a glTF or GLB file" if not_gltf_hint else "GLB JSON chunk is not valid JSON"
         raise FormatError(p, f"{what} ({type(e).__name__}: {str(e)[:80]})") from None
+    except (ValueError, RecursionError) as e:
+        msg = f"nests deeper than {limits.MAX_JSON_DEPTH} levels" if isinstance(e, RecursionError) else str(e)[:80]
+        raise FormatError(p, f"glTF JSON is not valid: {msg}") from None
+
+
+def _no_constant(c: str):
+    raise ValueError(f"{c} is not a JSON number")
+
+
+# ------------------------------------------------------------------------- schema
+# One declarative check of the glTF JSON properties this module reads or copies (glTF 2.0
+# schema, types and ranges), so that type confusion ("children": 7, "buffers": [1],
+# "byteLength": "abc", negative offsets) is one FormatError naming the property instead of a
+# TypeError deep inside a reader. Unknown properties are left to the writer (not copied).
+_UINT, _NUM, _STR, _BOOL, _OBJ = "uint", "number", "string", "bool", "object"
+
+
+def _idx(target: str) -> tuple[str, str]:
+    return ("index", target)
+
+
+def _idx_list(target: str) -> tuple[str, str]:
+    return ("index list", target)
+
+
+def _nums(n: int) -> tuple[str, int]:
+    return ("numbers", n)
+
+
+_SPARSE = {"count": _UINT, "indices": {"bufferView": _idx("bufferViews"), "byteOffset": _UINT,
+                                        "componentType": ("enum", tuple(_DTYPES))},
+           "values": {"bufferView": _idx("bufferViews"), "byteOffset": _UINT}}
+_GLTF_SCHEMA: dict[str, dict] = {
+    "accessors": {"bufferView": _idx("bufferViews"), "byteOffset": _UINT, "componentType": ("enum", tuple(_DTYPES)),
+                  "normalized": _BOOL, "count": _UINT, "type": ("enum", tuple(_NCOMP)), "name": _STR,
+                  "min": _nums(-16), "max": _nums(-16), "sparse": _SPARSE},
+    "animations": {"name": _STR,
+                   "channels": ("list", {"sampler": _UINT, "target": {"node": _idx("nodes"), "path": _STR}}),
+                   "samplers": ("list", {"input": _idx("accessors"), "output": _idx("accessors"),
+                                         "interpolation": ("enum", ("LINEAR", "STEP", "CUBICSPLINE"))})},
+    "buffers": {"byteLength": _UINT, "uri": _STR, "name": _STR},
+    "bufferViews": {"buffer": _idx("buffers"), "byteOffset": _UINT, "byteLength": _UINT,
+                    "byteStride": ("range", (4, 252)), "target": _UINT, "name": _STR},
+    "images": {"uri": _STR, "bufferView": _idx("bufferViews"), "mimeType": _STR, "name": _STR},
+    "materials": {"name": _STR},
+    "meshes": {"name": _STR, "primitives": ("list", {"attributes": ("index map", "accessors"),
+                                                     "indices": _idx("accessors"), "material": _idx("materials"),
+                                                     "mode": _UINT})},
+    "nodes": {"name": _STR, "children": _idx_list("nodes"), "mesh": _idx("meshes"), "skin": _idx("skins"),
+              "camera": _idx("cameras"), "translation": _nums(3), "rotation": _nums(4), "scale": _nums(3),
+              "matrix": _nums(16)},
+    "samplers": {"name": _STR},
+    "scenes": {"name": _STR, "nodes": _idx_list("nodes")},
+    "skins": {"name": _STR, "joints": _idx_list("nodes"), "skeleton": _idx("nodes"),
+              "inverseBindMatrices": _idx("accessors")},
+    "textures": {"name": _STR, "source": _idx("images"), "sampler": _idx("samplers")},
+    "cameras": {"name": _STR},
+}
+_REQUIRED = {"accessors": ("componentType", "count", "type"), "bufferViews": ("byteLength",),
+             "buffers": ("byteLength",), "animations": ("channels", "samplers"), "meshes": ("primitives",),
+             "skins": ("joints",)}
+
+
+def _is_int(v) -> bool:
+    return type(v) is int  # bool is not an index
+
+
+def _check_schema(p: Path, doc: dict) -> None:
+    """Raise ``FormatError`` naming the first property of ``doc`` whose type or range is
+    wrong (see ``_GLTF_SCHEMA``), or a document nested deeper than ``MAX_JSON_DEPTH``."""
+    if not limits.json_depth_ok(doc):
+        raise FormatError(p, f"glTF JSON nests deeper than {limits.MAX_JSON_DEPTH} levels")
+    sizes = {k: len(doc[k]) if isinstance(doc.get(k), list) else 0 for k in _GLTF_SCHEMA}
+
+    def bad(where: str, want: str, v) -> FormatError:
+        shown = repr(v)
+        return FormatError(p, f"{where} must be {want}, got {shown[:60]}")
+
+    def check(where: str, spec, v) -> None:
+        if isinstance(spec, dict):
+            if not isinstance(v, dict):
+                raise bad(where, "an object", v)
+            for k, sub in spec.items():
+                if k in v:
+                    check(f"{where}.{k}", sub, v[k])
+            return
+        if spec == _UINT:
+            if not (_is_int(v) and v >= 0):
+                raise bad(where, "an integer >= 0", v)
+        elif spec == _STR:
+            if not isinstance(v, str):
+                raise bad(where, "a string", v)
+        elif spec == _BOOL:
+            if not isinstance(v, bool):
+                raise bad(where, "true or false", v)
+        elif spec[0] == "enum":
+            if v not in spec[1] or isinstance(v, bool):
+                raise bad(where, f"one of {list(spec[1])}", v)
+        elif spec[0] == "range":
+            lo, hi = spec[1]
+            if not (_is_int(v) and lo <= v <= hi):
+                raise bad(where, f"an integer in {lo}..{hi}", v)
+        elif spec[0] == "index":
+            if not (_is_int(v) and 0 <= v < sizes[spec[1]]):
+                raise bad(where, f"an index into '{spec[1]}' (0..{sizes[spec[1]] - 1})", v)
+        elif spec[0] == "index list":
+            if not isinstance(v, list):
+                raise bad(where, f"a list of indices into '{spec[1]}'", v)
+            for i, x in enumerate(v):
+                check(f"{where}[{i}]", ("index", spec[1]), x)
+        elif spec[0] == "index map":
+            if not isinstance(v, dict):
+                raise bad(where, f"an object of indices into '{spec[1]}'", v)
+            for k, x in v.items():
+                check(f"{where}.{k}", ("index", spec[1]), x)
+        elif spec[0] == "numbers":
+            n = spec[1]
+            if not (isinstance(v, list) and (len(v) == n if n > 0 else 1 <= len(v) <= -n)
+                    and all(isinstance(x, (int, float)) and not isinstance(x, bool) and np.isfinite(x) for x in v)):
+                raise bad(where, f"a list of {n if n > 0 else f'1..{-n}'} finite numbers", v)
+        elif spec[0] == "list":
+            if not isinstance(v, list):
+                raise bad(where, "a list", v)
+            for i, x in enumerate(v):
+                check(f"{where}[{i}]", spec[1], x)
+        else:  # pragma: no cover
+            raise AssertionError(spec)
+
+    if "scene" in doc:
+        check("scene", ("index", "scenes"), doc["scene"])
+    for key, spec in _GLTF_SCHEMA.items():
+        if key not in doc:
+            continue
+        items = doc[key]
+        if not isinstance(items, list):
+            raise bad(f"'{key}'", "a list", items)
+        for i, item in enumerate(items):
+            check(f"{key}[{i}]", spec, item)
+            for r in _REQUIRED.get(key, ()):
+                if r not in item:
+                    raise FormatError(p, f"{key}[{i}] has no '{r}'")
+    for i, a in enumerate(doc.get("accessors") or []):
+        if a["count"] > limits.MAX_ACCESSOR_ELEMENTS:
+            raise FormatError(p, f"accessors[{i}].count {a['count']} is over the limit of "
+                                 f"{limits.MAX_ACCESSOR_ELEMENTS}")
+        sp = a.get("sparse")
+        if sp is not None:
+            for r in ("count", "indices", "values"):
+                if r not in sp:
+                    raise FormatError(p, f"accessors[{i}].sparse has no '{r}'")
+            if "bufferView" not in sp["indices"] or "bufferView" not in sp["values"] or "componentType" not in sp["indices"]:
+                raise FormatError(p, f"accessors[{i}].sparse indices/values need a bufferView (and indices a componentType)")
+            if sp["count"] > a["count"]:
+                raise FormatError(p, f"accessors[{i}].sparse.count {sp['count']} is over the accessor's count {a['count']}")
+    for i, an in enumerate(doc.get("animations") or []):
+        for j, c in enumerate(an["channels"]):
+            if "sampler" not in c or "target" not in c or "path" not in c["target"]:
+                raise FormatError(p, f"animations[{i}].channels[{j}] needs a sampler and a target with a path")
+        for j, smp in enumerate(an["samplers"]):
+            if "input" not in smp or "output" not in smp:
+                raise FormatError(p, f"animations[{i}].samplers[{j}] needs an input and an output accessor")
 
 
 # =============================================================================== skeleton
@@ -344,14 +586,17 @@ def _node_parents(raw: _Raw) -> np.ndarray:
             if parent[c] >= 0:
                 raise raw.fail(f"node {c} has two parents ({parent[c]} and {i})")
             parent[c] = i
-    # cycle check: every chain must end at a root within len(nodes) steps
+    # cycle check: every chain must end at a root (each node visited once: linear time)
+    state = np.zeros(len(nodes), np.int8)  # 0 unseen, 1 on the current chain, 2 ends at a root
     for i in range(len(nodes)):
-        k, steps = i, 0
-        while parent[k] >= 0:
+        chain, k = [], i
+        while k >= 0 and state[k] == 0:
+            state[k] = 1
+            chain.append(k)
             k = int(parent[k])
-            steps += 1
-            if steps > len(nodes):
-                raise raw.fail(f"the node hierarchy has a cycle through node {i}")
+        if k >= 0 and state[k] == 1:
+            raise raw.fail(f"the node hierarchy has a cycle through node {k}")
+        state[chain] = 2
     return parent
 
 
@@ -565,6 +810,10 @@ def _sample_animation(raw: _Raw, rig: _Rig, anim: dict, ai: int, fps: float, nam
         x = raw.accessor(smp.get("input", -1))[:, 0]
         if x.size == 0:
             raise fail(f"sampler {s} has no keys")
+        if not np.all(np.isfinite(x)):
+            raise fail(f"sampler {s} has key times that are NaN or infinite")
+        if float(x[-1]) > limits.MAX_SECONDS:
+            raise fail(f"sampler {s} has a key at {float(x[-1]):.6g} s, over the limit of {limits.MAX_SECONDS:g} s")
         tmax = max(tmax, float(x[-1]))
         node, path = tgt.get("node"), tgt.get("path")
         if node in jnode and path in ("rotation", "translation", "scale"):
@@ -583,8 +832,9 @@ def _sample_animation(raw: _Raw, rig: _Rig, anim: dict, ai: int, fps: float, nam
                     nm = raw.list("nodes")[node].get("name") or f"node_{node}"
                     warned.setdefault(f"{path} of node above the skeleton (base)", set()).add(str(nm))
     f = int(round(tmax * fps)) + 1
-    t = np.arange(f) / fps
     j = sk.num_joints
+    limits.check_clip(raw.path, f, j, f"animation {ai} ({name!r}) at {fps:g} fps")
+    t = np.arange(f) / fps
     local = np.array(np.broadcast_to(sk.rest_rot, (f, j, 4)))
     root = np.array(np.broadcast_to(sk.offsets[0], (f, 3)))
     lin_j, lin_q0, lin_q1, lin_w = [], [], [], []
@@ -820,6 +1070,13 @@ def _skin_weights(raw: _Raw, rig: _Rig) -> list[SkinWeights]:
     return out
 
 
+def animation_names(path: str | os.PathLike) -> list[str]:
+    """The names of the animations stored in a ``.glb`` / ``.gltf`` file (unnamed ones
+    skipped), read from its JSON without sampling anything: what ``add_animations`` refuses
+    to add again."""
+    return [a["name"] for a in _load(path).list("animations") if isinstance(a, dict) and a.get("name")]
+
+
 def read_skin_weights(path: str | os.PathLike, *, skin: int | str | None = None) -> list[SkinWeights]:
     """Float skin weights of every primitive of the meshes using the chosen skin (see
     ``read_gltf``), renormalised with ``renormalise_weights``. Primitives with integer
@@ -998,8 +1255,11 @@ def save_glb(g: pygltflib.GLTF2, blob: bytes | bytearray, path: str | os.PathLik
         g.buffers[0].byteLength = len(blob)
         g.buffers[0].uri = None
     g.set_binary_blob(bytes(blob))
-    fd, tmp = tempfile.mkstemp(prefix=f".{dst.name}.", suffix=".tmp", dir=dst.parent)
-    os.close(fd)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{dst.name}.", suffix=".tmp", dir=dst.parent)
+        os.close(fd)
+    except OSError as e:
+        raise FormatError(dst, f"cannot write: {e.strerror or e}") from None
     try:
         if not g.save_binary(tmp):
             raise FormatError(dst, "pygltflib could not write the file")
