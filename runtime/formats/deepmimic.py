@@ -39,7 +39,6 @@ itself Y-up, facing +Z, left = +X) while the animated root rotations stay the fi
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import os

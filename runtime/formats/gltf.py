@@ -303,11 +303,11 @@ def confined_path(path: str | os.PathLike, uri: str, what: str) -> Path:
     if rel.startswith(("/", "\\")) or ".." in parts:
         raise FormatError(p, f"{what}: uri {uri!r} leaves the character's folder (absolute or '..')")
     folder = p.parent.resolve()
-    target = folder.joinpath(*[x for x in parts if x not in ("", ".")])
-    real = target.resolve()
-    if real != folder and folder not in real.parents:
+    inner = [x for x in parts if x not in ("", ".")]
+    # decided without touching anything outside the folder (links are checked as text)
+    if not limits.path_inside(folder, "/".join(inner)):
         raise FormatError(p, f"{what}: uri {uri!r} is a symbolic link out of the character's folder")
-    return real
+    return folder.joinpath(*inner).resolve()
 
 
 def read_confined(path: str | os.PathLike, uri: str, what: str, length: int) -> bytes:
