@@ -453,6 +453,7 @@ def _child(kind: str, folder: Path, wfd: int, time_cap: float, mem_cap: int) -> 
     # CPU seconds decide a hang (the machine may be shared and slow); wall time is a backstop
     signal.signal(signal.SIGALRM, signal.SIG_DFL)
     signal.signal(signal.SIGXCPU, signal.SIG_DFL)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     signal.setitimer(signal.ITIMER_REAL, 10 * time_cap)
     cpu = int(resource.getrusage(resource.RUSAGE_SELF).ru_utime + resource.getrusage(resource.RUSAGE_SELF).ru_stime
               + time_cap + 1)
@@ -664,6 +665,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "fuzz_inputs.json")
     ap.add_argument("--keep", type=Path, default=None, help="copy failing cases here")
     args = ap.parse_args(argv)
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # so the temporary folder is removed
     with tempfile.TemporaryDirectory(prefix="motions-fuzz-", dir=os.environ.get("FUZZ_TMP")) as tmp:
         base = Path(tmp)
         seeds = build_seeds(base)
