@@ -40,6 +40,7 @@ from torch import nn
 from motions_export import onnx_rules as R
 from motions_export import parity as P
 from motions_runtime import bundle as B
+from motions_runtime.diffusion import DEFAULT_SAMPLER, DEFAULT_SAMPLER_STEPS
 from motions_runtime.errors import FormatError, MotionsError
 
 log = logging.getLogger(__name__)
@@ -54,7 +55,9 @@ PARITY_FRAMES = (37, 96)
 PARITY_BATCH = 2
 TRAJECTORY_STEPS = 20
 DYNAMIC_DIMS = frozenset({"batch", "frames"})
-SAMPLER_DEFAULTS = {"sampler": "ddim", "steps": 50, "eta": 0.0, "alpha": 1.0}
+#: what a new bundle's manifest names as its sampler; the sampler and step count are the
+#: runtime's constants (``motions_runtime.diffusion.DEFAULT_SAMPLER[_STEPS]``)
+SAMPLER_DEFAULTS = {"sampler": DEFAULT_SAMPLER, "steps": DEFAULT_SAMPLER_STEPS, "eta": 0.0, "alpha": 1.0}
 
 Progress = Callable[[str], None]
 

@@ -36,6 +36,11 @@ log = logging.getLogger(__name__)
 #: Steps of a DDIM chain when ``steps`` is None (DESIGN §7: 20-100 steps).
 DEFAULT_DDIM_STEPS = 50
 
+#: The sampler and chain length a newly exported bundle names in its manifest's
+#: ``sampler_defaults`` (``motions_export.bundle.SAMPLER_DEFAULTS``; docs/performance.md).
+DEFAULT_SAMPLER = "ddim"
+DEFAULT_SAMPLER_STEPS = 50
+
 
 class Prediction(enum.Enum):
     """What the network predicts: the clean sample (as SinMDM and this project) or the noise."""
