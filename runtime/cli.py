@@ -43,7 +43,7 @@ def _parser() -> argparse.ArgumentParser:
     n.add_argument("--seconds", type=float, default=None, help="clip length in seconds")
     n.add_argument("--frames", type=int, default=None, help="clip length in frames (default: 2x the training clip)")
     s.add_argument("--steps", type=int, default=None, help="sampling steps (default: bundle's; DDPM: all)")
-    s.add_argument("--sampler", choices=["ddim", "ddpm"], default=None, help="sampler (default: bundle's)")
+    s.add_argument("--sampler", choices=["ddim", "ddpm", "dpmpp_2m"], default=None, help="sampler (default: bundle's)")
     s.add_argument("--eta", type=float, default=None, help="DDIM stochasticity (default: bundle's)")
     s.add_argument("--seed", type=int, default=0, help="random seed (same seed, same output bytes; default 0)")
     s.add_argument("--variations", type=int, default=1, help="how many clips to add (default 1)")

@@ -13,6 +13,12 @@ Notation (Ho et al. 2020, "DDPM"; Song et al. 2021, "DDIM"):
 - ``alpha_bar(t) = prod_{s <= t} (1 - beta_s)`` (``Schedule.alphas_cumprod``).
 - Forward process: ``x_t = sqrt(alpha_bar_t) x0 + sqrt(1 - alpha_bar_t) eps`` (DDPM Eq. 4).
 
+DPM-Solver++(2M) (Lu et al. 2022, "DPM-Solver++", Algorithm 2, data prediction) is the
+second-order multistep solver of the probability-flow ODE in log-SNR time
+``lambda_t = log(alpha_t / sigma_t)`` with ``alpha_t = sqrt(alpha_bar_t)``,
+``sigma_t = sqrt(1 - alpha_bar_t)`` (:func:`dpmpp_2m_step`). It needs only ``denoise(x_t, t)``
+once per step, like DDIM, so guidance that wraps the callable works unchanged.
+
 Sampling walks explicit ``(t, t_prev)`` pairs (:func:`timestep_pairs`); a respaced chain
 (e.g. 50 of 1000 steps) uses ``alpha_bar(t)`` and ``alpha_bar(t_prev)`` of the original
 schedule, i.e. the respaced step's beta is ``1 - alpha_bar(t) / alpha_bar(t_prev)``
@@ -35,6 +41,9 @@ log = logging.getLogger(__name__)
 
 #: Steps of a DDIM chain when ``steps`` is None (DESIGN §7: 20-100 steps).
 DEFAULT_DDIM_STEPS = 50
+#: Steps of a DPM-Solver++(2M) chain when ``steps`` is None (docs/performance.md: the
+#: smallest count whose motion figures stay within noise of 50-step DDIM).
+DEFAULT_DPM_STEPS = 20
 
 #: The sampler and chain length a newly exported bundle names in its manifest's
 #: ``sampler_defaults`` (``motions_export.bundle.SAMPLER_DEFAULTS``; docs/performance.md).
@@ -50,10 +59,12 @@ class Prediction(enum.Enum):
 
 
 class Sampler(enum.Enum):
-    """DDPM ancestral sampling (posterior q(x_{t-1} | x_t, x0)) or DDIM (Song et al. 2021)."""
+    """DDPM ancestral sampling (posterior q(x_{t-1} | x_t, x0)), DDIM (Song et al. 2021) or
+    DPM-Solver++(2M) (Lu et al. 2022, deterministic, second-order multistep)."""
 
     DDPM = "ddpm"
     DDIM = "ddim"
+    DPMPP_2M = "dpmpp_2m"
 
 
 def _frozen(a: np.ndarray) -> np.ndarray:
@@ -252,13 +263,15 @@ def timestep_pairs(schedule: Schedule, num_steps: int | None, sampler: Sampler) 
 
     Args:
         num_steps: chain length, 1..T. None: every step (T) for DDPM,
-            ``min(DEFAULT_DDIM_STEPS, T)`` for DDIM.
+            ``min(DEFAULT_DDIM_STEPS, T)`` for DDIM, ``min(DEFAULT_DPM_STEPS, T)`` for
+            DPM-Solver++(2M).
         sampler: which sampler the chain is for (only the default length depends on it).
     """
     sampler = Sampler(sampler)
     total = schedule.num_steps
     if num_steps is None:
-        num_steps = total if sampler is Sampler.DDPM else min(DEFAULT_DDIM_STEPS, total)
+        num_steps = {Sampler.DDPM: total, Sampler.DDIM: min(DEFAULT_DDIM_STEPS, total),
+                     Sampler.DPMPP_2M: min(DEFAULT_DPM_STEPS, total)}[sampler]
     if isinstance(num_steps, bool) or not isinstance(num_steps, (int, np.integer)):
         raise MotionsError(f"steps must be an integer or None, got {num_steps!r}")
     num_steps = int(num_steps)
@@ -268,6 +281,54 @@ def timestep_pairs(schedule: Schedule, num_steps: int | None, sampler: Sampler) 
     assert np.all(np.diff(ts) < 0), ts  # spacing >= 1 keeps rounded steps distinct
     prev = np.concatenate([ts[1:], [-1]])
     return [(int(a), int(b)) for a, b in zip(ts, prev)]
+
+
+def dpmpp_2m_step(schedule: Schedule, x_t: np.ndarray, t: int, t_prev: int, x0: np.ndarray,
+                  prev: tuple[np.ndarray, float] | None) -> np.ndarray:
+    """One DPM-Solver++(2M) step ``t -> t_prev`` (Lu et al. 2022, Algorithm 2).
+
+    With ``alpha = sqrt(alpha_bar)``, ``sigma = sqrt(1 - alpha_bar)``,
+    ``lambda = log(alpha / sigma)`` and ``h = lambda(t_prev) - lambda(t)``::
+
+        D = x0                                            first order (prev None)
+        D = (1 + 1/(2r)) x0 - 1/(2r) x0_last,  r = h_last / h      second order
+        x_{t_prev} = (sigma_prev / sigma_t) x_t - alpha_prev (exp(-h) - 1) D
+
+    The first-order step is exactly DDIM (eta = 0). ``t_prev = -1`` (clean data: sigma = 0,
+    lambda = inf) returns ``x0``: the final step is first order, as in DPM-Solver++'s
+    "lower order final" (and DDIM's last step).
+
+    Args:
+        x_t: (B, ...) the current state, float64.
+        x0: the model's clean-sample estimate at ``t``, shape of ``x_t``.
+        prev: (x0 of the previous step, that step's h) or None for a first-order step.
+
+    Returns:
+        x_{t_prev}, shape of ``x_t``.
+    """
+    t, t_prev = int(t), int(t_prev)
+    if not t_prev < t:
+        raise MotionsError(f"t_prev ({t_prev}) must be smaller than t ({t})")
+    if t_prev < 0:
+        return x0
+    ab_t, ab_p = schedule.alpha_bar(t), schedule.alpha_bar(t_prev)
+    a_p, s_t, s_p = np.sqrt(ab_p), np.sqrt(1.0 - ab_t), np.sqrt(1.0 - ab_p)
+    h = dpm_lambda(schedule, t_prev) - dpm_lambda(schedule, t)
+    d = x0
+    if prev is not None:
+        x0_last, h_last = prev
+        r = h_last / h
+        d = (1.0 + 0.5 / r) * x0 - (0.5 / r) * x0_last
+    return (s_p / s_t) * x_t - a_p * np.expm1(-h) * d
+
+
+def dpm_lambda(schedule: Schedule, t: int) -> float:
+    """Half log-SNR ``lambda_t = log(sqrt(alpha_bar_t) / sqrt(1 - alpha_bar_t))`` at a
+    timestep t in [0, T) (DPM-Solver's time variable)."""
+    ab = schedule.alpha_bar(t)
+    if t < 0:
+        raise MotionsError("lambda is infinite at t = -1 (clean data)")
+    return float(0.5 * (np.log(ab) - np.log1p(-ab)))
 
 
 # --------------------------------------------------------------------------- the sampler
@@ -297,22 +358,24 @@ def sample(
       (respaced) step (DDPM Eq. 6-7); ``eta`` is ignored.
     - DDIM: x_{t_prev} = sqrt(ab_prev) x0_hat + sqrt(1 - ab_prev - sigma^2) eps_hat
       + sigma z, sigma from :func:`ddim_sigma` (Song et al. 2021, Eq. 12).
+    - DPM-Solver++(2M): :func:`dpmpp_2m_step`, first order on the first step, second
+      order (with the previous step's x0_hat) after it; deterministic, ``eta`` is ignored.
 
     The last step (t_prev = -1) returns x0_hat without noise.
 
     Random numbers, in this order, all from ``rng``: the initial x_T =
     ``rng.standard_normal(shape)`` unless ``noise`` is given; then one
     ``rng.standard_normal(shape)`` per step except the last, for DDPM and for DDIM with
-    eta > 0 (none for DDIM with eta = 0). The same ``rng`` state and inputs give the same
+    eta > 0 (none for DDIM with eta = 0 nor for DPM-Solver++). The same ``rng`` state and inputs give the same
     output.
 
     Args:
         denoise: the model adapter ``(x_t float32, t int) -> prediction``.
         schedule: the noise schedule.
         shape: sample shape, e.g. (B, F, dim).
-        sampler: ``Sampler.DDPM`` or ``Sampler.DDIM``.
+        sampler: ``Sampler.DDPM``, ``Sampler.DDIM`` or ``Sampler.DPMPP_2M``.
         steps: chain length (see :func:`timestep_pairs`).
-        eta: DDIM stochasticity, >= 0.
+        eta: DDIM stochasticity, >= 0 (DDPM and DPM-Solver++ ignore it).
         rng: the only source of randomness.
         noise: the initial x_T (float, ``shape``), or None to draw it from ``rng``.
         prediction: what ``denoise`` returns.
@@ -343,7 +406,8 @@ def sample(
         x = np.asarray(noise, dtype=np.float64)
         if x.shape != shape:
             raise MotionsError(f"noise must have shape {shape}, got {x.shape}")
-    stochastic = sampler is Sampler.DDPM or eta > 0
+    stochastic = sampler is Sampler.DDPM or (sampler is Sampler.DDIM and eta > 0)
+    history: tuple[np.ndarray, float] | None = None  # DPM-Solver++: (x0_hat, h) of the last step
     log.debug("sampling %s x%d (%s, eta=%g, %s)", shape, len(pairs), sampler.value, eta, prediction.value)
     for i, (t, t_prev) in enumerate(pairs):
         out = np.asarray(denoise(x.astype(np.float32), t), dtype=np.float64)
@@ -357,6 +421,10 @@ def sample(
             x0 = np.clip(x0, -clip_x0, clip_x0)
         if t_prev < 0:
             x = x0
+        elif sampler is Sampler.DPMPP_2M:
+            x_next = dpmpp_2m_step(schedule, x, t, t_prev, x0, history)
+            history = (x0, dpm_lambda(schedule, t_prev) - dpm_lambda(schedule, t))
+            x = x_next
         elif sampler is Sampler.DDPM:
             mean, var = posterior_mean_variance(schedule, x0, x, t, t_prev)
             x = mean + np.sqrt(var) * rng.standard_normal(shape)

@@ -84,7 +84,7 @@ def test_q_sample_statistics():
 @pytest.mark.parametrize("sampler,steps,expect_len", [
     (Sampler.DDPM, None, 1000), (Sampler.DDIM, None, D.DEFAULT_DDIM_STEPS),
     (Sampler.DDIM, 50, 50), (Sampler.DDIM, 1, 1), (Sampler.DDIM, 7, 7), (Sampler.DDPM, 20, 20),
-    (Sampler.DDIM, 1000, 1000),
+    (Sampler.DDIM, 1000, 1000), (Sampler.DPMPP_2M, None, D.DEFAULT_DPM_STEPS), (Sampler.DPMPP_2M, 15, 15),
 ])
 def test_timestep_pairs(sampler, steps, expect_len):
     pairs = D.timestep_pairs(SCHED, steps, sampler)
@@ -204,12 +204,83 @@ def test_ddpm_oracle_recovers_x0_and_keeps_the_marginals(steps):
         assert x_t.std() == pytest.approx(np.sqrt(1 - ab), abs=0.03 + 0.05 * np.sqrt(1 - ab))
 
 
+@pytest.mark.parametrize("steps", [1, 2, 10, 15, 50])
+def test_dpmpp_oracle_recovers_x0_and_stays_on_the_trajectory(steps):
+    # With the true x0 every step's implied noise is the eps of x_T, the second-order
+    # extrapolation of two equal x0's is that x0, and each x_t the model sees lies on
+    # the DDIM trajectory sqrt(ab_t) x0 + sqrt(1 - ab_t) eps.
+    x0 = _x0()
+    oracle = Oracle(x0)
+    noise = np.random.default_rng(3).standard_normal(x0.shape)
+    out = D.sample(oracle, SCHED, x0.shape, sampler=Sampler.DPMPP_2M, steps=steps,
+                   rng=np.random.default_rng(0), noise=noise)
+    assert out.dtype == np.float32
+    np.testing.assert_array_equal(out, x0)
+    pairs = D.timestep_pairs(SCHED, steps, Sampler.DPMPP_2M)
+    assert [t for _, t in oracle.calls] == [t for t, _ in pairs]
+    eps = D.eps_from_x0(SCHED, noise, 999, x0.astype(np.float64))
+    for x_t, t in oracle.calls:
+        ab = SCHED.alpha_bar(t)
+        np.testing.assert_allclose(x_t, np.sqrt(ab) * x0 + np.sqrt(1 - ab) * eps, atol=2e-5)
+
+
+def test_dpmpp_first_order_step_is_ddim():
+    rng = np.random.default_rng(5)
+    x_t, x0 = rng.standard_normal((3, 4)), rng.standard_normal((3, 4))
+    for t, tp in ((999, 900), (500, 450), (20, 0)):
+        ab_p = SCHED.alpha_bar(tp)
+        ddim = np.sqrt(ab_p) * x0 + np.sqrt(1 - ab_p) * D.eps_from_x0(SCHED, x_t, t, x0)
+        np.testing.assert_allclose(D.dpmpp_2m_step(SCHED, x_t, t, tp, x0, None), ddim, rtol=1e-10, atol=1e-12)
+    np.testing.assert_array_equal(D.dpmpp_2m_step(SCHED, x_t, 5, -1, x0, (x_t, 0.3)), x0)
+    with pytest.raises(MotionsError):
+        D.dpmpp_2m_step(SCHED, x_t, 5, 5, x0, None)
+
+
+class GaussianPosterior:
+    """The exact E[x0 | x_t] for data x0 ~ N(m, s^2) per channel: m + s^2 a (x_t - a m) /
+    (a^2 s^2 + 1 - a^2), a = sqrt(ab_t). Its probability-flow ODE keeps
+    z = (x_t - a m) / sqrt(a^2 s^2 + 1 - a^2) constant, so from x_T it ends at m + s z_T."""
+
+    def __init__(self, m: float, s: float):
+        self.m, self.s = m, s
+
+    def __call__(self, x_t: np.ndarray, t: int) -> np.ndarray:
+        ab = SCHED.alpha_bar(t)
+        a = np.sqrt(ab)
+        x = x_t.astype(np.float64)
+        return (self.m + self.s ** 2 * a * (x - a * self.m) / (ab * self.s ** 2 + 1 - ab)).astype(np.float32)
+
+    def exact(self, x_T: np.ndarray) -> np.ndarray:
+        ab = SCHED.alpha_bar(999)
+        return self.m + self.s * (x_T - np.sqrt(ab) * self.m) / np.sqrt(ab * self.s ** 2 + 1 - ab)
+
+
+def test_dpmpp_solves_the_ode_better_than_ddim_and_agrees_with_it_in_the_limit():
+    # unit-variance data, as the normalised motion features are
+    model = GaussianPosterior(m=0.2, s=1.0)
+    noise = np.random.default_rng(6).standard_normal((4, 16, 3))
+    exact = model.exact(noise)
+
+    def run(sampler, steps):
+        return D.sample(model, SCHED, noise.shape, sampler=sampler, steps=steps, rng=np.random.default_rng(0),
+                        noise=noise)
+
+    e_dpm = {k: float(np.max(np.abs(run(Sampler.DPMPP_2M, k) - exact))) for k in (15, 20, 50, 200)}
+    e_ddim = {k: float(np.max(np.abs(run(Sampler.DDIM, k) - exact))) for k in (15, 20, 50, 1000)}
+    for k in (15, 20, 50):
+        assert e_dpm[k] < 0.7 * e_ddim[k]                    # second order beats first order
+    assert e_dpm[15] > e_dpm[20] > e_dpm[50] > e_dpm[200]    # and converges with steps ...
+    assert e_dpm[50] / e_dpm[200] > 8                        # ... at second order (16 ideally)
+    assert e_dpm[200] < 2e-3 and e_ddim[1000] < 5e-3         # both reach the ODE's answer
+    np.testing.assert_allclose(run(Sampler.DPMPP_2M, 500), run(Sampler.DDIM, 1000), atol=5e-3)  # the limit
+
+
 def test_sampler_is_deterministic_given_the_rng():
     def denoise(x, t):  # a contracting, non-oracle model
         return (0.5 * x + 0.01 * t / 1000).astype(np.float32)
 
     shape = (2, 6, 3)
-    for sampler, eta in ((Sampler.DDPM, 0.0), (Sampler.DDIM, 0.5), (Sampler.DDIM, 0.0)):
+    for sampler, eta in ((Sampler.DDPM, 0.0), (Sampler.DDIM, 0.5), (Sampler.DDIM, 0.0), (Sampler.DPMPP_2M, 0.0)):
         kw = dict(sampler=sampler, steps=12, eta=eta)
         a = D.sample(denoise, SCHED, shape, rng=np.random.default_rng(7), **kw)
         b = D.sample(denoise, SCHED, shape, rng=np.random.default_rng(7), **kw)
