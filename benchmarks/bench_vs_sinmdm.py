@@ -156,9 +156,11 @@ def feeds_for(name: str, frames: int, char_dim: int, c: int, rng: np.random.Gene
 
 def timed_rounds(sessions: dict, cfg: dict, char_dim: int, c: int) -> dict:
     """Interleaved timing: in each round, every graph at every length (graph order rotated
-    per round); returns {name: {frames: [seconds per step, ...]}}."""
+    per round); returns ({name: {frames: [wall s per step, ...]}}, the same for the
+    process's CPU time per step: both intra-op threads' work, ORT spinning off)."""
     names = list(sessions)
     times: dict = {n: {f: [] for f in cfg["frames"]} for n in names}
+    cpu: dict = {n: {f: [] for f in cfg["frames"]} for n in names}
     rng = np.random.default_rng(0)
     feeds = {(n, f): feeds_for(n, f, char_dim, c, rng) for n in names for f in cfg["frames"]}
     for (n, f), fd in feeds.items():  # first-shape allocations out of the way
@@ -170,12 +172,13 @@ def timed_rounds(sessions: dict, cfg: dict, char_dim: int, c: int) -> dict:
             for n in order:
                 sess, fd = sessions[n], feeds[(n, f)]
                 for _ in range(cfg["reps"][f]):
-                    t0 = time.perf_counter()
+                    t0, c0 = time.perf_counter(), time.process_time()
                     sess.run(None, fd)
                     times[n][f].append(time.perf_counter() - t0)
+                    cpu[n][f].append(time.process_time() - c0)
         print(f"[{_now()}] round {r + 1}/{cfg['rounds']} done, load {os.getloadavg()[0]:.2f}", file=sys.stderr,
               flush=True)
-    return times
+    return times, cpu
 
 
 def main(argv=None) -> int:
@@ -217,8 +220,13 @@ def main(argv=None) -> int:
     res["char_dim"], res["c"] = char_dim, c
     with tempfile.TemporaryDirectory() as td:
         res["graphs"] = {n: op_counts(b, Path(td), n) for n, b in blobs.items()}
-    sessions = {n: ort.InferenceSession(b, sess_options=session_options(Optimization.ALL, THREADS),
-                                        providers=["CPUExecutionProvider"]) for n, b in blobs.items()}
+    def opts():
+        so = session_options(Optimization.ALL, THREADS)
+        so.add_session_config_entry("session.intra_op.allow_spinning", "0")  # CPU time = work, not spinning
+        return so
+
+    sessions = {n: ort.InferenceSession(b, sess_options=opts(), providers=["CPUExecutionProvider"])
+                for n, b in blobs.items()}
     # same function: shipped vs current on the same inputs (two lengths)
     rng = np.random.default_rng(1)
     diffs = []
@@ -230,16 +238,18 @@ def main(argv=None) -> int:
     res["max_abs_diff_current_vs_shipped"] = max(diffs)
 
     res["matmul_before"] = matmul_gflops(cfg["matmul_n"], cfg["matmul_reps"])
-    times = timed_rounds(sessions, cfg, char_dim, c)
+    times, cpu = timed_rounds(sessions, cfg, char_dim, c)
     res["matmul_after"] = matmul_gflops(cfg["matmul_n"], cfg["matmul_reps"])
     res["finished"] = _now()
     res["load_after"] = [round(x, 2) for x in os.getloadavg()]
     rows = []
     for f in cfg["frames"]:
         med = {n: float(np.median(times[n][f])) for n in times}
-        row = {"frames": f, "median_s": med, "n": len(times["sinmdm_ref"][f])}
+        cmed = {n: float(np.median(cpu[n][f])) for n in cpu}
+        row = {"frames": f, "median_s": med, "median_cpu_s": cmed, "n": len(times["sinmdm_ref"][f])}
         for n in ("ours_shipped", "ours_current"):
             row[f"speed_{n}_over_ref"] = med["sinmdm_ref"] / med[n]
+            row[f"cpu_speed_{n}_over_ref"] = cmed["sinmdm_ref"] / cmed[n]
             row[f"sampler_{n}_vs_ref1000"] = SINMDM_STEPS * med["sinmdm_ref"] / (DEFAULT_SAMPLER_STEPS * med[n])
         # spread: the ratio per round (median within each round)
         per_round = []
@@ -270,8 +280,9 @@ def markdown(res: dict) -> str:
          f"Current export vs shipped graph, same inputs: max |Δ| = {res['max_abs_diff_current_vs_shipped']:.1e}.",
          "",
          "| frames | SinMDM-sized ref ms | ours shipped ms | ours current ms | speed shipped / ref | "
-         "speed current / ref | current / ref per round | default sampler vs SinMDM 1000 steps (current) |",
-         "|---:|---:|---:|---:|---:|---:|---|---:|"]
+         "speed current / ref | current / ref per round | by CPU time: shipped / ref, current / ref "
+         "| default sampler vs SinMDM 1000 steps (current) |",
+         "|---:|---:|---:|---:|---:|---:|---|---|---:|"]
     d = res["default_sampler"]
     for r in res["rows"]:
         m = r["median_s"]
@@ -279,6 +290,7 @@ def markdown(res: dict) -> str:
                  f"| {1e3 * m['ours_current']:.1f} | ×{r['speed_ours_shipped_over_ref']:.2f} "
                  f"| ×{r['speed_ours_current_over_ref']:.2f} "
                  f"| {' '.join(f'{x:.2f}' for x in r['speed_current_over_ref_per_round'])} "
+                 f"| ×{r['cpu_speed_ours_shipped_over_ref']:.2f}, ×{r['cpu_speed_ours_current_over_ref']:.2f} "
                  f"| ×{r['sampler_ours_current_vs_ref1000']:.1f} ({d['sampler']}, {d['steps']} steps) |")
     L.append("")
     L.append("| graph | nodes | after ORT ENABLE_ALL | top ops (shipped) |")

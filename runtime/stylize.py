@@ -41,7 +41,7 @@ from motions_runtime.bundle import BundleError, Manifest, load_bundle_manifest, 
 from motions_runtime.errors import FormatError, MotionsError, SkeletonError
 from motions_runtime.features import FeatureLayout, features_to_motion
 from motions_runtime.motion import Motion
-from motions_runtime.onnx_session import Graph, Optimization
+from motions_runtime.onnx_session import LEAN_MEMORY_FRAMES, Graph, Optimization
 from motions_runtime.prompt_encoding import Prompt, PromptEncoder, PromptKind, StyleCode
 from motions_runtime.skeleton import Skeleton
 
@@ -346,7 +346,9 @@ def stylize(character_path: str | os.PathLike, bundle_dir: str | os.PathLike | N
     settings = resolve_settings(manifest, frames=frames, variations=variations, seed=seed, alpha=alpha, steps=steps,
                                 sampler=sampler, eta=eta, in_place=in_place)
     code = PromptEncoder(manifest, encoders_dir, optimization=optimization).encode(prompt)
-    denoiser = Graph.from_manifest_entry(manifest.path, manifest.graphs["denoiser"], optimization=optimization)
+    lean = settings.frames * settings.variations > LEAN_MEMORY_FRAMES  # long clips: no ORT arena (peak memory)
+    denoiser = Graph.from_manifest_entry(manifest.path, manifest.graphs["denoiser"], optimization=optimization,
+                                         lean=lean)
     bundle_sk = manifest.build_skeleton()
     # decode on the character's own skeleton (its base, offsets) when the joint order agrees
     sk = character.skeleton if character.skeleton.names == bundle_sk.names else bundle_sk

@@ -107,7 +107,7 @@ def test_tokeniser_example(encoders_dir):
     assert ids[0].tolist() == [int(x) for x in m.group(2).split(",")] and mask.all()
 
 
-def test_documented_ddim_and_ddpm_loops_equal_the_sampler():
+def test_documented_sampler_loops_equal_the_sampler():
     """§5.1-5.3 transcribed literally, against diffusion.sample with the same noise."""
     from motions_runtime import diffusion as dif
 
@@ -125,14 +125,27 @@ def test_documented_ddim_and_ddpm_loops_equal_the_sampler():
     def denoiser(x, t):  # any deterministic function of (x, t)
         return 0.5 * target + 0.1 * np.tanh(x) + 1e-4 * t
 
-    for sampler, eta in (("ddim", 0.0), ("ddim", 0.7), ("ddpm", 0.0)):
+    for sampler, eta in (("ddim", 0.0), ("ddim", 0.7), ("ddpm", 0.0), ("dpmpp_2m", 0.0)):
         rng = np.random.default_rng(5)
         x = rng.standard_normal(shape)
         x_t0 = x.copy()
+        prev = None
         for t, tp in pairs:
             x0 = denoiser(x.astype(np.float32), t)
             if tp == -1:
                 x = x0
+            elif sampler == "dpmpp_2m":
+                a_t, a_p = ab(t), ab(tp)
+                lam_t = 0.5 * (np.log(a_t) - np.log1p(-a_t))
+                lam_p = 0.5 * (np.log(a_p) - np.log1p(-a_p))
+                h = lam_p - lam_t
+                d = x0
+                if prev is not None:
+                    x0_last, h_last = prev
+                    r = h_last / h
+                    d = (1 + 1 / (2 * r)) * x0 - (1 / (2 * r)) * x0_last
+                x = np.sqrt((1 - a_p) / (1 - a_t)) * x - np.sqrt(a_p) * np.expm1(-h) * d
+                prev = (x0, h)
             elif sampler == "ddim":
                 a_t, a_p = ab(t), ab(tp)
                 eps = (x - np.sqrt(a_t) * x0) / np.sqrt(1 - a_t)

@@ -49,6 +49,12 @@ __all__ = [
 
 _MASK_VALUE = -1e9  # finite, so a fully masked row gives a uniform softmax instead of NaN
 
+#: :class:`MultiHeadAttention` keeps the heads in the channel axis (no per-head Transposes)
+#: when the keys are a static count Lk with heads·Lk at most this (D's cross-attention to
+#: [f_p, f_m[t]]); larger or dynamic Lk takes the split-heads path (measured: at Lk = 23
+#: the H-fold larger products cost more than the Transposes they save).
+MERGED_HEADS_MAX_KEYS = 16
+
 
 # ----------------------------------------------------------------------------- graph
 
@@ -161,8 +167,13 @@ def adain(x: torch.Tensor, mu: torch.Tensor, sigma: torch.Tensor, eps: float = 1
 
 
 def gelu(x: torch.Tensor) -> torch.Tensor:
-    """Exact GELU written with ``torch.erf`` (exports to Erf, not to the opset-20 Gelu)."""
-    return 0.5 * x * (1.0 + torch.erf(x * (1.0 / math.sqrt(2.0))))
+    """Exact GELU written with ``torch.erf`` (exports to Erf, not to the opset-20 Gelu).
+
+    Written ``x · 0.5 · (1 + erf(x / √2))`` (Mul, Div, Erf, Add, Mul): the one order of
+    these ops that ONNX Runtime's optimiser fuses into its single-kernel Gelu (checked on
+    ORT 1.32; ``0.5 · x · (1 + erf(x · 1/√2))`` is left as five passes). The shipped graph
+    keeps the ai.onnx ops; the fusion happens in the engine's session."""
+    return x * 0.5 * (1.0 + torch.erf(x / math.sqrt(2.0)))
 
 
 class FeedForward(nn.Module):
@@ -222,15 +233,29 @@ class MultiHeadAttention(nn.Module):
         self.v_proj = nn.Linear(kv_dim, dim, bias=bias)
         self.out_proj = nn.Linear(dim, dim, bias=bias)
         self.attn_dropout = nn.Dropout(dropout)
+        self._masks: dict[int, torch.Tensor] = {}
 
     def _split(self, x: torch.Tensor) -> torch.Tensor:
         # (..., L, C) -> (..., H, L, d)
         return x.reshape(x.shape[:-1] + (self.heads, self.head_dim)).transpose(-2, -3)
 
+    def _head_mask(self, lk: int) -> torch.Tensor:
+        """(H·Lk, C) float32: 1 where row h·Lk + j and channel c belong to the same head."""
+        m = self._masks.get(lk)
+        if m is None:
+            rows = np.repeat(np.arange(self.heads), lk)                           # head of each row
+            cols = np.arange(self.dim) // self.head_dim                           # head of each channel
+            m = torch.from_numpy((rows[:, None] == cols[None, :]).astype(np.float32))
+            self._masks[lk] = m
+        return m
+
     def forward(self, x: torch.Tensor, memory: torch.Tensor | None = None,
                 bias: torch.Tensor | None = None,
                 key_padding_mask: torch.Tensor | None = None) -> torch.Tensor:
         kv = x if memory is None else memory
+        lk = kv.shape[-2]
+        if isinstance(lk, int) and lk * self.heads <= MERGED_HEADS_MAX_KEYS:
+            return self._forward_merged(x, kv, lk, bias, key_padding_mask)
         q = self._split(self.q_proj(x)) * self.scale            # (..., H, Lq, d)
         k = self._split(self.k_proj(kv))                        # (..., H, Lk, d)
         v = self._split(self.v_proj(kv))                        # (..., H, Lk, d)
@@ -243,6 +268,44 @@ class MultiHeadAttention(nn.Module):
         attn = self.attn_dropout(torch.softmax(logits, dim=-1))
         out = (attn @ v).transpose(-2, -3)                      # (..., Lq, H, d)
         return self.out_proj(out.reshape(out.shape[:-2] + (self.dim,)))
+
+    def _forward_merged(self, x: torch.Tensor, kv: torch.Tensor, lk: int, bias: torch.Tensor | None,
+                        key_padding_mask: torch.Tensor | None) -> torch.Tensor:
+        """The same attention with the heads kept in the channel axis (no per-head
+        Transposes): the keys and values are laid out block-diagonally,
+        ``Kb[h·Lk + j, c] = k[j, c]·[c ∈ head h]`` (H·Lk, C), so that ``q @ Kbᵀ`` is every
+        head's logits side by side (..., Lq, H·Lk) and ``softmax_h(·) @ Vb`` lands in
+        (..., Lq, C) with head h in its own channels. H times the FLOPs of the two
+        products, for a static, small Lk (the joint tokens' keys). With very few keys
+        (2·H·Lk ≤ C) the query and output projections are folded into the keys/values."""
+        mask = self._head_mask(lk).to(device=x.device, dtype=x.dtype)       # (H·Lk, C)
+        k, v = self.k_proj(kv), self.v_proj(kv)                             # (..., Lk, C)
+        kb = torch.cat([k] * self.heads, dim=-2) * (mask * self.scale)      # (..., H·Lk, C)
+        vb = torch.cat([v] * self.heads, dim=-2) * mask                     # (..., H·Lk, C)
+        fold = 2 * self.heads * lk <= self.dim
+        if fold:
+            # Few keys (e.g. D's two, f_p and f_m[t]): fold the query and output projections
+            # into them, once per key set instead of once per query token:
+            # (x Wqᵀ + b_q) Kbᵀ = x (Wqᵀ Kbᵀ) + b_q Kbᵀ and (A Vb) Woᵀ = A (Vb Woᵀ).
+            kbt = kb.transpose(-1, -2)                                      # (..., C, H·Lk)
+            wq = self.q_proj.weight.t() @ kbt                               # (..., C_in, H·Lk)
+            logits = x @ wq                                                 # (..., Lq, H·Lk)
+            if self.q_proj.bias is not None:
+                logits = logits + (self.q_proj.bias @ kbt).unsqueeze(-2)
+            logits = logits.unflatten(-1, (self.heads, lk))                 # (..., Lq, H, Lk)
+        else:
+            q = self.q_proj(x)                                              # (..., Lq, C)
+            logits = (q @ kb.transpose(-1, -2)).unflatten(-1, (self.heads, lk))  # (..., Lq, H, Lk)
+        if bias is not None:
+            logits = logits + bias.transpose(-2, -3)                        # (..., H, Lq, Lk) -> (..., Lq, H, Lk)
+        if key_padding_mask is not None:
+            m = key_padding_mask.unsqueeze(-2).unsqueeze(-3)                # (..., 1, 1, Lk)
+            logits = logits.masked_fill(m, _MASK_VALUE)
+        attn = self.attn_dropout(torch.softmax(logits, dim=-1)).flatten(-2)  # (..., Lq, H·Lk)
+        if fold:
+            out = attn @ (vb @ self.out_proj.weight.t())                    # (..., Lq, C)
+            return out if self.out_proj.bias is None else out + self.out_proj.bias
+        return self.out_proj(attn @ vb)                                     # (..., Lq, C)
 
 
 class TransformerEncoderLayer(nn.Module):

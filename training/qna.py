@@ -165,13 +165,13 @@ class QnALayer(nn.Module):
         """x (B, T, C_in) -> (B, T, out_dim)."""
         b, t, _ = x.shape
         sc = shifted_windows(self.scores(x), self.window, _MASKED)  # W × (B, T, H)
-        logits = torch.stack(sc, dim=2) + self.rpe.transpose(0, 1)  # (B, T, W, H)
-        attn = torch.softmax(logits, dim=2)  # (B, T, W, H)
+        logits = torch.stack(sc, dim=-1) + self.rpe  # (B, T, H, W): softmax over the last axis
+        attn = torch.softmax(logits, dim=-1).unsqueeze(-1)  # (B, T, H, W, 1)
         v = self.to_v(x).reshape(b, t, self.heads, self.head_dim)  # (B, T, H, Dh)
         vs = shifted_windows(v, self.window, 0.0)  # W × (B, T, H, Dh)
-        y = attn[:, :, 0, :, None] * vs[0]
+        y = attn[:, :, :, 0] * vs[0]
         for o in range(1, self.window):
-            y = y + attn[:, :, o, :, None] * vs[o]  # (B, T, H, Dh)
+            y = y + attn[:, :, :, o] * vs[o]  # (B, T, H, Dh)
         return self.to_out(y.reshape(b, t, self.dim))
 
 

@@ -264,8 +264,9 @@ class JointHeads(nn.Module):
         self.bias = nn.Parameter(torch.zeros(num_joints, out))
 
     def forward(self, h: torch.Tensor) -> torch.Tensor:
-        y = torch.matmul(h.unsqueeze(-2), self.weight).squeeze(-2) + self.bias   # (B, T, N, 6)
-        return y.flatten(-2)
+        # one (T × C) @ (C × 6) product per joint and sample, not T·N products of one row
+        y = torch.matmul(h.transpose(-2, -3), self.weight)                      # (B, N, T, 6)
+        return (y.transpose(-2, -3) + self.bias).flatten(-2)                    # (B, T, N·6)
 
 
 class CrossAttentionLayer(nn.Module):
