@@ -43,12 +43,14 @@ log = logging.getLogger(__name__)
 DEFAULT_DDIM_STEPS = 50
 #: Steps of a DPM-Solver++(2M) chain when ``steps`` is None (docs/performance.md: the
 #: smallest count whose motion figures stay within noise of 50-step DDIM).
-DEFAULT_DPM_STEPS = 20
+DEFAULT_DPM_STEPS = 10
 
 #: The sampler and chain length a newly exported bundle names in its manifest's
-#: ``sampler_defaults`` (``motions_export.bundle.SAMPLER_DEFAULTS``; docs/performance.md).
-DEFAULT_SAMPLER = "ddim"
-DEFAULT_SAMPLER_STEPS = 50
+#: ``sampler_defaults`` (``motions_export.bundle.SAMPLER_DEFAULTS``): DPM-Solver++(2M) at
+#: the smallest step count whose motion-probe figures stayed within noise of 50-step DDIM
+#: on the Wuson bundle (benchmarks/bench_sampler_steps.py, docs/performance.md).
+DEFAULT_SAMPLER = "dpmpp_2m"
+DEFAULT_SAMPLER_STEPS = DEFAULT_DPM_STEPS
 
 
 class Prediction(enum.Enum):

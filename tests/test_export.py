@@ -25,6 +25,7 @@ from motions_export import bundle as EB  # noqa: E402
 from motions_export import onnx_rules as R  # noqa: E402
 from motions_export import parity as P  # noqa: E402
 from motions_export.encoders_export import export_encoders  # noqa: E402
+from motions_runtime import diffusion as D  # noqa: E402
 from motions_runtime import bundle as B  # noqa: E402
 from motions_runtime.errors import FormatError  # noqa: E402
 
@@ -158,7 +159,7 @@ def test_bundle_verifies_with_every_contract_key(bundle, encoders, run):
     assert layout.dim == sk.num_joints * 6 + 3 == m.build_norm().dim
     assert m.build_style_norm().dim == 147 and m.build_schedule().num_steps == 1000
     assert m.prediction == "x0" and m.fps == 30.0 and m.length_unit > 0
-    assert m.sampler_defaults == {"sampler": "ddim", "steps": 50, "eta": 0.0, "alpha": 1.0}
+    assert m.sampler_defaults == {"sampler": "dpmpp_2m", "steps": D.DEFAULT_DPM_STEPS, "eta": 0.0, "alpha": 1.0}
     assert m.style_bank == {"file": "style_bank.npz", "k": 8, "temperature": 0.05}
     assert set(m.configs) == {"tsd", "style_model"} and m.configs["tsd"]["char_dim"] == layout.dim
     assert set(m.body_parts) >= {"torso", "left_leg", "right_leg"}
