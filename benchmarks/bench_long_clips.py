@@ -51,7 +51,7 @@ def _vm_hwm_mb() -> float:
     raise RuntimeError("no VmHWM in /proc/self/status")
 
 
-def worker(frames: int, mode: str) -> dict:
+def worker(frames: int, mode: str, steps: int | None = None) -> dict:
     """One clip in this (fresh, torch-free) process; mode 'stylize' (lean above the
     threshold, as stylize does) or 'arena' (ORT's arena always on)."""
     from motions_runtime import diffusion as dif
@@ -83,7 +83,7 @@ def worker(frames: int, mode: str) -> dict:
         cpu.append(c - state["c"])
         state["w"], state["c"] = w, c
 
-    steps = dif.DEFAULT_SAMPLER_STEPS
+    steps = dif.DEFAULT_SAMPLER_STEPS if steps is None else steps
     st = SampleSettings(frames, 1, 0, 1.0, steps, dif.Sampler(dif.DEFAULT_SAMPLER), 0.0, True)
     t0 = time.perf_counter()
     motions = sample_motions(man, den, code, man.build_skeleton(), st, progress=progress)
@@ -97,19 +97,20 @@ def worker(frames: int, mode: str) -> dict:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--worker", nargs=2, metavar=("FRAMES", "MODE"), help=argparse.SUPPRESS)
+    ap.add_argument("--worker", nargs=3, metavar=("FRAMES", "MODE", "STEPS"), help=argparse.SUPPRESS)
+    ap.add_argument("--steps", type=int, default=None, help="sampler steps (default: the default sampler's)")
     ap.add_argument("--out", type=Path, default=RESULTS)
     ap.add_argument("--frames", type=int, nargs="+", default=list(FRAMES))
     args = ap.parse_args(argv)
     if args.worker:
-        print(json.dumps(worker(int(args.worker[0]), args.worker[1])))
+        print(json.dumps(worker(int(args.worker[0]), args.worker[1], int(args.worker[2]) or None)))
         return 0
     res = {"command": " ".join(["python", "benchmarks/bench_long_clips.py"] + (argv or sys.argv[1:])),
            "started": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M:%S UTC"),
            "load_before": [round(x, 2) for x in os.getloadavg()], "rows": []}
     for f in args.frames:
         for mode in (("stylize", "arena") if f > 1024 else ("stylize",)):
-            p = subprocess.run([sys.executable, os.fspath(Path(__file__).resolve()), "--worker", str(f), mode],
+            p = subprocess.run([sys.executable, os.fspath(Path(__file__).resolve()), "--worker", str(f), mode, str(args.steps or 0)],
                                cwd=REPO, capture_output=True, text=True)
             if p.returncode != 0:
                 raise SystemExit(f"worker {f} {mode} failed:\n{p.stderr[-2000:]}")

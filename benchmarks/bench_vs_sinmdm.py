@@ -187,6 +187,11 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=None, help="results JSON (default benchmarks/results/vs_sinmdm.json)")
     ap.add_argument("--frames", type=int, nargs="+", default=None, help="clip lengths (default 60 240 960)")
     ap.add_argument("--rounds", type=int, default=None, help="interleaved rounds (default 6)")
+    ap.add_argument("--current-onnx", type=Path, default=None,
+                    help="use this export of the committed checkpoint (made by export_current with this checkout) "
+                         "instead of exporting it again")
+    ap.add_argument("--ref-onnx", type=Path, default=None,
+                    help="use this export of the reference (made by export_reference) instead of exporting it again")
     args = ap.parse_args(argv)
     cfg = dict(QUICK if args.quick else FULL)
     if args.frames:
@@ -209,13 +214,13 @@ def main(argv=None) -> int:
                  "versions": {"numpy": np.__version__, "torch": torch.__version__, "onnxruntime": ort.__version__}}
     blobs = {"ours_shipped": (BUNDLE / "denoiser.onnx").read_bytes()}
     t0 = time.perf_counter()
-    blobs["ours_current"] = export_current()
+    blobs["ours_current"] = args.current_onnx.read_bytes() if args.current_onnx else export_current()
     import onnx
 
     x_in = onnx.load_from_string(blobs["ours_current"]).graph.input
     char_dim = x_in[0].type.tensor_type.shape.dim[2].dim_value
     c = x_in[2].type.tensor_type.shape.dim[1].dim_value
-    blobs["sinmdm_ref"] = export_reference(char_dim)
+    blobs["sinmdm_ref"] = args.ref_onnx.read_bytes() if args.ref_onnx else export_reference(char_dim)
     res["export_s"] = time.perf_counter() - t0
     res["char_dim"], res["c"] = char_dim, c
     with tempfile.TemporaryDirectory() as td:
