@@ -57,7 +57,8 @@ TRAJECTORY_STEPS = 20
 DYNAMIC_DIMS = frozenset({"batch", "frames"})
 #: what a new bundle's manifest names as its sampler; the sampler and step count are the
 #: runtime's constants (``motions_runtime.diffusion.DEFAULT_SAMPLER[_STEPS]``)
-SAMPLER_DEFAULTS = {"sampler": DEFAULT_SAMPLER, "steps": DEFAULT_SAMPLER_STEPS, "eta": 0.0, "alpha": 1.0}
+SAMPLER_DEFAULTS = {"sampler": DEFAULT_SAMPLER, "steps": DEFAULT_SAMPLER_STEPS, "eta": 0.0, "alpha": 1.0,
+                    "guidance": 1.0}
 
 Progress = Callable[[str], None]
 
