@@ -300,3 +300,26 @@ def test_diffusion_blocks_export_to_onnx_and_match_ort(tmp_path):
             ref = m(x, s, bias).numpy()
         out = sess.run(None, {"x": x.numpy(), "s": s.numpy(), "bias": bias.numpy()})[0]
         np.testing.assert_allclose(out, ref, rtol=1e-3, atol=1e-4)
+
+
+@pytest.mark.parametrize("lk", [1, 2, 3, 5])
+def test_merged_heads_attention_is_the_split_heads_function(lk, monkeypatch):
+    """The merged-heads path (few static keys; with the q/out projections folded in when
+    2·H·Lk <= C) computes the same attention as the split-heads path, with bias and mask."""
+    import motions_training.nets as N
+
+    torch.manual_seed(lk)
+    m = N.MultiHeadAttention(32, 4)
+    for p in m.parameters():
+        torch.nn.init.normal_(p, std=0.3)
+    x, mem = torch.randn(2, 3, 7, 32), torch.randn(2, 3, lk, 32)
+    mask = torch.zeros(2, 3, lk, dtype=torch.bool)
+    mask[..., -1] = lk > 1
+    cases = [dict(), dict(key_padding_mask=mask), dict(bias=torch.randn(4, 7, lk)), dict(bias=torch.randn(7, lk))]
+    with torch.no_grad():
+        for kw in cases:
+            monkeypatch.setattr(N, "MERGED_HEADS_MAX_KEYS", 64)
+            merged = m(x, mem, **kw)
+            monkeypatch.setattr(N, "MERGED_HEADS_MAX_KEYS", 0)
+            split = m(x, mem, **kw)
+            torch.testing.assert_close(merged, split, rtol=1e-5, atol=1e-5)

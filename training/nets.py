@@ -296,8 +296,8 @@ class MultiHeadAttention(nn.Module):
         else:
             q = self.q_proj(x)                                              # (..., Lq, C)
             logits = (q @ kb.transpose(-1, -2)).unflatten(-1, (self.heads, lk))  # (..., Lq, H, Lk)
-        if bias is not None:
-            logits = logits + bias.transpose(-2, -3)                        # (..., H, Lq, Lk) -> (..., Lq, H, Lk)
+        if bias is not None:  # broadcastable to (..., H, Lq, Lk): bring H next to Lk
+            logits = logits + (bias.transpose(-2, -3) if bias.dim() >= 3 else bias.unsqueeze(-2))
         if key_padding_mask is not None:
             m = key_padding_mask.unsqueeze(-2).unsqueeze(-3)                # (..., 1, 1, Lk)
             logits = logits.masked_fill(m, _MASK_VALUE)
