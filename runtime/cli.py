@@ -4,6 +4,8 @@
     motions-runtime stylize CHAR.glb (--style TEXT | --style-motion F | --style-image F |
                     --style-video F) -o OUT.glb [options]   add stylized animations
     motions-runtime info BUNDLE            what a bundle is for, its skeleton, files, parity
+    motions-runtime preview FILE [--clip NAME] -o sheet.png|anim.gif   look at clips
+    motions-runtime view FILE.glb          a local page playing every clip (three.js, no network)
 
 Every subcommand parses its arguments and calls one documented function; only this module
 prints.
@@ -52,7 +54,14 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--variations", type=int, default=1, help="how many clips to add (default 1)")
     s.add_argument("--name", default=None, help="animation base name; clips are NAME_0, NAME_1, ... "
                                                "(default: stylized_<slug of the prompt>)")
-    s.add_argument("--in-place", action="store_true", help="no horizontal root motion")
+    s.add_argument("--in-place", action="store_true", help="no horizontal root motion (= --root-motion in-place)")
+    s.add_argument("--root-motion", choices=["keep", "in-place", "bake"], default="keep",
+                   help="root motion of the written clips: keep (as sampled, default), in-place (none), bake (the "
+                        "travel the planted feet imply)")
+    s.add_argument("--loop", action="store_true",
+                   help="make seamless loops in the sampler (the clip is denoised as a circle; one extra closing frame)")
+    s.add_argument("--plant-feet", action=argparse.BooleanOptionalAction, default=True,
+                   help="lock the feet in contact with two-bone IK where the character has feet (default: on)")
     s.add_argument("--encoders", type=Path, default=None,
                    help="prompt encoders dir (default: $MOTIONS_ENCODERS, ./encoders, <repo>/encoders)")
     s.add_argument("-o", "--out", type=Path, required=True, help="output .glb (never the input)")
@@ -63,7 +72,34 @@ def _parser() -> argparse.ArgumentParser:
 
     i = sub.add_parser("info", help="describe a bundle")
     i.add_argument("bundle", type=Path, help="a bundle directory")
+    _add_preview_parser(sub)
+    w = sub.add_parser("view", help="play every animation of a .glb in a local browser page (no network)",
+                       description="Serve a page on 127.0.0.1 (a free port) that plays the file's animations on its "
+                                   "mesh: clip pickers, a second copy beside the first (source vs generated), "
+                                   "play/pause, scrubbing, speed and a skeleton overlay. Ctrl-C stops it.")
+    w.add_argument("file", type=Path, help="a .glb file (e.g. what stylize wrote)")
+    w.add_argument("--port", type=int, default=0, help="port (default: a free one)")
+    w.add_argument("--no-browser", action="store_true", help="do not open a browser, only print the address")
     return p
+
+
+def _add_preview_parser(sub) -> None:
+    from motions_runtime.render import VIEWS
+
+    v = sub.add_parser("preview", help="draw clips into a contact sheet (.png) or an animation (.gif)",
+                       description="Draw the clips of a motion file (the skinned mesh of a .glb, else the "
+                                   "skeleton): a .png contact sheet with one row per clip, or a .gif with the "
+                                   "clips side by side.")
+    v.add_argument("file", type=Path, help="a motion file (.glb/.gltf, .bvh, DeepMimic .txt, .egg)")
+    v.add_argument("--clip", action="append", default=None, metavar="NAME",
+                   help="a clip to draw (repeatable; default: every clip, at most 8)")
+    v.add_argument("-o", "--out", type=Path, required=True, help="output .png/.jpg (sheet) or .gif/.webp (animation)")
+    v.add_argument("--frames", type=int, default=8, help="poses per row of a sheet (default 8)")
+    v.add_argument("--size", type=int, default=None, help="cell size in pixels (default 200 sheet, 240 animation)")
+    v.add_argument("--view", choices=VIEWS, default="three-quarter", help="camera (default three-quarter)")
+    v.add_argument("--skeleton", action="store_true", help="draw the skeleton over the mesh")
+    v.add_argument("--no-mesh", action="store_true", help="draw the skeleton only")
+    v.add_argument("--fps", type=float, default=None, help="animation frame rate (default: the clip's, at most 30)")
 
 
 def _prompt(args):
@@ -104,7 +140,8 @@ def _cmd_stylize(args) -> int:
                           variations=args.variations,
                           seed=args.seed, alpha=args.alpha, steps=args.steps, sampler=args.sampler, eta=args.eta,
                           guidance=args.guidance, in_place=args.in_place, encoders_dir=args.encoders, progress=progress,
-                          expect_bundle_sha256=args.expect_bundle_sha256)
+                          expect_bundle_sha256=args.expect_bundle_sha256,
+                          plant_feet=args.plant_feet, root_motion=args.root_motion, loop=args.loop)
     finally:
         for bar in bars:
             bar.close()
@@ -177,6 +214,38 @@ def _cmd_info(args) -> int:
     return 0
 
 
+def _cmd_preview(args) -> int:
+    from motions_runtime.preview import preview
+    from motions_runtime.progress import ProgressBar
+
+    bar = ProgressBar("drawing", unit="frame", delay=2.0)
+    try:
+        out = preview(args.file, args.out, clips=args.clip, frames=args.frames, size=args.size, view=args.view,
+                      skeleton=args.skeleton, mesh=not args.no_mesh, fps=args.fps, progress=bar.update)
+    finally:
+        bar.close()
+    print(f"wrote {out}")
+    return 0
+
+
+def _cmd_view(args) -> int:
+    import webbrowser
+
+    from motions_runtime.view import ViewServer
+
+    server = ViewServer(args.file, port=args.port)
+    print(f"serving {args.file} at {server.url}  (Ctrl-C to stop)", flush=True)
+    if not args.no_browser:
+        webbrowser.open(server.url)
+    try:
+        server.serve_forever()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        server.close()
+    return 0
+
+
 def _cmd_data(args) -> int:
     from motions_runtime.catalog import bundled_data_dir, list_data
 
@@ -228,6 +297,10 @@ def main(argv: list[str] | None = None) -> int:
             return _cmd_stylize(args)
         if args.command == "info":
             return _cmd_info(args)
+        if args.command == "preview":
+            return _cmd_preview(args)
+        if args.command == "view":
+            return _cmd_view(args)
     except MotionsError as e:
         print(f"motions-runtime: error: {_one_line(e)}", file=sys.stderr)
         return 2
