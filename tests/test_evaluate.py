@@ -60,7 +60,7 @@ def test_sample_guide_is_called_and_shape_checked():
 
 # ----------------------------------------------------------------------------- ranking
 def test_mean_ranks_known_answer():
-    from motions_training.evaluate import RANKED, bootstrap_best, mean_ranks
+    from motions_training.evaluation import RANKED, bootstrap_best, mean_ranks
 
     def row(m, src, **v):
         base = {k: 0.0 for k in RANKED}
@@ -89,7 +89,7 @@ def test_mean_ranks_known_answer():
 def test_classifier_separates_separable_data_and_descriptor_is_fixed_length():
     from motions_runtime.canonical import canonical_skeleton
     from motions_runtime.motion import Motion
-    from motions_training.evaluate import Classifier, motion_descriptor
+    from motions_training.evaluation import Classifier, motion_descriptor
 
     rng = np.random.default_rng(0)
     x = np.concatenate([rng.normal(-2, 1, (40, 5)), rng.normal(2, 1, (40, 5))])
@@ -124,15 +124,16 @@ def test_sinmdm_trains_and_samples_with_ilvr(tmp_path):
 
 # ----------------------------------------------------------------------------- end to end
 def test_motions_eval_quick_writes_results_and_pictures(tmp_path):
-    from motions_training.evaluate import METHODS, METRICS, main
+    from motions_training.evaluation import BASELINE_SET, METHODS, METRICS
+    from motions_training.evaluation.cli import main
 
     out, docs = tmp_path / "work", tmp_path / "docs"
     assert main(["--quick", "--out", str(out), "--docs", str(docs)]) == 0
     js = json.loads((docs / "results-quick.json").read_text())
     assert set(js["mean_rank"]) == set(METHODS)
-    assert {"motions", "sinmdm", "sinmdm_star"} <= set(js["mean_rank"])
-    trio = js["mean_rank_vs_baselines"]
-    assert set(trio) == {"motions", "sinmdm", "sinmdm_star"} and abs(np.mean(list(trio.values())) - 2.0) < 1e-9
+    assert {"motions", "sinmdm", "sinmdm_star", "genmm", "genmm_star"} <= set(js["mean_rank"])
+    base = js["mean_rank_vs_baselines"]
+    assert set(base) == set(BASELINE_SET) and abs(np.mean(list(base.values())) - (len(BASELINE_SET) + 1) / 2) < 1e-9
     sources = {r["source"] for r in js["rows"]}
     assert sources == {"human_walk", "chicken_walk"}
     assert {r["prompt_kind"] for r in js["rows"]} == {"motion", "text_unseen"}
@@ -141,14 +142,27 @@ def test_motions_eval_quick_writes_results_and_pictures(tmp_path):
         assert {"method", "source", "prompt_kind"} <= set(r)
         assert all(np.isfinite(r[k]) for k in METRICS), r
         assert r["samples"] == 2 and r["frames"] >= 2 * 19
-    # SinMDM* ignores the prompt; SinMDM (style motion + ILVR) does not copy the source
-    star = [r for r in js["rows"] if r["method"] == "sinmdm_star" and r["source"] == "human_walk"]
-    assert star[0]["glo_d"] == star[1]["glo_d"]
+    # SinMDM* and GenMM* ignore the prompt; SinMDM (style motion + ILVR) does not copy the source
+    for m in ("sinmdm_star", "genmm_star"):
+        star = [r for r in js["rows"] if r["method"] == m and r["source"] == "human_walk"]
+        assert star[0]["glo_d"] == star[1]["glo_d"]
+    # GenMM's wall time is in the job log and the report
+    genmm_jobs = [j for j in js["jobs"] if j["method"] in ("genmm", "genmm_star")]
+    assert genmm_jobs and all(j["seconds_per_clip"] > 0 and j["steps"] == 0 for j in genmm_jobs)
+    # the probe: per (source, method, prompt), and the study (a committed bundle, a default-preset species)
+    probe = js["probe"]
+    g = probe["methods"]["chicken_walk"]["genmm_star"]
+    assert set(g["prompts"]) == {"old/motion", "old/text_unseen"}
+    assert {"speed_ratio", "spread_ratio", "seed_distance"} <= set(g["prompts"]["old/motion"])
+    assert g["style_separation"] == 0.0            # the same samples for both prompts
+    assert set(probe["study"]) == {"wuson-walk", "deer_walk"}
+    assert all(np.isfinite(f["speed_ratio"]) for s in probe["study"].values() for f in s["prompts"].values())
     for m in METHODS:
         png = docs / f"results-quick-{m}.png"
         assert png.exists() and png.stat().st_size > 5000
     md = (docs / "results-quick.md").read_text()
     assert "## Human (canonical) sources" in md and "## Non-human sources" in md and "Best balance" in md
+    assert "## Wall time per method" in md and "## The motion probe" in md and "| genmm |" in md
     # resumable: a second run trains nothing and gives the same rows
     jobs_before = (out / "jobs.jsonl").read_text()
     assert main(["--quick", "--out", str(out), "--docs", str(docs)]) == 0
@@ -158,7 +172,7 @@ def test_motions_eval_quick_writes_results_and_pictures(tmp_path):
 
 
 def test_motions_eval_rejects_unknown_names(tmp_path, capsys):
-    from motions_training.evaluate import EvalConfig, EvalError, evaluate
+    from motions_training.evaluation import EvalConfig, EvalError, evaluate
 
     with pytest.raises(EvalError, match="unknown source"):
         evaluate(EvalConfig(sources=("nope",)), tmp_path, tmp_path, REPO / "models/style/model.safetensors", "x")

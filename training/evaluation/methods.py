@@ -1,0 +1,236 @@
+"""How each method makes its samples: train (unless trained) and sample our TSD model and
+its ablations, SinMDM and SinMDM*, GenMM and GenMM*, and the committed bundles (through
+the numpy + onnxruntime runtime). Every call into the TSD model's sampling goes through
+:func:`sample_tsd`."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from motions_runtime.motion import Motion
+
+from motions_training.evaluation.data import FPS, load_protocol, load_source, resolve, save_samples, sample_path
+from motions_training.evaluation.protocol import METHODS, PROBE_METHOD, REPO, SOURCES, EvalConfig, EvalError, Source
+
+
+@dataclass(frozen=True)
+class Job:
+    """One trained model (or one training-free generation) and the prompts it samples."""
+
+    source: str                  # a key of ``SOURCES``, or a bundle name for method "bundle"
+    method: str                  # a key of ``METHODS``, ``PROBE_METHOD`` or "bundle"
+    prompts: tuple[str, ...]     # prompt keys this job samples
+    model_key: str               # sub-folder of the trained model
+
+
+@dataclass(frozen=True)
+class JobContext:
+    """What every method needs: the job, the configuration, the work folder, the stage-1
+    model, the source clip, the output length and the prepared prompt data."""
+
+    job: Job
+    cfg: EvalConfig
+    out: Path
+    style_model: Path
+    src: Source
+    motion: Motion
+    frames: int
+    cond: dict
+    style_motions: dict
+    text_z: dict
+
+    @property
+    def run(self) -> Path:
+        return self.out / "models" / self.job.source / self.job.method / self.job.model_key
+
+    def save(self, prompt_key: str, ms: list[Motion]) -> None:
+        save_samples(sample_path(self.out, self.job.source, self.job.method, prompt_key), ms)
+
+
+def sample_tsd(model, extra: dict, cond: tuple[np.ndarray, np.ndarray, np.ndarray], frames: int,
+               cfg: EvalConfig) -> list[Motion]:
+    """The evaluation's one call into the TSD model's sampling: ``cfg.samples`` clips of
+    ``frames`` frames for the conditioning (f_p, μ, σ), seed ``cfg.seed``, DDIM
+    ``cfg.sample_steps`` steps, α = ``cfg.alpha``."""
+    from motions_training.train_character import sample_character
+
+    f_p, mu, sigma = cond
+    return sample_character(model, extra, f_p, mu, sigma, frames=frames, variations=cfg.samples, seed=cfg.seed,
+                            alpha=cfg.alpha, steps=cfg.sample_steps)
+
+
+def train_config(cfg: EvalConfig, method: str):
+    """The training budget of ``method``: the protocol's (steps, batch, cap, seed; the
+    ablation switches of ``METHODS``), or the default preset for ``PROBE_METHOD``."""
+    from motions_training.train_character import CharacterTrainConfig
+
+    if method == PROBE_METHOD:
+        base = CharacterTrainConfig()
+        return CharacterTrainConfig(steps=cfg.probe_steps or base.steps, max_minutes=cfg.probe_minutes, seed=cfg.seed,
+                                    checkpoint_every=10 ** 9)
+    flags = {k: v for k, v in METHODS[method].items() if k != "kind"}
+    return CharacterTrainConfig(model=cfg.model, steps=cfg.steps, batch=cfg.batch, max_minutes=cfg.max_minutes,
+                                seed=cfg.seed, checkpoint_every=10 ** 9, log_every=25, **flags)
+
+
+def run_tsd(c: JobContext) -> float:
+    """Train (unless trained) and sample our TSD model; returns the time training ended."""
+    from motions_training.style_model import load_checkpoint
+    from motions_training.train_character import PromptSet, load_character_model, train_character
+
+    if not (c.run / "model.safetensors").exists():
+        train_character(c.run, c.motion, c.style_model, train_config(c.cfg, c.job.method),
+                        prompts=PromptSet.load(c.out / "prompts.npz"),
+                        source={"file": c.src.file, "animation": c.src.animation})
+    sm, _ = load_checkpoint(c.style_model)
+    model, extra = load_character_model(c.run / "model.safetensors", sm)
+    t1 = time.perf_counter()
+    for pk in c.job.prompts:
+        c.save(pk, sample_tsd(model, extra, c.cond[pk], c.frames, c.cfg))
+    return t1
+
+
+def style_motion_on_character(c: JobContext) -> Motion:
+    """The job's style motion (canonical; its prompts share it) on the character's skeleton
+    (``retarget_from_canonical``; human sources are canonical already)."""
+    style = c.style_motions[c.job.prompts[0]]
+    if c.src.human:
+        return style
+    from motions_runtime.retarget import retarget_from_canonical
+
+    return retarget_from_canonical(style, c.motion.skeleton)
+
+
+def run_sinmdm(c: JobContext) -> float:
+    """SinMDM (trained on the style motion, ILVR with the source) or SinMDM* (trained on the
+    source, the same samples for every prompt)."""
+    from motions_training.sinmdm import load_sinmdm, sample_sinmdm, train_sinmdm
+
+    styled = METHODS[c.job.method]["kind"] == "sinmdm"
+    if not (c.run / "model.safetensors").exists():
+        train_on = style_motion_on_character(c) if styled else c.motion
+        train_sinmdm(c.run, train_on, train_config(c.cfg, "sinmdm"),
+                     source={"file": c.src.file, "animation": c.src.animation})
+    model, extra = load_sinmdm(c.run / "model.safetensors")
+    t1 = time.perf_counter()
+    ms = sample_sinmdm(model, extra, frames=c.frames, variations=c.cfg.samples, seed=c.cfg.seed,
+                       steps=c.cfg.sample_steps, reference=c.motion if styled else None,
+                       ilvr_factor=c.cfg.ilvr_factor)
+    for pk in c.job.prompts:
+        c.save(pk, ms)
+    return t1
+
+
+#: GenMM with a guide: the coarsest initial guess is half the guide (the source), half noise
+#: (with noise 1, the paper's start, the guide would be ignored; with 0 every seed is the same)
+GUIDE_NOISE = 0.5
+
+
+def run_genmm(c: JobContext) -> float:
+    """GenMM (training-free): on the style motion with the source as the coarse guide
+    (``genmm``), or on the source alone (``genmm_star``, the same samples for every
+    prompt). Nothing is trained: the returned time is the start."""
+    from motions_training.genmm import genmm_clips
+
+    t1 = time.perf_counter()
+    if METHODS[c.job.method]["kind"] == "genmm":
+        ms = genmm_clips(style_motion_on_character(c), c.frames, c.cfg.samples, c.cfg.seed, guide=c.motion, fps=FPS,
+                         noise=GUIDE_NOISE)
+    else:
+        ms = genmm_clips(c.motion, c.frames, c.cfg.samples, c.cfg.seed, fps=FPS)
+    for pk in c.job.prompts:
+        c.save(pk, ms)
+    return t1
+
+
+def bundle_source(name: str) -> Source:
+    """The training clip of the committed bundle ``name`` (its manifest's ``character``),
+    found under ``data/characters``."""
+    import json
+
+    d = json.loads((REPO / "models" / "bundles" / name / "manifest.json").read_text())
+    ch = d.get("character") or {}
+    hits = sorted((REPO / "data" / "characters").rglob(str(ch.get("source_file", ""))))
+    if not ch.get("source_file") or not hits:
+        raise EvalError(f"models/bundles/{name}/manifest.json: character.source_file "
+                        f"{ch.get('source_file')!r} is not under data/characters")
+    return Source(f"bundle:{name}", str(hits[0].relative_to(REPO)), ch.get("animation"), False, "walk")
+
+
+def run_bundle(c: JobContext) -> float:
+    """Sample a committed bundle as a user gets it (``motions_runtime``: the bundle's own
+    style bank lookup of the prompt's text embedding, its ONNX denoiser, the manifest's
+    default α), text prompts only."""
+    from motions_runtime.bundle import verify_bundle
+    from motions_runtime.onnx_session import Graph
+    from motions_runtime.prompt_encoding import StyleCode
+    from motions_runtime.style_bank import StyleBank
+    from motions_runtime.stylize import resolve_settings, sample_motions
+
+    manifest = verify_bundle(REPO / "models" / "bundles" / c.job.source)
+    sb = manifest.style_bank
+    with np.load(manifest.file(sb["file"]), allow_pickle=False) as d:
+        bank = StyleBank.from_arrays({k: d[k] for k in d.files})
+    settings = resolve_settings(manifest, frames=c.frames, variations=c.cfg.samples, seed=c.cfg.seed, alpha=None,
+                                steps=c.cfg.sample_steps, sampler=None, eta=None, in_place=False)
+    denoiser = Graph.from_manifest_entry(manifest.path, manifest.graphs["denoiser"])
+    t1 = time.perf_counter()
+    for pk in c.job.prompts:
+        f_p, mu, sigma = bank.lookup(c.text_z[pk], k=int(sb["k"]), temperature=float(sb["temperature"]))
+        c.save(pk, sample_motions(manifest, denoiser, StyleCode(f_p, mu, sigma), c.motion.skeleton, settings))
+    return t1
+
+
+_RUNNERS = {"tsd": run_tsd, "sinmdm": run_sinmdm, "sinmdm_star": run_sinmdm, "genmm": run_genmm,
+            "genmm_star": run_genmm, "bundle": run_bundle}
+
+
+def job_kind(method: str) -> str:
+    """``METHODS[method]["kind"]``; the probe study's methods are "tsd" and "bundle"."""
+    if method == PROBE_METHOD:
+        return "tsd"
+    if method == "bundle":
+        return "bundle"
+    return METHODS[method]["kind"]
+
+
+def job_source(job: Job) -> Source:
+    """The source clip description of a job."""
+    return bundle_source(job.source) if job.method == "bundle" else SOURCES[job.source]
+
+
+def run_job(job: Job, cfg: EvalConfig, out: Path, style_model: Path) -> dict:
+    """Train one model (unless already trained) and write its samples
+    ``out/samples/<source>/<method>/<prompt>.npz``; returns the job's log entry (seconds
+    training and sampling, steps done). Runs in a worker process."""
+    import torch
+
+    torch.set_num_threads(cfg.threads)
+    t0 = time.perf_counter()
+    src = job_source(job)
+    motion = load_source(src)
+    cond, style_motions, text_z = load_protocol(out)
+    c = JobContext(job, cfg, out, style_model, src, motion, int(round(cfg.length_factor * motion.num_frames)), cond,
+                   style_motions, text_z)
+    trained = (c.run / "model.safetensors").exists()
+    t1 = _RUNNERS[job_kind(job.method)](c)
+    sample_s = time.perf_counter() - t1
+    clips = len(job.prompts) * cfg.samples if job_kind(job.method) in ("tsd", "bundle") else cfg.samples
+    return {"source": job.source, "method": job.method, "model": job.model_key, "train_seconds": round(t1 - t0, 1),
+            "sample_seconds": round(sample_s, 2), "clips": clips, "seconds_per_clip": round(sample_s / clips, 3),
+            "steps": steps_done(c.run), "trained_now": not trained}
+
+
+def steps_done(run: Path) -> int:
+    """Training steps of a run (its log's last entry; 0 when it has none)."""
+    import json
+
+    try:
+        lines = (run / "log.jsonl").read_text().strip().splitlines()
+        return int(json.loads(lines[-1])["step"]) if lines else 0
+    except (OSError, ValueError, KeyError):
+        return 0
