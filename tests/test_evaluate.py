@@ -155,7 +155,7 @@ def test_motions_eval_quick_writes_results_and_pictures(tmp_path):
     assert set(g["prompts"]) == {"old/motion", "old/text_unseen"}
     assert {"speed_ratio", "spread_ratio", "seed_distance"} <= set(g["prompts"]["old/motion"])
     assert g["style_separation"] == 0.0            # the same samples for both prompts
-    assert set(probe["study"]) == {"wuson-walk", "deer_walk"}
+    assert set(probe["study"]) == {"wuson-walk", "chicken_walk"}
     assert all(np.isfinite(f["speed_ratio"]) for s in probe["study"].values() for f in s["prompts"].values())
     for m in METHODS:
         png = docs / f"results-quick-{m}.png"

@@ -124,7 +124,7 @@ class EvalConfig:
 QUICK = EvalConfig(sources=("human_walk", "chicken_walk"), styles=("old",), prompt_kinds=("motion", "text_unseen"),
                    model="cpu", steps=20, batch=2, max_minutes=1.0, samples=2, sample_steps=4, workers=1,
                    classifier_cap=1, classifier_styles=("neutral", "old", "zombie", "proud"), include_zeroad=False,
-                   probe_bundles=("wuson-walk",), probe_species=("deer_walk",), probe_steps=10, probe_minutes=0.5)
+                   probe_bundles=("wuson-walk",), probe_species=("chicken_walk",), probe_steps=10, probe_minutes=0.5)
 
 
 @dataclass(frozen=True)
