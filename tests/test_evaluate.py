@@ -85,6 +85,30 @@ def test_mean_ranks_known_answer():
     assert abs(boot["a"] - 0.75) < 0.1 and abs(boot["b"] - 0.75) < 0.1
 
 
+# ----------------------------------------------------------------------------- job plan
+def test_plan_jobs_groups_style_motions_and_puts_long_trainings_first():
+    from motions_training.evaluation import EvalConfig
+    from motions_training.evaluation.protocol import PROBE_METHOD, build_prompts
+    from motions_training.evaluation.runner import plan_jobs
+
+    cfg = EvalConfig(sources=("human_walk",), methods=("motions", "sinmdm", "genmm", "genmm_star"), styles=("old",),
+                     prompt_kinds=("motion", "text", "text_unseen"), probe_bundles=("wuson-walk",),
+                     probe_species=("wolf_walk",))
+    prompts = build_prompts(cfg)
+    # both texts retrieve the same bank window: one SinMDM / GenMM job serves them
+    info = {"old/text": {"style_motion": "bank window 3 (old)"}, "old/text_unseen": {"style_motion": "bank window 3 (old)"}}
+    jobs = plan_jobs(cfg, prompts, info)
+    assert jobs[0].method == PROBE_METHOD and jobs[0].source == "wolf_walk" and jobs[0].prompts == ("old/text",)
+    assert jobs[1].method == "motions"
+    by = {}
+    for j in jobs:
+        by.setdefault(j.method, []).append(j.prompts)
+    for m in ("sinmdm", "genmm"):
+        assert sorted(by[m]) == [("old/motion",), ("old/text", "old/text_unseen")]
+    assert by["genmm_star"] == [("old/motion", "old/text", "old/text_unseen")]
+    assert by["bundle"] == [("old/text",)]
+
+
 # ----------------------------------------------------------------------------- classifiers
 def test_classifier_separates_separable_data_and_descriptor_is_fixed_length():
     from motions_runtime.canonical import canonical_skeleton
