@@ -23,7 +23,7 @@ def _run_and_log(cfg: EvalConfig, out: Path, style_model: Path, jobs) -> list[di
     return every entry of the work folder."""
     from tqdm import tqdm
 
-    bar = tqdm(total=len(jobs), desc="train + sample", unit="model", dynamic_ncols=True)
+    bar = tqdm(total=len(jobs), desc="train + sample", unit="model", dynamic_ncols=True, disable=None)
     job_log = run_jobs(jobs, cfg, out, style_model, progress=lambda i, n, d: bar.update(1))
     bar.close()
     if job_log:
@@ -48,7 +48,7 @@ def evaluate(cfg: EvalConfig, out: Path, docs: Path, style_model: Path, command:
     jobs_all = _run_and_log(cfg, out, style_model, plan_jobs(cfg, prompts, info))
     clf = build_classifiers(cfg, cfg.seed)
     bar = tqdm(total=len(cfg.sources) * len(cfg.methods) * len(prompts), desc="metrics", unit="row",
-               dynamic_ncols=True)
+               dynamic_ncols=True, disable=None)
     rows = evaluate_samples(cfg, out, style_model, prompts, clf, progress=lambda i, n: bar.update(1))
     bar.close()
     ranks, by_metric = mean_ranks(rows, list(cfg.methods))
