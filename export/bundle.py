@@ -218,7 +218,7 @@ def resolve_encoders(encoders: str | os.PathLike | None) -> B.EncodersManifest:
         BundleError: none found (telling the user to run ``motions-export encoders``), or it
             fails verification.
     """
-    hint = "build it first with `motions-export encoders --out DIR`, then pass --encoders DIR"
+    hint = "the encoders ship with the package (encoders/ in a checkout); pass --encoders DIR or set $MOTIONS_ENCODERS"
     if encoders is not None:
         d = Path(encoders)
         if not (d / B.MANIFEST_NAME).is_file():
@@ -247,7 +247,10 @@ class CharacterRun:
 
 def _style_model_path(run: Path, info: dict) -> Path:
     p = Path(info["style_model"])
-    for cand in (p, run / p, Path.cwd() / p, Path(__file__).resolve().parents[1] / p):
+    from motions_runtime.paths import checkout_root
+
+    root = checkout_root()
+    for cand in (p, run / p, Path.cwd() / p) + ((root / p,) if root is not None else ()):
         if cand.is_file():
             return cand
     raise FormatError(run / "config.json", f"style_model {str(p)!r} not found (as given, nor relative to the run)")
@@ -423,6 +426,13 @@ def export_bundle(
                                                     (bx, max(parity_frames), char_dim), steps=trajectory_steps,
                                                     seed=0, threads=threads)
 
+    # ---- the bank's phrase vectors from the very text graph the runtime runs
+    from motions_export.rebank import bank_with_labels, save_bank
+    from motions_runtime.prompt_encoding import TextEncoder
+
+    say(f"style bank: phrase vectors from {enc.text_encoder}")
+    bank, phrases = bank_with_labels(bank, TextEncoder.from_encoders(enc, text_dim, threads=threads))
+
     # ---- write everything into a temp dir, verify, rename
     say(f"writing {out}")
     k, temperature = _lookup_defaults()
@@ -431,7 +441,7 @@ def export_bundle(
         files: dict[str, str] = {}
         for gname, blob in blobs.items():
             (tmp / f"{gname}.onnx").write_bytes(blob)
-        np.savez(tmp / "style_bank.npz", **bank.to_arrays())
+        save_bank(bank, tmp / "style_bank.npz")
         for f in sorted(p.name for p in tmp.iterdir()):
             files[f] = B.sha256_file(tmp / f)
         src = cr.info["source"]
@@ -450,7 +460,7 @@ def export_bundle(
             "schedule": schedule.to_dict(),
             "prediction": extra["prediction"],
             "sampler_defaults": dict(SAMPLER_DEFAULTS),
-            "style_bank": {"file": "style_bank.npz", "k": k, "temperature": temperature},
+            "style_bank": {"file": "style_bank.npz", "k": k, "temperature": temperature, "phrases": phrases},
             "graphs": {gname: ex.manifest_entry(f"{gname}.onnx") for gname, ex in graphs.items()},
             "configs": {"tsd": model.config.to_dict(), "style_model": sm.config.to_dict()},
             "encoders": {"sha256": enc.sha256, "text_dim": text_dim},

@@ -1,8 +1,11 @@
 """``motions-export``: build the runtime's ONNX files (DESIGN §8).
 
-    motions-export encoders [--out DIR] [--force]         the shared prompt encoders, once
+    motions-export encoders [--out DIR] [--force]         rebuild the shipped prompt encoders: check
+                                                          they are reproduced, or write them to DIR
     motions-export bundle RUN --out BUNDLE [--encoders DIR] [--name NAME] [--force]
                                                           one trained character run → a bundle
+    motions-export rebank BUNDLE [--encoders DIR]         recompute a bundle's style bank with the
+                                                          encoders the runtime runs (in place)
 
 Each subcommand parses its arguments and calls one documented function
 (:func:`motions_export.encoders_export.export_encoders`,
@@ -27,12 +30,23 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--threads", type=int, default=None, help="torch and ONNX Runtime threads (default: theirs)")
     sub = p.add_subparsers(dest="command", required=True)
 
-    e = sub.add_parser("encoders", help="export the prompt encoders (text, image, class-name embeddings)",
-                       description="Export the frozen text and image prompt encoders once into a directory that "
-                                   "every character bundle names by sha256 (about 110 MB; never commit it).")
+    e = sub.add_parser("encoders", help="rebuild the shipped prompt encoders (text, image, class-name embeddings)",
+                       description="Rebuild the frozen text and image prompt encoders from torch (fp32 export, int8 "
+                                   "weights, parity) and check that the build reproduces the shipped files "
+                                   "(encoders/, package motions_encoders); fails naming every file that differs. "
+                                   "With --out, write the build there instead (a developer changing the encoders "
+                                   "writes encoders/ with --force, then runs `motions-export rebank` on every bundle).")
     e.add_argument("--out", type=Path, default=None,
-                   help="the encoders directory (default: $MOTIONS_ENCODERS or <repo>/encoders)")
-    e.add_argument("--force", action="store_true", help="replace an existing directory that differs")
+                   help="write the build into this directory (default: only compare with the shipped encoders)")
+    e.add_argument("--force", action="store_true", help="replace an existing --out directory that differs")
+
+    r = sub.add_parser("rebank", help="recompute a bundle's style bank with the encoders the runtime runs",
+                       description="Recompute the phrase vectors of a bundle's style bank with the encoders' text "
+                                   "graph, point the bundle at those encoders (encoders.sha256) and update its "
+                                   "file hashes, in place. Needs no torch and no training run.")
+    r.add_argument("bundle", type=Path, nargs="+", help="bundle directories")
+    r.add_argument("--encoders", type=Path, default=None,
+                   help="the encoders directory (default: $MOTIONS_ENCODERS, else the shipped encoders)")
 
     b = sub.add_parser("bundle", help="export a trained character run as a runtime bundle",
                        description="Export a `motions-train character` run: style_encoder.onnx, "
@@ -41,8 +55,8 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("run", type=Path, help="the character run directory (config.json, model.safetensors, prompts.npz)")
     b.add_argument("--out", type=Path, required=True, help="the bundle directory to create")
     b.add_argument("--encoders", type=Path, default=None,
-                   help="the encoders directory the bundle refers to (default: $MOTIONS_ENCODERS, ./encoders, "
-                        "<repo>/encoders); build it with `motions-export encoders`")
+                   help="the encoders directory the bundle refers to (default: $MOTIONS_ENCODERS, else the "
+                        "shipped encoders)")
     b.add_argument("--name", default=None, help="bundle name (default: <source>-<animation>)")
     b.add_argument("--force", action="store_true", help="replace an existing bundle directory")
     return p
@@ -74,11 +88,23 @@ def _cmd_encoders(args) -> int:
     _quiet_torch(args.verbose)
     say, start = _progress()
     m = export_encoders(args.out, force=args.force, threads=args.threads, progress=say)
-    print(f"encoders in {m.path} ({time.perf_counter() - start:.1f} s), manifest sha256 {m.sha256}")
+    what = "reproduced the shipped encoders" if args.out is None else "encoders written"
+    print(f"{what} in {m.path} ({time.perf_counter() - start:.1f} s), id {m.sha256}")
     for f in sorted(m.files):
         print(f"  {f:22s} {_size((m.path / f).stat().st_size)}")
     for g, rec in m.parity.items():
-        print(f"  parity {g:15s} max abs error {rec['max_abs']:.2e}")
+        shown = ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in rec.items()
+                          if not isinstance(v, dict))
+        print(f"  parity {g:18s} {shown}")
+    return 0
+
+
+def _cmd_rebank(args) -> int:
+    from motions_export.rebank import rebank
+
+    for b in args.bundle:
+        m = rebank(b, args.encoders)
+        print(f"rebanked {m.path}: encoders {m.encoders['sha256'][:12]}..., style_bank.npz {m.files['style_bank.npz'][:12]}...")
     return 0
 
 
@@ -110,6 +136,8 @@ def main(argv: list[str] | None = None) -> int:
             return _cmd_encoders(args)
         if args.command == "bundle":
             return _cmd_bundle(args)
+        if args.command == "rebank":
+            return _cmd_rebank(args)
     except MotionsError as e:
         print(f"motions-export: error: {e}", file=sys.stderr)
         return 2

@@ -66,6 +66,10 @@ SAFE_OPS: frozenset[str] = frozenset({
     "Squeeze", "Tile", "Transpose", "Trilu", "Unsqueeze",
 })
 
+#: What weight-only int8 graphs add (the shipped prompt encoders, ``motions_export.quantize``):
+#: int8 initializers turned into float32 before use; no integer arithmetic.
+WEIGHT_QUANT_OPS: frozenset[str] = frozenset({"DequantizeLinear"})
+
 #: Operators DESIGN §8 names as forbidden (they are not in SAFE_OPS either; this set only
 #: gives a sharper message).
 FORBIDDEN_OPS: frozenset[str] = frozenset({
@@ -283,6 +287,7 @@ def check_model(
     dynamic_dims: Collection[str] | None = None,
     tensor_types: Collection[int] = DEFAULT_TENSOR_TYPES,
     allow_local_functions: bool = False,
+    extra_ops: Collection[str] = (),
 ) -> GraphReport:
     """Check a model against the ONNX rules (module docstring, DESIGN §8).
 
@@ -299,6 +304,8 @@ def check_model(
         tensor_types: ``TensorProto`` element types allowed inside the graph.
         allow_local_functions: accept a model with local functions (they are inlined for
             the check either way; a shipped graph should not have them).
+        extra_ops: ai.onnx operators allowed on top of :data:`SAFE_OPS` (the shipped
+            encoders add :data:`WEIGHT_QUANT_OPS`).
 
     Returns:
         a :class:`GraphReport`.
@@ -357,7 +364,7 @@ def check_model(
             elif n.op_type in FORBIDDEN_OPS:
                 seen_bad.add(key)
                 bad("op", f"{n.op_type} is forbidden (DESIGN §8), e.g. node {n.name or n.output[0]!r}")
-            elif n.op_type not in SAFE_OPS:
+            elif n.op_type not in SAFE_OPS and n.op_type not in extra_ops:
                 seen_bad.add(key)
                 bad("op", f"{n.op_type} is not on the safe-op list, e.g. node {n.name or n.output[0]!r}")
 

@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any, Iterable, Mapping
 
 from motions_runtime.errors import FormatError
+from motions_runtime.paths import ENCODERS_ENV
 
 PathLike = str | os.PathLike
 
@@ -30,7 +31,6 @@ FORMAT_VERSION = 1
 BUNDLE_KIND = "motions-character-bundle"
 ENCODERS_KIND = "motions-encoders"
 MANIFEST_NAME = "manifest.json"
-ENCODERS_ENV = "MOTIONS_ENCODERS"
 GRAPH_NAMES = ("style_encoder", "canonical_decoder", "denoiser")
 
 #: Every key of a character bundle's manifest.json, in the contract's order.
@@ -326,22 +326,11 @@ def encoders_identity(d: Mapping[str, Any]) -> str:
 
 
 def default_encoders_dirs() -> list[Path]:
-    """Where encoders are looked for, in order: ``$MOTIONS_ENCODERS``, ``./encoders``, and
-    ``<repo>/encoders`` (next to the source tree of an editable install)."""
-    out: list[Path] = []
-    env = os.environ.get(ENCODERS_ENV)
-    if env:
-        out.append(Path(env))
-    out.append(Path.cwd() / "encoders")
-    out.append(Path(__file__).resolve().parents[1] / "encoders")
-    seen: set[Path] = set()
-    uniq = []
-    for p in out:
-        r = p.resolve()
-        if r not in seen:
-            seen.add(r)
-            uniq.append(p)
-    return uniq
+    """Where encoders are looked for, in order (:func:`motions_runtime.paths.encoders_dirs`):
+    ``$MOTIONS_ENCODERS``, the encoders that ship with the package, a source checkout's."""
+    from motions_runtime import paths
+
+    return paths.encoders_dirs()
 
 
 def find_encoders(sha256: str, search_dirs: Iterable[PathLike] | None = None) -> EncodersManifest:
@@ -364,5 +353,6 @@ def find_encoders(sha256: str, search_dirs: Iterable[PathLike] | None = None) ->
             return load_encoders_manifest(mpath, verify=True)
         found.append(f"{d} (encoders id {digest[:12]}...)")
     raise BundleError(None, f"no encoders directory with id {sha256[:12]}... found; searched: "
-                      f"{'; '.join(found) or 'nothing'}. Build it with `motions-export encoders --out DIR` "
-                      f"and pass --encoders DIR or set ${ENCODERS_ENV}")
+                      f"{'; '.join(found) or 'nothing'}. The encoders ship with the package (reinstall motions, or "
+                      f"re-export the bundle with `motions-export rebank BUNDLE`); or pass --encoders DIR or set "
+                      f"${ENCODERS_ENV}")

@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import logging
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
+from motions_runtime import paths
 from motions_runtime.errors import MotionsError
 from motions_runtime.formats import MOTION_SUFFIXES, _suffix, load_motions
 
@@ -14,9 +14,9 @@ log = logging.getLogger(__name__)
 
 
 def bundled_data_dir() -> Path:
-    """``$MOTIONS_DATA`` if set, else the repository's ``data/`` folder."""
-    env = os.environ.get("MOTIONS_DATA")
-    return Path(env) if env else Path(__file__).resolve().parents[1] / "data"
+    """``$MOTIONS_DATA`` if set, else the sample data that ships with the package
+    (:func:`motions_runtime.paths.data_dir`)."""
+    return paths.data_dir()
 
 
 @dataclass(frozen=True)

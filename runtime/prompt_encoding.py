@@ -20,10 +20,10 @@ Four kinds of prompt (:class:`Prompt`), two routes:
   - video: five evenly spaced frames (``prompts.load_video_frames``), each as an image,
     the mean of their five ConSE vectors renormalised to unit length.
 
-The encoders directory (shared by all bundles) is found by the sha256 of its
-manifest.json, which the bundle names (``encoders.sha256``): in ``encoders_dir`` if given,
-else in ``bundle.default_encoders_dirs()`` (``$MOTIONS_ENCODERS``, ``./encoders``,
-``<repo>/encoders``). It is only needed for text, image and video prompts.
+The encoders directory (shared by all bundles, shipped with the package) is found by its
+id, which the bundle names (``encoders.sha256``): in ``encoders_dir`` if given, else in
+``bundle.default_encoders_dirs()`` (``$MOTIONS_ENCODERS``, then the shipped encoders). It
+is only needed for text, image and video prompts.
 """
 
 from __future__ import annotations
@@ -127,6 +127,50 @@ class StyleCode:
             raise MotionsError("style code: sigma must be positive")
 
 
+class TextEncoder:
+    """The encoders' text graph run by ONNX Runtime: texts → (N, 384) unit vectors.
+
+    The one text-embedding path of the runtime: prompts at run time, and, at export, the
+    style bank's phrase vectors and the ConSE class-name embeddings, so every 384-d vector
+    a lookup compares comes from the very graph the runtime runs. ``tokenizer.json`` →
+    ``input_ids``, ``attention_mask`` int64 (b, L) (batches of similar length, padded to
+    the longest) → ``text_embedding`` (b, 384), mean-pooled and unit length in the graph.
+    """
+
+    def __init__(self, graph: str | os.PathLike, tokenizer: str | os.PathLike, inputs: tuple[str, str] | list[str],
+                 output: str, dim: int, *, optimization: Optimization = Optimization.ALL,
+                 threads: int | None = None, batch_size: int = 64):
+        self.inputs = tuple(inputs)
+        self.output = output
+        self.dim = int(dim)
+        self.batch_size = int(batch_size)
+        self.tokenizer = P.Tokenizer.from_file(tokenizer)
+        self.graph = Graph(graph, [TensorSpec(n, "int64", ("batch", None)) for n in self.inputs],
+                           [TensorSpec(output, "float32", ("batch", self.dim))], optimization=optimization,
+                           threads=threads)
+
+    @classmethod
+    def from_encoders(cls, enc: EncodersManifest, dim: int = 384, **kw) -> "TextEncoder":
+        t = enc.text
+        return cls(enc.text_encoder, enc.tokenizer, t["inputs"], t["output"], dim, **kw)
+
+    def embed(self, texts: str | list[str] | tuple[str, ...]) -> np.ndarray:
+        """Texts → float32 (N, dim) unit rows (PromptError for no text or a blank one)."""
+        texts = [texts] if isinstance(texts, str) else list(texts)
+        self.tokenizer.encode(texts)  # validates: empty list, non-string or blank text
+        order = sorted(range(len(texts)), key=lambda i: len(texts[i]))
+        out = np.empty((len(texts), self.dim), np.float32)
+        for s in range(0, len(order), self.batch_size):
+            idx = order[s:s + self.batch_size]
+            ids, mask = self.tokenizer.encode([texts[i] for i in idx])  # (b, L) int64 each
+            emb = self.graph.run(**{self.inputs[0]: ids, self.inputs[1]: mask})[self.output]
+            n = np.linalg.norm(emb, axis=1, keepdims=True)
+            if not (np.all(np.isfinite(n)) and np.all(n > 1e-8)):
+                raise MotionsError(f"{self.graph.path}: text embedding is zero or not finite")
+            out[idx] = emb / n
+        return out
+
+
 def _graph(manifest: Manifest, name: str, optimization: Optimization) -> Graph:
     return Graph.from_manifest_entry(manifest.path, manifest.graphs[name], optimization=optimization)
 
@@ -146,8 +190,7 @@ class PromptEncoder:
         self._bank: StyleBank | None = None
         self._style_encoder: Graph | None = None
         self._enc: EncodersManifest | None = None
-        self._tokenizer: P.Tokenizer | None = None
-        self._text: Graph | None = None
+        self._text: TextEncoder | None = None
         self._image: Graph | None = None
         self._class_emb: np.ndarray | None = None
 
@@ -178,7 +221,8 @@ class PromptEncoder:
         """The verified encoders directory the bundle names (by its manifest's sha256)."""
         if self._enc is None:
             want = str(self.manifest.encoders["sha256"])
-            hint = "build it with `motions-export encoders --out DIR` and pass --encoders DIR (or set $MOTIONS_ENCODERS)"
+            hint = ("the encoders ship with the package; pass --encoders DIR (or set $MOTIONS_ENCODERS) only for "
+                    "others, and point a bundle at them with `motions-export rebank BUNDLE --encoders DIR`")
             if self.encoders_dir is not None:
                 if not (self.encoders_dir / "manifest.json").is_file():
                     raise BundleError(self.encoders_dir, f"encoders directory not found (no manifest.json); {hint}")
@@ -197,12 +241,10 @@ class PromptEncoder:
         return Graph(self.encoders.path / section["file"], ins, outs, optimization=self.optimization)
 
     @property
-    def text_graph(self) -> Graph:
+    def text_encoder(self) -> TextEncoder:
         if self._text is None:
-            t = self.encoders.text
-            dim = int(self.manifest.encoders["text_dim"])
-            ins = [TensorSpec(n, "int64", ("batch", None)) for n in t["inputs"]]  # token axis: any name
-            self._text = self._enc_graph(t, ins, [TensorSpec(t["output"], "float32", ("batch", dim))])
+            self._text = TextEncoder.from_encoders(self.encoders, int(self.manifest.encoders["text_dim"]),
+                                                   optimization=self.optimization)
         return self._text
 
     @property
@@ -216,9 +258,7 @@ class PromptEncoder:
 
     @property
     def tokenizer(self) -> P.Tokenizer:
-        if self._tokenizer is None:
-            self._tokenizer = P.Tokenizer.from_file(self.encoders.tokenizer)
-        return self._tokenizer
+        return self.text_encoder.tokenizer
 
     @property
     def class_embeddings(self) -> np.ndarray:
@@ -237,10 +277,7 @@ class PromptEncoder:
     # ------------------------------------------------------------------ encoding
     def text_vector(self, text: str) -> np.ndarray:
         """z (384,) of a text: tokenizer → text_encoder.onnx (mean-pooled, unit length)."""
-        ids, mask = self.tokenizer.encode([text])  # (1, L) int64 each
-        names = self.encoders.text["inputs"]
-        out = self.text_graph.run(**{names[0]: ids, names[1]: mask})[self.encoders.text["output"]]
-        return _unit(out[0], "text embedding")
+        return self.text_encoder.embed([text])[0]
 
     def _conse(self, images: np.ndarray, where: str) -> np.ndarray:
         """(N, 224, 224, 3) images → (N, 384) ConSE vectors."""

@@ -37,6 +37,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from motions_runtime import diffusion as dif
+from motions_runtime import paths
 from motions_runtime.bundle import BundleError, Manifest, load_bundle_manifest, verify_bundle
 from motions_runtime.errors import FormatError, MotionsError, SkeletonError
 from motions_runtime.features import FeatureLayout, features_to_motion
@@ -55,9 +56,7 @@ __all__ = [
 #: Shortest clip the pipeline generates (the training side's ``sample_character`` limit).
 MIN_FRAMES = 8
 #: Extra bundle folders (``os.pathsep``-separated): each is a bundle or holds bundles.
-MODELS_ENV = "MOTIONS_MODELS"
-#: The bundles that ship with the repository.
-REPO_BUNDLES = Path(__file__).resolve().parents[1] / "models" / "bundles"
+MODELS_ENV = paths.MODELS_ENV
 
 
 class StylizeError(MotionsError):
@@ -67,10 +66,10 @@ class StylizeError(MotionsError):
 
 # --------------------------------------------------------------------------- bundles
 def bundle_search_dirs() -> list[Path]:
-    """Where default bundles are looked for, in order: every entry of ``$MOTIONS_MODELS``
-    (``os.pathsep``-separated), then ``<repo>/models/bundles``."""
-    env = os.environ.get(MODELS_ENV, "")
-    return [Path(p) for p in env.split(os.pathsep) if p.strip()] + [REPO_BUNDLES]
+    """Where default bundles are looked for, in order (:func:`motions_runtime.paths.bundle_dirs`):
+    every entry of ``$MOTIONS_MODELS`` (``os.pathsep``-separated), then the bundles that
+    ship with the package."""
+    return paths.bundle_dirs()
 
 
 def list_bundles(dirs: Sequence[str | os.PathLike] | None = None) -> list[Path]:

@@ -178,7 +178,7 @@ def test_encoders_manifest_and_lookup_by_sha256(tmp_path, monkeypatch):
     assert e.sha256 == sha and e.conse_k == 10
     assert e.text_encoder == tmp_path / "enc" / "text_encoder.onnx" and e.class_text_emb.name == "class_text_emb.npy"
     assert B.find_encoders(sha, [tmp_path / "nowhere", tmp_path / "enc"]).path == tmp_path / "enc"
-    with pytest.raises(B.BundleError, match="motions-export encoders"):
+    with pytest.raises(B.BundleError, match="ship with the package"):
         B.find_encoders("f" * 64, [tmp_path / "enc", tmp_path / "nowhere"])
     with pytest.raises(B.BundleError, match=r"tokenizer\.json: sha256 mismatch"):
         B.find_encoders(other, [tmp_path / "other"])  # found by digest, but its files are tampered

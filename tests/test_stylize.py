@@ -226,7 +226,7 @@ def _bad_cases(tmp_path: Path, bundle: Path, encoders: Path, broken: Path) -> di
         "unreadable image": ([str(WUSON), *common, "--style-image", str(garbage)], ["not_an_image.png", "cannot read image"]),
         "empty text": ([str(WUSON), *common, "--style", "  "], ["text prompt is empty"]),
         "missing encoders": ([str(WUSON), "--bundle", str(bundle), "--encoders", str(tmp_path / "no_encoders"),
-                              "--style", "sad"], ["encoders directory not found", "motions-export encoders"]),
+                              "--style", "sad"], ["encoders directory not found", "--encoders DIR"]),
         "missing style motion": ([str(WUSON), *common, "--style-motion", str(tmp_path / "nope.bvh")], ["nope.bvh", "not found"]),
         "steps too many": ([str(WUSON), *common[:4], "--style", "sad", "--steps", "5000"], ["steps must be <="]),
     }

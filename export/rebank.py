@@ -1,0 +1,119 @@
+"""A bundle's style bank, computed with exactly the text encoder the runtime runs.
+
+The bank (``style_bank.npz``, :class:`motions_runtime.style_bank.StyleBank`) compares a
+prompt's 384-d vector z with two views of every entry: ``proj`` (the style model's
+text-aligned projection of f_p, fixed by training) and ``label`` (the mean text embedding
+of the entry's style phrases). ``label`` is text-encoder output, so it must come from the
+very graph that embeds the prompt at run time: :func:`bank_with_labels` recomputes it with
+:class:`motions_runtime.prompt_encoding.TextEncoder` on the encoders' ``text_encoder.onnx``.
+
+:func:`rebank` does that for an existing bundle, in place: new ``style_bank.npz``, the
+manifest's ``encoders.sha256`` set to the encoders' id and ``style_bank.phrases`` to the
+phrases used, the file sha256s updated; the bundle is rewritten beside itself, verified and
+renamed into place. ``motions-export bundle`` calls :func:`bank_with_labels` too, so an
+export and a rebank give the same bank.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from motions_runtime import bundle as B
+from motions_runtime.errors import FormatError
+from motions_runtime.prompt_encoding import TextEncoder
+from motions_runtime.style_bank import StyleBank
+
+log = logging.getLogger(__name__)
+
+BANK_FILE = "style_bank.npz"
+
+
+def style_phrases_for(styles: list[str] | tuple[str, ...]) -> dict[str, list[str]]:
+    """The training phrases of each style name (``STYLES[name].labels``), in sorted order
+    of the names; a style without phrases maps to []."""
+    from motions_training.style_ops import STYLES
+
+    return {n: list(STYLES[n].labels) if n in STYLES else [] for n in sorted(set(styles))}
+
+
+def label_vectors(text: TextEncoder, phrases: dict[str, list[str]]) -> dict[str, np.ndarray]:
+    """Per style, the unit mean of its phrases' embeddings (384,); zeros without phrases
+    (the same rule as ``motions_training.train_character.style_label_embeddings``)."""
+    flat = [(n, p) for n, ps in phrases.items() for p in ps]
+    emb = text.embed([p for _, p in flat]) if flat else np.zeros((0, text.dim), np.float32)
+    out = {}
+    for n in phrases:
+        rows = emb[[i for i, (m, _) in enumerate(flat) if m == n]]
+        v = rows.mean(0) if len(rows) else np.zeros(text.dim, np.float32)
+        out[n] = (v / max(float(np.linalg.norm(v)), 1e-8)).astype(np.float32)
+    return out
+
+
+def bank_with_labels(bank: StyleBank, text: TextEncoder,
+                     phrases: dict[str, list[str]] | None = None) -> tuple[StyleBank, dict[str, list[str]]]:
+    """``bank`` with its ``label`` rows recomputed by ``text`` (module docstring); returns
+    (the new bank, the phrases used: ``phrases`` or :func:`style_phrases_for`)."""
+    phrases = style_phrases_for(bank.styles) if phrases is None else phrases
+    missing = sorted(set(bank.styles) - set(phrases))
+    if missing:
+        raise FormatError(None, f"style bank: no phrases for styles {missing}")
+    vec = label_vectors(text, phrases)
+    label = np.stack([vec[s] for s in bank.styles])  # (N, 384)
+    return StyleBank(bank.proj, bank.f_p, bank.mu, bank.sigma, bank.styles, label, bank.text_weight), phrases
+
+
+def save_bank(bank: StyleBank, path: Path) -> None:
+    """``style_bank.npz`` (uncompressed, :meth:`StyleBank.to_arrays`)."""
+    np.savez(path, **bank.to_arrays())
+
+
+def load_bank(path: Path) -> StyleBank:
+    try:
+        with np.load(path, allow_pickle=False) as d:
+            return StyleBank.from_arrays({k: d[k] for k in d.files})
+    except (OSError, ValueError, KeyError) as e:
+        raise B.BundleError(path, f"cannot read the style bank: {e}") from None
+
+
+def rebank(bundle: str | os.PathLike, encoders: str | os.PathLike | None = None) -> B.Manifest:
+    """Recompute an existing bundle's style bank with the encoders ``encoders`` (default:
+    the first encoders directory found, :func:`motions_runtime.bundle.default_encoders_dirs`,
+    i.e. the shipped ones) and point the bundle at them (module docstring).
+
+    Raises:
+        BundleError: the bundle or the encoders fail verification.
+    """
+    from motions_export.bundle import _tmp_dir_beside, publish_dir, resolve_encoders, write_json
+
+    src = Path(bundle)
+    m = B.verify_bundle(src)
+    enc = resolve_encoders(encoders)
+    text = TextEncoder.from_encoders(enc, int(m.encoders["text_dim"]))
+    old = load_bank(m.file(m.style_bank["file"]))
+    phrases = m.style_bank.get("phrases") or None
+    new, phrases = bank_with_labels(old, text, phrases)
+    d = json.loads((src / B.MANIFEST_NAME).read_text(encoding="utf-8"))
+    tmp = _tmp_dir_beside(src)
+    try:
+        for f in d["files"]:
+            if f != m.style_bank["file"]:
+                shutil.copy2(src / f, tmp / f)
+        save_bank(new, tmp / m.style_bank["file"])
+        d["files"] = {f: B.sha256_file(tmp / f) for f in sorted(d["files"])}
+        d["style_bank"] = {**d["style_bank"], "phrases": phrases}
+        d["encoders"] = {**d["encoders"], "sha256": enc.sha256}
+        write_json(tmp / B.MANIFEST_NAME, d)
+        B.verify_bundle(tmp)
+        publish_dir(tmp, src, force=True)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+    out = B.verify_bundle(src)
+    log.info("rebanked %s with encoders %s (id %s)", src, enc.path, enc.sha256[:12])
+    return out
