@@ -10,7 +10,8 @@ all-MiniLM-L6-v2 sentence space, our stand-in for CLIP's joint space.
   ``(x·255 − 127) / 128``.
 - Video: :func:`load_video_frames` decodes a GIF / MP4 / ... (imageio; MP4 through
   imageio-ffmpeg) and returns ``n`` (default 5) evenly spaced frames, each prepared as an
-  image (the paper averages the features of five frames).
+  image (the paper averages the features of five frames); MP4-family containers need the
+  ``[video]`` extra (imageio-ffmpeg), GIF/APNG/WebP only ``[prompts]``.
 - :func:`conse`: ConSE (Norouzi et al., ICLR 2014) maps ImageNet class probabilities into
   the text space: the top-k probabilities weight the text embeddings of the class names.
 - :func:`imagenet_class_names`: the 1000 ImageNet-1k class names, in index order.
@@ -56,13 +57,17 @@ class PromptDependencyError(PromptError):
     """A prompt feature needs an optional package that is not installed."""
 
 
-def _require(module: str, package: str, feature: str) -> Any:
+def _require(module: str, package: str, feature: str, extra: str = "prompts") -> Any:
     try:
         return importlib.import_module(module)
     except ImportError as e:
         raise PromptDependencyError(
-            None, f"{feature} needs the package '{package}' (pip install 'motions[prompts]'): {e}"
+            None, f"{feature} needs the package '{package}' (pip install 'motions[{extra}]'): {e}"
         ) from e
+
+
+#: containers decoded by ffmpeg (the ``[video]`` extra: imageio-ffmpeg, ~165 MB installed)
+FFMPEG_SUFFIXES = (".mp4", ".m4v", ".mov", ".avi", ".webm", ".mkv")
 
 
 # --------------------------------------------------------------------------- text
@@ -238,6 +243,11 @@ def load_video_frames(path: PathLike, n: int = N_VIDEO_FRAMES, crop_fraction: fl
     path = os.fspath(path)
     if not os.path.isfile(path):
         raise PromptError(path, "video file not found")
+    if os.path.splitext(path)[1].lower() in FFMPEG_SUFFIXES:
+        try:
+            _require("imageio_ffmpeg", "imageio-ffmpeg", "MP4/MOV/AVI/WebM/MKV video", extra="video")
+        except PromptDependencyError as e:
+            raise PromptDependencyError(path, e.problem) from None
     try:
         n_total = _count_frames(iio, path)
         want = video_frame_indices(n_total, n)
