@@ -42,7 +42,7 @@ DATA_PACKAGE = "motions_data"
 
 __all__ = [
     "DATA_ENV", "ENCODERS_ENV", "MODELS_ENV", "bundle_dirs", "checkout_root", "data_dir", "data_dirs",
-    "encoders_dirs", "package_dir", "shipped_encoders_dir",
+    "encoders_dirs", "package_dir", "project_root", "shipped_encoders_dir",
 ]
 
 
@@ -77,6 +77,13 @@ def checkout_root() -> Path | None:
     except OSError:
         return None
     return root if 'name = "motions"' in text else None
+
+
+def project_root() -> Path:
+    """Where a developer's relative paths (runs/, docs/, models/style, ../shared) are taken
+    from: the checkout, else the current directory (training and export need a checkout)."""
+    root = checkout_root()
+    return root if root is not None else Path.cwd()
 
 
 def _env_dirs(var: str) -> list[Path]:

@@ -17,11 +17,12 @@ import shlex
 import sys
 from pathlib import Path
 
+from motions_runtime import paths
 from motions_runtime.errors import MotionsError
 
 log = logging.getLogger("motions_training")
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = paths.project_root()
 DEFAULT_SHARED = REPO.parent / "shared" / "data"
 DEFAULT_STYLE_MODEL = REPO / "models" / "style" / "model.safetensors"
 
@@ -51,7 +52,7 @@ def _style_model_path(arg: Path | None) -> Path:
 
 
 def _default_data() -> list[Path]:
-    dirs = [REPO / "data"]
+    dirs = [paths.data_dir()]
     if DEFAULT_SHARED.exists():
         dirs.append(DEFAULT_SHARED)
     return dirs
@@ -266,7 +267,7 @@ def _cmd_character(args, argv) -> int:
     if not (run / "prompts.npz").exists():
         sm, sextra = load_checkpoint(style_path)
         stats = NormStats(np.asarray(sextra["norm_mean"]), np.asarray(sextra["norm_std"]))
-        prompts = build_prompt_set(sm, stats, default_prompt_sources(REPO / "data"), MiniLMEfficientNetEncoder(),
+        prompts = build_prompt_set(sm, stats, default_prompt_sources(paths.data_dir()), MiniLMEfficientNetEncoder(),
                                    seed=cfg.seed)
         prompts.save(run / "prompts.npz")
     cfg_path.write_text(json.dumps({"train": cfg.to_dict(), "source": src, "style_model": _portable(style_path),

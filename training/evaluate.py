@@ -48,6 +48,7 @@ from pathlib import Path
 
 import numpy as np
 
+from motions_runtime import paths
 from motions_runtime.canonical import canonical_skeleton
 from motions_runtime.errors import MotionsError
 from motions_runtime.features import FeatureLayout, NormStats, character_length, features_to_motion, motion_to_features
@@ -56,7 +57,7 @@ from motions_runtime.skeleton import Skeleton
 
 log = logging.getLogger(__name__)
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = paths.project_root()
 
 #: method name → (kind, TSD ablation switches)
 METHODS: dict[str, dict] = {
@@ -182,7 +183,7 @@ def motion_prompt(style: str, seed: int = 0) -> Motion:
     from motions_runtime.retarget import retarget_to_canonical
     from motions_training.style_library import build_style_library
 
-    walker = retarget_to_canonical(read_deepmimic(REPO / "data/human/deepmimic/walker/0walk_forward.txt"))
+    walker = retarget_to_canonical(read_deepmimic(paths.data_dir() / "human/deepmimic/walker/0walk_forward.txt"))
     lib = build_style_library([walker.resample(30.0)], window=60, stride=60, styles=[style], intensities=(1.0,),
                               seed=seed)
     if not lib:
@@ -231,7 +232,7 @@ def prepare(cfg: EvalConfig, out: Path, style_model: Path) -> dict:
     stats = NormStats(np.asarray(sextra["norm_mean"]), np.asarray(sextra["norm_std"]))
     enc = MiniLMEfficientNetEncoder()
     if not (out / "prompts.npz").exists():
-        build_prompt_set(sm, stats, default_prompt_sources(REPO / "data"), enc, seed=cfg.seed).save(out / "prompts.npz")
+        build_prompt_set(sm, stats, default_prompt_sources(paths.data_dir()), enc, seed=cfg.seed).save(out / "prompts.npz")
     ps = PromptSet.load(out / "prompts.npz")
     canon = canonical_skeleton()
     cond, style_motions, info = {}, {}, {}
@@ -514,7 +515,7 @@ def build_classifiers(cfg: EvalConfig, seed: int = 0) -> Classifiers:
     from motions_training.style_data import _cap_per_action
     from motions_training.style_library import build_style_library, load_default_sources, split
 
-    srcs = load_default_sources(REPO / "data", include=("deepmimic",))
+    srcs = load_default_sources(paths.data_dir(), include=("deepmimic",))
     shared = REPO.parent / "shared" / "data"
     if cfg.include_zeroad and shared.is_dir():
         srcs += _cap_per_action(load_default_sources(shared, include=("zeroad",),
