@@ -31,7 +31,7 @@ def _parser() -> argparse.ArgumentParser:
                                    "of the character with them added (the original animations are kept).")
     s.add_argument("character", type=Path, help="the character (.glb / .gltf)")
     s.add_argument("--bundle", type=Path, default=None,
-                   help="the character's bundle (default: the bundle in $MOTIONS_MODELS or <repo>/models/bundles "
+                   help="the character's bundle (default: the bundle in $MOTIONS_MODELS or the shipped bundles "
                         "whose skeleton matches the character)")
     g = s.add_mutually_exclusive_group(required=True)
     g.add_argument("--style", metavar="TEXT", help="a text prompt, e.g. 'an old man'")
@@ -51,7 +51,7 @@ def _parser() -> argparse.ArgumentParser:
                                                "(default: stylized_<slug of the prompt>)")
     s.add_argument("--in-place", action="store_true", help="no horizontal root motion")
     s.add_argument("--encoders", type=Path, default=None,
-                   help="prompt encoders dir (default: $MOTIONS_ENCODERS, ./encoders, <repo>/encoders)")
+                   help="prompt encoders dir (default: $MOTIONS_ENCODERS, else the shipped encoders)")
     s.add_argument("-o", "--out", type=Path, required=True, help="output .glb (never the input)")
     s.add_argument("--bvh", type=Path, default=None, help="also write BVH: OUT_0.bvh, OUT_1.bvh, ... "
                                                           "(the name itself for one variation)")
