@@ -52,6 +52,11 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--in-place", action="store_true", help="no horizontal root motion")
     s.add_argument("--encoders", type=Path, default=None,
                    help="prompt encoders dir (default: $MOTIONS_ENCODERS, else the shipped encoders)")
+    s.add_argument("--noise-in", type=Path, default=None, metavar="X_T.npy",
+                   help="start from this initial noise x_T, a (variations, frames, features) .npy; its shape "
+                        "sets --variations and --frames (to compare another client on the same noise)")
+    s.add_argument("--noise-out", type=Path, default=None, metavar="X_T.npy",
+                   help="save the initial noise x_T used (float64 (variations, frames, features) .npy)")
     s.add_argument("-o", "--out", type=Path, required=True, help="output .glb (never the input)")
     s.add_argument("--bvh", type=Path, default=None, help="also write BVH: OUT_0.bvh, OUT_1.bvh, ... "
                                                           "(the name itself for one variation)")
@@ -79,6 +84,28 @@ def _cmd_stylize(args) -> int:
                                          write_outputs)
 
     prompt = _prompt(args)
+    noise = None
+    if args.noise_in is not None:
+        import numpy as np
+
+        try:
+            noise = np.load(args.noise_in, allow_pickle=False)
+        except (OSError, ValueError) as e:
+            raise MotionsError(f"{args.noise_in}: cannot read the initial noise: {e}") from None
+        if noise.ndim != 3:
+            raise MotionsError(f"{args.noise_in}: initial noise must be (variations, frames, features), got {noise.shape}")
+        if args.seconds is not None or (args.frames not in (None, noise.shape[1])) or \
+                (args.variations not in (1, noise.shape[0])):
+            raise MotionsError(f"{args.noise_in}: its shape {noise.shape} sets the variations and frames; "
+                               f"drop --seconds / --frames / --variations or make them agree")
+        args.variations, args.frames = int(noise.shape[0]), int(noise.shape[1])
+
+    def save_noise(x_t) -> None:
+        if args.noise_out is not None:
+            import numpy as np
+
+            np.save(args.noise_out, x_t, allow_pickle=False)
+
     if args.variations < 1:
         raise StylizeError(f"--variations must be >= 1, got {args.variations}")
     output_paths(args.character, args.out, args.bvh, args.variations)  # fail before any work
@@ -96,7 +123,8 @@ def _cmd_stylize(args) -> int:
         motions = stylize(args.character, args.bundle, prompt, frames=args.frames, seconds=args.seconds,
                           variations=args.variations,
                           seed=args.seed, alpha=args.alpha, steps=args.steps, sampler=args.sampler, eta=args.eta,
-                          in_place=args.in_place, encoders_dir=args.encoders, progress=progress)
+                          in_place=args.in_place, encoders_dir=args.encoders, progress=progress,
+                          noise=noise, on_noise=save_noise)
     finally:
         for bar in bars:
             bar.close()

@@ -253,13 +253,18 @@ def _resolve_bundle(character, character_path: Path, bundle_dir: str | os.PathLi
 
 
 def sample_motions(manifest: Manifest, denoiser: Graph, code: StyleCode, skeleton: Skeleton, settings: SampleSettings,
-                   *, progress: Callable[[int, int], None] | None = None, names: Sequence[str] | None = None
+                   *, progress: Callable[[int, int], None] | None = None, names: Sequence[str] | None = None,
+                   noise: np.ndarray | None = None, on_noise: Callable[[np.ndarray], None] | None = None
                    ) -> list[Motion]:
     """Sample ``settings.variations`` clips conditioned on ``code`` (steps 4-5 of the
     module docstring). ``skeleton`` must hold the bundle's joints in the bundle's order.
 
     The denoiser is called once per step on the whole batch: x_s (B, F, N·6+3) float32,
     s = t (B,) float32, f_p / mu / sigma (B, C) the code repeated, alpha (B,).
+
+    The initial noise x_T is ``noise`` if given (B, F, D), else the first draw of
+    ``numpy.random.default_rng(seed)``: ``standard_normal((B, F, D))`` float64, one draw for
+    every variation; ``on_noise(x_T)`` is called with it before the first step.
     """
     layout = manifest.build_layout()
     if layout.num_joints != skeleton.num_joints:
@@ -277,8 +282,17 @@ def sample_motions(manifest: Manifest, denoiser: Graph, code: StyleCode, skeleto
         return denoiser.run(x_s=x_t, s=s, alpha=alpha, **rep)["x0"]
 
     rng = np.random.default_rng(settings.seed)
+    if noise is None:
+        noise = rng.standard_normal((b, f, layout.dim))  # what dif.sample would draw first
+    noise = np.asarray(noise, np.float64)
+    if noise.shape != (b, f, layout.dim) or not np.all(np.isfinite(noise)):
+        raise StylizeError(f"initial noise must be finite ({b}, {f}, {layout.dim}) (variations, frames, features), "
+                           f"got {noise.shape}")
+    if on_noise is not None:
+        on_noise(noise)
     x = dif.sample(denoise, schedule, (b, f, layout.dim), sampler=settings.sampler, steps=settings.steps,
-                   eta=settings.eta, rng=rng, prediction=dif.Prediction(manifest.prediction), progress=progress)
+                   eta=settings.eta, rng=rng, noise=noise, prediction=dif.Prediction(manifest.prediction),
+                   progress=progress)
     feats = norm.denormalize(x)  # (B, F, N·6+3)
     rest_pos, _ = skeleton.rest_global()
     start_xz = (float(rest_pos[0, 0]), float(rest_pos[0, 2]))  # world x, z of joint 0 at rest
@@ -293,7 +307,8 @@ def stylize(character_path: str | os.PathLike, bundle_dir: str | os.PathLike | N
             alpha: float | None = None, steps: int | None = None, sampler: str | dif.Sampler | None = None, eta: float | None = None,
             in_place: bool = False, encoders_dir: str | os.PathLike | None = None,
             progress: Callable[[int, int], None] | None = None,
-            optimization: Optimization = Optimization.ALL) -> list[Motion]:
+            optimization: Optimization = Optimization.ALL, noise: np.ndarray | None = None,
+            on_noise: Callable[[np.ndarray], None] | None = None) -> list[Motion]:
     """Stylize a character with a prompt (module docstring).
 
     Args:
@@ -312,6 +327,8 @@ def stylize(character_path: str | os.PathLike, bundle_dir: str | os.PathLike | N
         encoders_dir: the prompt encoders (text / image / video prompts only).
         progress: ``progress(done, total)`` after every sampling step.
         optimization: ORT graph optimisation level.
+        noise, on_noise: the initial noise x_T to start from (B, F, D), and a callback that
+            receives the x_T used (:func:`sample_motions`), e.g. to compare another client.
 
     Returns:
         ``variations`` Motions on the character's skeleton at the bundle's fps, named
@@ -353,7 +370,7 @@ def stylize(character_path: str | os.PathLike, bundle_dir: str | os.PathLike | N
     log.info("sampling %d x %d frames (%s, %d steps, alpha %g, seed %d)", settings.variations, settings.frames,
              settings.sampler.value, settings.steps, settings.alpha, settings.seed)
     return sample_motions(manifest, denoiser, code, sk, settings, progress=progress,
-                          names=[f"{base}_{i}" for i in range(settings.variations)])
+                          names=[f"{base}_{i}" for i in range(settings.variations)], noise=noise, on_noise=on_noise)
 
 
 def write_outputs(character_path: str | os.PathLike, motions: Sequence[Motion], out_path: str | os.PathLike, *,
