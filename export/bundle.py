@@ -111,7 +111,8 @@ class ExportedGraph:
     def manifest_entry(self, file: str) -> dict:
         return {"file": file, "inputs": [t.to_dict() for t in self.report.inputs],
                 "outputs": [t.to_dict() for t in self.report.outputs],
-                "opset": self.report.opset, "ir_version": self.report.ir_version}
+                "opset": self.report.opset, "ir_version": self.report.ir_version,
+                "ops": dict(sorted(self.report.op_histogram.items()))}
 
 
 def export_graph(

@@ -8,8 +8,8 @@ very graph that embeds the prompt at run time: :func:`bank_with_labels` recomput
 :class:`motions_runtime.prompt_encoding.TextEncoder` on the encoders' ``text_encoder.onnx``.
 
 :func:`rebank` does that for an existing bundle, in place: new ``style_bank.npz``, the
-manifest's ``encoders.sha256`` set to the encoders' id and ``style_bank.phrases`` to the
-phrases used, the file sha256s updated; the bundle is rewritten beside itself, verified and
+manifest's ``encoders.sha256`` set to the encoders' id, ``style_bank.phrases`` to the
+phrases used and each graph's ``ops`` filled in when missing, the file sha256s updated; the bundle is rewritten beside itself, verified and
 renamed into place. ``motions-export bundle`` calls :func:`bank_with_labels` too, so an
 export and a rebank give the same bank.
 """
@@ -68,6 +68,15 @@ def bank_with_labels(bank: StyleBank, text: TextEncoder,
     return StyleBank(bank.proj, bank.f_p, bank.mu, bank.sigma, bank.styles, label, bank.text_weight), phrases
 
 
+def graph_ops(path: Path) -> dict[str, int]:
+    """Node count per operator of an ONNX file (the manifest's ``graphs.<name>.ops``)."""
+    import onnx
+
+    from motions_export.onnx_rules import check_model
+
+    return dict(sorted(check_model(onnx.load(str(path))).op_histogram.items()))
+
+
 def save_bank(bank: StyleBank, path: Path) -> None:
     """``style_bank.npz`` (uncompressed, :meth:`StyleBank.to_arrays`)."""
     np.savez(path, **bank.to_arrays())
@@ -108,6 +117,8 @@ def rebank(bundle: str | os.PathLike, encoders: str | os.PathLike | None = None)
         d["files"] = {f: B.sha256_file(tmp / f) for f in sorted(d["files"])}
         d["style_bank"] = {**d["style_bank"], "phrases": phrases}
         d["encoders"] = {**d["encoders"], "sha256": enc.sha256}
+        for g, spec in d["graphs"].items():  # bundles exported before the manifest listed each graph's ops
+            spec.setdefault("ops", graph_ops(src / spec["file"]))
         write_json(tmp / B.MANIFEST_NAME, d)
         B.verify_bundle(tmp)
         publish_dir(tmp, src, force=True)

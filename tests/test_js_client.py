@@ -82,6 +82,25 @@ def test_js_client_matches_the_python_runtime(tmp_path):
         np.testing.assert_allclose(root[i], mo.root_pos, atol=TOL * max(1.0, float(np.abs(mo.root_pos).max())), rtol=0)
 
 
+TRICKY = ["an old man walking", "don't [CLS] a$b+c", "Café NAÏVE 東京 walk!!", "x" * 120, "tab\tand\u00a0nbsp",
+          "word " * 140]
+
+
+def test_js_tokenizer_matches_the_runtime_tokenizer():
+    from motions_runtime.prompts import Tokenizer
+
+    node = _node()
+    tok = REPO / "encoders" / "tokenizer.json"
+    r = subprocess.run([node, str(JS / "sample.mjs"), "--tokenize", str(tok), *TRICKY], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0, r.stderr
+    got = [json.loads(line) for line in r.stdout.splitlines()]
+    t = Tokenizer.from_file(tok)
+    for text, ids in zip(TRICKY, got, strict=True):
+        want, mask = t.encode([text])
+        assert ids == want[0][mask[0] == 1].tolist(), text
+
+
 def test_js_client_refuses_a_tampered_bundle(tmp_path):
     node = _node()
     copy = tmp_path / "b"

@@ -4,6 +4,7 @@
 //
 //   node clients/js/sample.mjs --bundle DIR --encoders DIR (--style TEXT | --code CODE.json)
 //        --noise X_T.npy [--steps K] [--alpha A] [--in-place] --out RESULT.json
+//   node clients/js/sample.mjs --tokenize TOKENIZER.json TEXT...      (one JSON id list per text)
 //
 // X_T.npy: the initial noise x_T, float64 or float32 (B, F, D) (§5.3: an engine's generator
 // differs from numpy's, so a port is compared on the same x_T). DDIM with eta = 0 only (the
@@ -146,6 +147,8 @@ class Tokenizer {
     this.prefix = t.model.continuing_subword_prefix;
     this.maxChars = t.model.max_input_chars_per_word;
     this.maxLen = t.truncation ? t.truncation.max_length : 512;
+    // added (special) tokens are matched in the raw text first, before normalisation
+    this.added = (t.added_tokens || []).filter((a) => !a.normalized).sort((a, b) => b.content.length - a.content.length);
   }
 
   normalize(text) {
@@ -190,8 +193,21 @@ class Tokenizer {
     return ids;
   }
 
+  pieces(text) {  // [{id}] for an added token, [{text}] for the stretches between them
+    const out = [];
+    let cur = "";
+    for (let i = 0; i < text.length;) {
+      const hit = this.added.find((a) => text.startsWith(a.content, i));
+      if (hit) { if (cur) out.push({ text: cur }); out.push({ id: hit.id }); cur = ""; i += hit.content.length; }
+      else { cur += text[i]; i++; }
+    }
+    if (cur) out.push({ text: cur });
+    return out;
+  }
+
   encode(text) {
-    const ids = this.words(text).flatMap((w) => this.wordpiece(w)).slice(0, this.maxLen - 2);
+    const ids = this.pieces(text).flatMap((p) => (p.id !== undefined ? [p.id] : this.words(p.text).flatMap((w) => this.wordpiece(w))))
+      .slice(0, this.maxLen - 2);
     return [this.vocab.get("[CLS]"), ...ids, this.vocab.get("[SEP]")];
   }
 }
@@ -348,6 +364,11 @@ function parseArgs(argv) {
 }
 
 async function main(argv) {
+  if (argv[0] === "--tokenize") {  // --tokenize TOKENIZER.json TEXT...: print each text's ids as JSON lines
+    const tok = new Tokenizer(argv[1]);
+    for (const t of argv.slice(2)) console.log(JSON.stringify(tok.encode(t)));
+    return 0;
+  }
   const args = parseArgs(argv);
   const m = verifyDir(args.bundle, "motions-character-bundle");
   if (m.prediction !== "x0") throw new ClientError(`prediction ${m.prediction} is not supported`);
