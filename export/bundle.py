@@ -216,7 +216,7 @@ def resolve_encoders(encoders: str | os.PathLike | None) -> B.EncodersManifest:
     :func:`motions_runtime.bundle.default_encoders_dirs` that holds a manifest).
 
     Raises:
-        BundleError: none found (telling the user to run ``motions-export encoders``), or it
+        BundleError: none found (the shipped encoders are missing), or it
             fails verification.
     """
     hint = "the encoders ship with the package (encoders/ in a checkout); pass --encoders DIR or set $MOTIONS_ENCODERS"
