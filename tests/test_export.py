@@ -176,7 +176,9 @@ def test_bundle_verifies_with_every_contract_key(bundle, encoders, run):
     assert m.build_style_norm().dim == 147 and m.build_schedule().num_steps == 1000
     assert m.prediction == "x0" and m.fps == 30.0 and m.length_unit > 0
     assert m.sampler_defaults == {"sampler": "ddim", "steps": 50, "eta": 0.0, "alpha": 1.0}
-    assert m.style_bank == {"file": "style_bank.npz", "k": 8, "temperature": 0.05}
+    phrases = m.style_bank["phrases"]
+    assert {k: v for k, v in m.style_bank.items() if k != "phrases"} == {"file": "style_bank.npz", "k": 8,
+                                                                        "temperature": 0.05}
     assert set(m.configs) == {"tsd", "style_model"} and m.configs["tsd"]["char_dim"] == layout.dim
     assert set(m.body_parts) >= {"torso", "left_leg", "right_leg"}
     assert m.created_by.startswith("motions-export ")
@@ -187,6 +189,14 @@ def test_bundle_verifies_with_every_contract_key(bundle, encoders, run):
         bank = StyleBank.from_arrays(z)
     ref = PromptSet.load(run / "prompts.npz").bank
     assert bank.styles == ref.styles and np.array_equal(bank.f_p, ref.f_p)
+    # the phrase vectors come from the shipped int8 text graph, not the torch encoder of training
+    from motions_export.rebank import label_vectors
+    from motions_runtime.prompt_encoding import TextEncoder
+
+    assert set(phrases) == set(bank.styles)
+    vec = label_vectors(TextEncoder.from_encoders(encoders, threads=1), phrases)
+    np.testing.assert_allclose(bank.label, np.stack([vec[s] for s in bank.styles]), atol=1e-5)
+    assert np.max(np.abs(bank.label - ref.label)) > 1e-4 and np.min(np.sum(bank.label * ref.label, axis=1)) > 0.99
 
 
 def test_graphs_follow_the_rules_and_the_contract(bundle):
@@ -204,6 +214,7 @@ def test_graphs_follow_the_rules_and_the_contract(bundle):
     for g, (ins, outs) in want.items():
         spec = m.graphs[g]
         assert spec["opset"] == 18 and spec["ir_version"] == 8 and spec["file"] == f"{g}.onnx"
+        assert spec["ops"] and set(spec["ops"]) <= R.SAFE_OPS and all(n > 0 for n in spec["ops"].values())
         assert [(t["name"], t["shape"]) for t in spec["inputs"]] == ins
         assert [(t["name"], t["shape"]) for t in spec["outputs"]] == outs
         assert all(t["dtype"] == "float32" for t in spec["inputs"] + spec["outputs"])
