@@ -121,15 +121,20 @@ def test_rebuild_differences_are_named(encoders, tmp_path):
 
     copy = tmp_path / "copy"
     shutil.copytree(encoders.path, copy)
+
+    def relist():  # a rebuild's manifest lists its own files' sha256s
+        raw = json.loads((copy / "manifest.json").read_text())
+        raw["files"] = {f: B.sha256_file(copy / f) for f in raw["files"]}
+        (copy / "manifest.json").write_text(json.dumps(raw))
+
     assert compare_encoders(encoders.path, copy) == []
     emb = np.load(copy / "class_text_emb.npy")
     np.save(copy / "class_text_emb.npy", emb + 1e-6)  # float noise of another CPU: same build
+    relist()
     assert compare_encoders(encoders.path, copy) == []
     np.save(copy / "class_text_emb.npy", emb + 1e-3)
     (copy / "tokenizer.json").write_text("{}")
-    raw = json.loads((copy / "manifest.json").read_text())
-    raw["files"] = {f: B.sha256_file(copy / f) for f in raw["files"]}
-    (copy / "manifest.json").write_text(json.dumps(raw))
+    relist()
     diff = compare_encoders(encoders.path, copy)
     assert any(d.startswith("class_text_emb.npy: max abs difference 0.001") for d in diff), diff
     assert any(d.startswith("tokenizer.json: sha256 shipped") for d in diff), diff
