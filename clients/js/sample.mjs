@@ -11,7 +11,7 @@
 // shipped default): it needs no other random numbers.
 // RESULT.json: {"z", "nearest", "f_p", "mu", "sigma", "shape": [B, F, D], "x" (normalised
 // features, B·F·D), "rotations" (B·F·N·4 local quaternions xyzw), "root" (B·F·3 joint 0's
-// local translation)}.
+// local translation), "translations" (B·F·K·3 local translations of feature_layout.translated)}.
 
 import { createHash } from "node:crypto";
 import { existsSync, readdirSync, readFileSync, writeFileSync } from "node:fs";
@@ -316,7 +316,10 @@ function decode(x, shape, m, inPlace) {
   // joint 0's world rest position: the base transform applied to its rest translation
   const start = [0, 1, 2].map((r) => base[r][0] * o[0] + base[r][1] * o[1] + base[r][2] * o[2] + base[r][3]);
   const binv = inv3(base.slice(0, 3).map((row) => row.slice(0, 3)));
-  const rot = new Float64Array(B * F * N * 4), root = new Float64Array(B * F * 3);
+  const tj = m.feature_layout.translated || [];  // joints with learned translations (§6.3)
+  const K = tj.length;
+  if (D !== 6 * N + 3 + 3 * K) throw new ClientError(`feature dim ${D} != 6N + 3 + 3K = ${6 * N + 3 + 3 * K}`);
+  const rot = new Float64Array(B * F * N * 4), root = new Float64Array(B * F * 3), trans = new Float64Array(B * F * K * 3);
   for (let b = 0; b < B; b++) {
     let X = start[0], Z = start[2];
     for (let f = 0; f < F; f++) {
@@ -336,9 +339,13 @@ function decode(x, shape, m, inPlace) {
       const pw = [X - base[0][3], feat(6 * N + 2) * L - base[1][3], Z - base[2][3]];
       const at = (b * F + f) * 3;
       for (let r = 0; r < 3; r++) root[at + r] = binv[r][0] * pw[0] + binv[r][1] * pw[1] + binv[r][2] * pw[2];
+      tj.forEach((j, k) => {
+        const isRoot = m.skeleton.parents[j] < 0;
+        for (let r = 0; r < 3; r++) trans[((b * F + f) * K + k) * 3 + r] = feat(6 * N + 3 + 3 * k + r) * L + (isRoot ? root[at + r] : 0);
+      });
     }
   }
-  return { rot, root };
+  return { rot, root, trans };
 }
 
 // ------------------------------------------------------------------ main
@@ -413,9 +420,10 @@ async function main(argv) {
       x[i] = Math.sqrt(ap) * x0[i] + Math.sqrt(Math.max(1 - ap, 0)) * eps;
     }
   }
-  const { rot, root } = decode(x, shape, m, args.inPlace);
+  const { rot, root, trans } = decode(x, shape, m, args.inPlace);
   writeFileSync(args.out, JSON.stringify({ z, nearest, f_p: code.f_p, mu: code.mu, sigma: code.sigma, shape,
-                                           x: Array.from(x), rotations: Array.from(rot), root: Array.from(root) }));
+                                           x: Array.from(x), rotations: Array.from(rot), root: Array.from(root),
+                                           translations: Array.from(trans) }));
   console.log(`wrote ${args.out}: ${B} x ${F} frames, ${steps} DDIM steps${nearest.length ? `, nearest styles ${nearest.map(([n, c]) => `${n} (${c.toFixed(2)})`).join(", ")}` : ""}`);
   return 0;
 }
