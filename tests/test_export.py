@@ -180,7 +180,8 @@ def test_bundle_verifies_with_every_contract_key(bundle, encoders, run):
     assert layout.dim == sk.num_joints * 6 + 3 == m.build_norm().dim
     assert m.build_style_norm().dim == 147 and m.build_schedule().num_steps == 1000
     assert m.prediction == "x0" and m.fps == 30.0 and m.length_unit > 0
-    assert m.sampler_defaults == {"sampler": "ddim", "steps": 50, "eta": 0.0, "alpha": 1.0}
+    assert m.sampler_defaults == {"sampler": "ddim", "steps": 50, "eta": 0.0, "alpha": 1.0,
+                                  "guidance": 1.0}
     phrases = m.style_bank["phrases"]
     assert {k: v for k, v in m.style_bank.items() if k != "phrases"} == {"file": "style_bank.npz", "k": 8,
                                                                         "temperature": 0.05}
