@@ -81,7 +81,7 @@ def main(argv: list[str] | None = None) -> int:
             s, clips = probe_run(run, args.style_model, g, args.seeds, args.steps, args.alpha, weights=w,
                                  sampler=args.sampler)
             log = [json.loads(x) for x in (run / "log.jsonl").read_text().splitlines() if x.strip()]
-            s["train_cpu_minutes"] = next((round(r["cpu"] / 60, 1) for r in log if r["step"] == s["step"]), None)
+            s["train_cpu_minutes"] = next((round(r["cpu"] / 60, 1) for r in log if r["step"] == s["step"] and "cpu" in r), None)
             s["cpu_seconds"] = round(time.process_time() - c0, 1)
             out.append(s)
             print(f"{run.name:14s} step {s['step']} ({s['train_cpu_minutes']} cpu min) g={g:g}: speed x{s['speed_ratio']:.2f} spread "

@@ -33,7 +33,7 @@ def _parser() -> argparse.ArgumentParser:
                                    "of the character with them added (the original animations are kept).")
     s.add_argument("character", type=Path, help="the character (.glb / .gltf)")
     s.add_argument("--bundle", type=Path, default=None,
-                   help="the character's bundle (default: the bundle in $MOTIONS_MODELS or <repo>/models/bundles "
+                   help="the character's bundle (default: the bundle in $MOTIONS_MODELS or the shipped bundles "
                         "whose skeleton matches the character)")
     g = s.add_mutually_exclusive_group(required=True)
     g.add_argument("--style", metavar="TEXT", help="a text prompt, e.g. 'an old man'")
@@ -63,7 +63,12 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--plant-feet", action=argparse.BooleanOptionalAction, default=True,
                    help="lock the feet in contact with two-bone IK where the character has feet (default: on)")
     s.add_argument("--encoders", type=Path, default=None,
-                   help="prompt encoders dir (default: $MOTIONS_ENCODERS, ./encoders, <repo>/encoders)")
+                   help="prompt encoders dir (default: $MOTIONS_ENCODERS, else the shipped encoders)")
+    s.add_argument("--noise-in", type=Path, default=None, metavar="X_T.npy",
+                   help="start from this initial noise x_T, a (variations, frames, features) .npy; its shape "
+                        "sets --variations and --frames (to compare another client on the same noise)")
+    s.add_argument("--noise-out", type=Path, default=None, metavar="X_T.npy",
+                   help="save the initial noise x_T used (float64 (variations, frames, features) .npy)")
     s.add_argument("-o", "--out", type=Path, required=True, help="output .glb (never the input)")
     s.add_argument("--bvh", type=Path, default=None, help="also write BVH: OUT_0.bvh, OUT_1.bvh, ... "
                                                           "(the name itself for one variation)")
@@ -120,6 +125,28 @@ def _cmd_stylize(args) -> int:
                                          stylize, write_outputs)
 
     prompt = _prompt(args)
+    noise = None
+    if args.noise_in is not None:
+        import numpy as np
+
+        try:
+            noise = np.load(args.noise_in, allow_pickle=False)
+        except (OSError, ValueError) as e:
+            raise MotionsError(f"{args.noise_in}: cannot read the initial noise: {e}") from None
+        if noise.ndim != 3:
+            raise MotionsError(f"{args.noise_in}: initial noise must be (variations, frames, features), got {noise.shape}")
+        if args.seconds is not None or (args.frames not in (None, noise.shape[1])) or \
+                (args.variations not in (1, noise.shape[0])):
+            raise MotionsError(f"{args.noise_in}: its shape {noise.shape} sets the variations and frames; "
+                               f"drop --seconds / --frames / --variations or make them agree")
+        args.variations, args.frames = int(noise.shape[0]), int(noise.shape[1])
+
+    def save_noise(x_t) -> None:
+        if args.noise_out is not None:
+            import numpy as np
+
+            np.save(args.noise_out, x_t, allow_pickle=False)
+
     if args.variations < 1:
         raise StylizeError(f"--variations must be >= 1, got {args.variations}")
     output_paths(args.character, args.out, args.bvh, args.variations)  # fail before any work
@@ -139,7 +166,8 @@ def _cmd_stylize(args) -> int:
         motions = stylize(args.character, args.bundle, prompt, frames=args.frames, seconds=args.seconds,
                           variations=args.variations,
                           seed=args.seed, alpha=args.alpha, steps=args.steps, sampler=args.sampler, eta=args.eta,
-                          guidance=args.guidance, in_place=args.in_place, encoders_dir=args.encoders, progress=progress,
+                          guidance=args.guidance, in_place=args.in_place, encoders_dir=args.encoders,
+                          progress=progress, noise=noise, on_noise=save_noise,
                           expect_bundle_sha256=args.expect_bundle_sha256,
                           plant_feet=args.plant_feet, root_motion=args.root_motion, loop=args.loop)
     finally:

@@ -37,7 +37,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from motions_runtime import diffusion as dif
-from motions_runtime import limits
+from motions_runtime import limits, paths
 from motions_runtime.bundle import BundleError, Manifest, load_bundle_manifest, verify_bundle
 from motions_runtime.errors import FormatError, MotionsError, SkeletonError
 from motions_runtime.features import FeatureLayout, features_to_motion
@@ -58,9 +58,7 @@ __all__ = [
 #: Shortest clip the pipeline generates (the training side's ``sample_character`` limit).
 MIN_FRAMES = 8
 #: Extra bundle folders (``os.pathsep``-separated): each is a bundle or holds bundles.
-MODELS_ENV = "MOTIONS_MODELS"
-#: The bundles that ship with the repository.
-REPO_BUNDLES = Path(__file__).resolve().parents[1] / "models" / "bundles"
+MODELS_ENV = paths.MODELS_ENV
 
 
 class StylizeError(MotionsError):
@@ -70,10 +68,10 @@ class StylizeError(MotionsError):
 
 # --------------------------------------------------------------------------- bundles
 def bundle_search_dirs() -> list[Path]:
-    """Where default bundles are looked for, in order: every entry of ``$MOTIONS_MODELS``
-    (``os.pathsep``-separated), then ``<repo>/models/bundles``."""
-    env = os.environ.get(MODELS_ENV, "")
-    return [Path(p) for p in env.split(os.pathsep) if p.strip()] + [REPO_BUNDLES]
+    """Where default bundles are looked for, in order (:func:`motions_runtime.paths.bundle_dirs`):
+    every entry of ``$MOTIONS_MODELS`` (``os.pathsep``-separated), then the bundles that
+    ship with the package."""
+    return paths.bundle_dirs()
 
 
 def list_bundles(dirs: Sequence[str | os.PathLike] | None = None) -> list[Path]:
@@ -322,6 +320,7 @@ def check_bundle_id(manifest: Manifest, expect_sha256: str | None) -> None:
 
 def sample_motions(manifest: Manifest, denoiser: Graph, code: StyleCode, skeleton: Skeleton, settings: SampleSettings,
                    *, progress: Callable[[int, int], None] | None = None, names: Sequence[str] | None = None,
+                   noise: np.ndarray | None = None, on_noise: Callable[[np.ndarray], None] | None = None,
                    loop: bool = False) -> list[Motion]:
     """Sample ``settings.variations`` clips conditioned on ``code`` (steps 4-5 of the
     module docstring). ``skeleton`` must hold the bundle's joints in the bundle's order.
@@ -330,6 +329,10 @@ def sample_motions(manifest: Manifest, denoiser: Graph, code: StyleCode, skeleto
     s = t (B,) float32, f_p / mu / sigma (B, C) the code repeated, alpha (B,); with
     ``settings.guidance`` ≠ 1 on a batch of 2B, the first B rows at alpha 0
     (``diffusion.guided_denoiser``).
+
+    The initial noise x_T is ``noise`` if given (B, F, D), else the first draw of
+    ``numpy.random.default_rng(seed)``: ``standard_normal((B, F, D))`` float64, one draw for
+    every variation; ``on_noise(x_T)`` is called with it before the first step.
 
     ``loop``: sample a loop (``looping.circular``: the clip is denoised as a circle) and
     close it (``looping.close_loop``): F + 1 frames, the last one the first again.
@@ -355,8 +358,17 @@ def sample_motions(manifest: Manifest, denoiser: Graph, code: StyleCode, skeleto
     if loop:
         denoise = circular(denoise, f)
     rng = np.random.default_rng(settings.seed)
+    if noise is None:
+        noise = rng.standard_normal((b, f, layout.dim))  # what dif.sample would draw first
+    noise = np.asarray(noise, np.float64)
+    if noise.shape != (b, f, layout.dim) or not np.all(np.isfinite(noise)):
+        raise StylizeError(f"initial noise must be finite ({b}, {f}, {layout.dim}) (variations, frames, features), "
+                           f"got {noise.shape}")
+    if on_noise is not None:
+        on_noise(noise)
     x = dif.sample(denoise, schedule, (b, f, layout.dim), sampler=settings.sampler, steps=settings.steps,
-                   eta=settings.eta, rng=rng, prediction=dif.Prediction(manifest.prediction), progress=progress)
+                   eta=settings.eta, rng=rng, noise=noise, prediction=dif.Prediction(manifest.prediction),
+                   progress=progress)
     feats = norm.denormalize(x)  # (B, F, N·6+3+3·K), K = len(layout.translated)
     if loop:
         feats = close_loop(feats)  # (B, F + 1, ...)
@@ -373,7 +385,8 @@ def stylize(character_path: str | os.PathLike, bundle_dir: str | os.PathLike | N
             alpha: float | None = None, steps: int | None = None, sampler: str | dif.Sampler | None = None, eta: float | None = None,
             guidance: float | None = None, in_place: bool = False, encoders_dir: str | os.PathLike | None = None,
             progress: Callable[[int, int], None] | None = None,
-            optimization: Optimization = Optimization.ALL,
+            optimization: Optimization = Optimization.ALL, noise: np.ndarray | None = None,
+            on_noise: Callable[[np.ndarray], None] | None = None,
             expect_bundle_sha256: str | None = None, plant_feet: bool = True,
             root_motion: str = "keep", loop: bool = False) -> list[Motion]:
     """Stylize a character with a prompt (module docstring).
@@ -395,6 +408,8 @@ def stylize(character_path: str | os.PathLike, bundle_dir: str | os.PathLike | N
         encoders_dir: the prompt encoders (text / image / video prompts only).
         progress: ``progress(done, total)`` after every sampling step.
         optimization: ORT graph optimisation level.
+        noise, on_noise: the initial noise x_T to start from (B, F, D), and a callback that
+            receives the x_T used (:func:`sample_motions`), e.g. to compare another client.
         expect_bundle_sha256: refuse any bundle whose id (sha256 of its manifest.json,
             shown by ``motions-runtime info``) differs: for engines that pin a bundle.
         plant_feet: lock the feet in contact (``footplant.plant_feet``, issue 15) where the
@@ -450,7 +465,8 @@ def stylize(character_path: str | os.PathLike, bundle_dir: str | os.PathLike | N
     log.info("sampling %d x %d frames (%s, %d steps, alpha %g, seed %d)", settings.variations, settings.frames,
              settings.sampler.value, settings.steps, settings.alpha, settings.seed)
     motions = sample_motions(manifest, denoiser, code, sk, settings, progress=progress,
-                             names=[f"{base}_{i}" for i in range(settings.variations)], loop=loop)
+                             names=[f"{base}_{i}" for i in range(settings.variations)], loop=loop,
+                             noise=noise, on_noise=on_noise)
     return _finish(motions, character, manifest, plant_feet, mode, loop)
 
 

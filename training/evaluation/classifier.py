@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from motions_runtime import paths
 from motions_runtime.features import motion_to_features
 from motions_runtime.motion import Motion
 
@@ -83,7 +84,7 @@ def build_classifiers(cfg: EvalConfig, seed: int = 0) -> Classifiers:
     from motions_training.style_data import _cap_per_action
     from motions_training.style_library import build_style_library, load_default_sources, split
 
-    srcs = load_default_sources(REPO / "data", include=("deepmimic",))
+    srcs = load_default_sources(paths.data_dir(), include=("deepmimic",))
     shared = REPO.parent / "shared" / "data"
     if cfg.include_zeroad and shared.is_dir():
         srcs += _cap_per_action(load_default_sources(shared, include=("zeroad",),

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from motions_runtime import paths
 from motions_runtime.canonical import canonical_skeleton
 from motions_runtime.features import NormStats, features_to_motion, motion_to_features
 from motions_runtime.motion import Motion
@@ -53,7 +54,7 @@ def motion_prompt(style: str, seed: int = 0) -> Motion:
     from motions_runtime.retarget import retarget_to_canonical
     from motions_training.style_library import build_style_library
 
-    walker = retarget_to_canonical(read_deepmimic(REPO / "data/human/deepmimic/walker/0walk_forward.txt"))
+    walker = retarget_to_canonical(read_deepmimic(paths.data_dir() / "human/deepmimic/walker/0walk_forward.txt"))
     lib = build_style_library([walker.resample(FPS)], window=60, stride=60, styles=[style], intensities=(1.0,),
                               seed=seed)
     if not lib:
@@ -85,7 +86,7 @@ def prepare(cfg: EvalConfig, out: Path, style_model: Path) -> dict:
     stats = NormStats(np.asarray(sextra["norm_mean"]), np.asarray(sextra["norm_std"]))
     enc = MiniLMEfficientNetEncoder()
     if not (out / "prompts.npz").exists():
-        build_prompt_set(sm, stats, default_prompt_sources(REPO / "data"), enc, seed=cfg.seed).save(out / "prompts.npz")
+        build_prompt_set(sm, stats, default_prompt_sources(paths.data_dir()), enc, seed=cfg.seed).save(out / "prompts.npz")
     ps = PromptSet.load(out / "prompts.npz")
     canon = canonical_skeleton()
     arrays, info = {}, {}

@@ -6,10 +6,11 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+from motions_runtime import paths
 from motions_runtime.errors import MotionsError
 
 #: the repository root (sources and the bundled data are named relative to it)
-REPO = Path(__file__).resolve().parents[2]
+REPO = paths.project_root()
 
 #: method name → kind (how it is trained and sampled) and TSD ablation switches
 METHODS: dict[str, dict] = {
