@@ -7,8 +7,8 @@
 //   node clients/js/sample.mjs --tokenize TOKENIZER.json TEXT...      (one JSON id list per text)
 //
 // X_T.npy: the initial noise x_T, float64 or float32 (B, F, D) (§5.3: an engine's generator
-// differs from numpy's, so a port is compared on the same x_T). DDIM with eta = 0 only (the
-// shipped default): it needs no other random numbers.
+// differs from numpy's, so a port is compared on the same x_T). DDIM with eta = 0 or
+// DPM-Solver++(2M) (the bundle's sampler_defaults): neither needs other random numbers.
 // RESULT.json: {"z", "nearest", "f_p", "mu", "sigma", "shape": [B, F, D], "x" (normalised
 // features, B·F·D), "rotations" (B·F·N·4 local quaternions xyzw), "root" (B·F·3 joint 0's
 // local translation), "translations" (B·F·K·3 local translations of feature_layout.translated)}.
@@ -400,7 +400,10 @@ async function main(argv) {
   const [B, F, D] = shape;
   if (shape.length !== 3 || D !== m.feature_layout.dim) throw new ClientError(`noise must be (B, F, ${m.feature_layout.dim}), got (${shape})`);
   const sd = m.sampler_defaults;
-  if (sd.sampler !== "ddim" || sd.eta !== 0) throw new ClientError("this client runs DDIM with eta = 0 only");
+  const dpm = sd.sampler === "dpmpp_2m";  // DPM-Solver++(2M), engine doc §5.3
+  if (!(dpm || (sd.sampler === "ddim" && sd.eta === 0))) {
+    throw new ClientError("this client runs DDIM with eta = 0 or DPM-Solver++(2M) only");
+  }
   const steps = args.steps ?? sd.steps, alpha = args.alpha ?? sd.alpha;
   const ab = alphaBar(m.schedule);
   const den = await ort.InferenceSession.create(join(args.bundle, m.graphs.denoiser.file));
@@ -409,12 +412,25 @@ async function main(argv) {
   const cond = { f_p: rep(code.f_p), mu: rep(code.mu), sigma: rep(code.sigma),
                  alpha: new ort.Tensor("float32", new Float32Array(B).fill(alpha), [B]) };
   let x = Float64Array.from(noise.data);  // x_T; kept in float64 between steps (§5.3)
+  const lam = (a) => 0.5 * (Math.log(a) - Math.log1p(-a));  // half log-SNR
+  let prev = null;  // DPM-Solver++: [x0, h] of the last step
   for (const [t, tp] of pairs(m.schedule.num_steps, steps)) {
     const out = await den.run({ x_s: new ort.Tensor("float32", Float32Array.from(x), [B, F, D]),
                                 s: new ort.Tensor("float32", new Float32Array(B).fill(t), [B]), ...cond });
     const x0 = out.x0.data;
     if (tp === -1) { x = Float64Array.from(x0); break; }
     const at = ab[t], ap = ab[tp];
+    if (dpm) {
+      const h = lam(ap) - lam(at), cx = Math.sqrt((1 - ap) / (1 - at)), c0 = Math.sqrt(ap) * Math.expm1(-h);
+      const r = prev ? prev[1] / h : 0;
+      const x0c = Float64Array.from(x0);
+      for (let i = 0; i < x.length; i++) {
+        const d = prev ? (1 + 1 / (2 * r)) * x0c[i] - (1 / (2 * r)) * prev[0][i] : x0c[i];
+        x[i] = cx * x[i] - c0 * d;
+      }
+      prev = [x0c, h];
+      continue;
+    }
     for (let i = 0; i < x.length; i++) {
       const eps = (x[i] - Math.sqrt(at) * x0[i]) / Math.sqrt(1 - at);
       x[i] = Math.sqrt(ap) * x0[i] + Math.sqrt(Math.max(1 - ap, 0)) * eps;
@@ -424,7 +440,7 @@ async function main(argv) {
   writeFileSync(args.out, JSON.stringify({ z, nearest, f_p: code.f_p, mu: code.mu, sigma: code.sigma, shape,
                                            x: Array.from(x), rotations: Array.from(rot), root: Array.from(root),
                                            translations: Array.from(trans) }));
-  console.log(`wrote ${args.out}: ${B} x ${F} frames, ${steps} DDIM steps${nearest.length ? `, nearest styles ${nearest.map(([n, c]) => `${n} (${c.toFixed(2)})`).join(", ")}` : ""}`);
+  console.log(`wrote ${args.out}: ${B} x ${F} frames, ${steps} ${dpm ? "DPM-Solver++" : "DDIM"} steps${nearest.length ? `, nearest styles ${nearest.map(([n, c]) => `${n} (${c.toFixed(2)})`).join(", ")}` : ""}`);
   return 0;
 }
 
