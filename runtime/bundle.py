@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
+from motions_runtime.diffusion import Sampler
 from motions_runtime.errors import FormatError
 from motions_runtime.paths import ENCODERS_ENV
 
@@ -225,7 +226,8 @@ def check_manifest_values(path: Path, d: Mapping[str, Any]) -> None:
         if k not in ("kind", "num_steps"):
             need(_is_num(v), f"schedule.{k}", "a number", v)
     sd = d["sampler_defaults"]
-    need(get("sampler_defaults", "sampler") in ("ddim", "ddpm"), "sampler_defaults.sampler", "'ddim' or 'ddpm'",
+    samplers = tuple(s.value for s in Sampler)
+    need(get("sampler_defaults", "sampler") in samplers, "sampler_defaults.sampler", f"one of {samplers}",
          sd["sampler"])
     pos_int("sampler_defaults.steps", get("sampler_defaults", "steps"))
     need(_is_num(get("sampler_defaults", "eta")) and sd["eta"] >= 0, "sampler_defaults.eta", "a number >= 0", sd["eta"])
