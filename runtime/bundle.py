@@ -141,8 +141,12 @@ def _check_types(path: Path, d: dict, dict_keys: Iterable[str]) -> None:
 
 
 # --------------------------------------------------------------------------- schema
+#: manifest numbers beyond this are refused (they overflow float32 graphs and numpy products)
+MAX_MANIFEST_NUMBER = 1e12
+
+
 def _is_num(v) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and v == v and abs(v) != float("inf")
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and v == v and abs(v) <= MAX_MANIFEST_NUMBER
 
 
 def _is_int(v) -> bool:

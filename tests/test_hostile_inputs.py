@@ -230,6 +230,7 @@ def _bundle_copy(tmp_path: Path, edit) -> Path:
     (_set("norm.std", [0.0]), "norm.std must be a list of"),
     (_set("skeleton.parents", "x"), "skeleton.parents must be a list"),
     (_set("files", {"/etc/passwd": "0" * 64}), "not a relative path inside the directory"),
+    (_set("length_unit", 1e200), "length_unit must be"),            # fuzz case 909: numpy overflow warning
 ])
 def test_manifest_type_confusion_is_one_bundle_error(tmp_path, capsys, edit, match):
     b = _bundle_copy(tmp_path, edit)
@@ -397,3 +398,16 @@ def test_prompt_api_validates_text():
         with pytest.raises(MotionsError):
             Prompt.text(bad)
     assert Prompt.text("an old man, très lent").value == "an old man, très lent"
+
+
+def test_gltf_key_spacing_below_rounding_gives_the_default_fps(tmp_path):
+    """Fuzz case 1065: key times 2e-6 s apart rounded to a spacing of 0 (ZeroDivisionError)."""
+    from motions_runtime.formats import gltf as G
+
+    class Raw:
+        path = tmp_path / "x.glb"
+
+        def accessor(self, i):
+            return np.array([[0.0], [2e-6], [4e-6]])
+
+    assert G._detect_fps(Raw(), [{"samplers": [{"input": 0}]}]) == G.DEFAULT_FPS

@@ -773,11 +773,11 @@ def _detect_fps(raw: _Raw, anims: list[dict]) -> float:
                 diffs.append(np.diff(x))
     if not diffs:
         return DEFAULT_FPS
-    d = np.concatenate(diffs)
-    d = d[d > 1e-6]
+    d = np.round(np.concatenate(diffs), 5)
+    d = d[np.isfinite(d) & (d > 0)]          # spacings under 5e-6 s round to 0: no frame rate
     if d.size == 0:
         return DEFAULT_FPS
-    vals, counts = np.unique(np.round(d, 5), return_counts=True)
+    vals, counts = np.unique(d, return_counts=True)
     fps = 1.0 / float(vals[np.argmax(counts)])
     r = round(fps)
     if r > 0 and abs(fps - r) < 0.01 * r:
