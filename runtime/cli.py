@@ -18,6 +18,8 @@ import logging
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from motions_runtime.errors import MotionsError
 
 
@@ -318,6 +320,10 @@ def main(argv: list[str] | None = None) -> int:
     old = None
     if threading.current_thread() is threading.main_thread():
         old = signal.signal(signal.SIGTERM, _on_sigterm)
+    # numbers from a hostile file may overflow on the way to the check that refuses them:
+    # the refusal is the one line the user sees, not numpy's warning before it
+    errstate = np.errstate(over="ignore", invalid="ignore", divide="ignore")
+    errstate.__enter__()
     try:
         if args.command == "data":
             return _cmd_data(args)
@@ -346,6 +352,7 @@ def main(argv: list[str] | None = None) -> int:
         print("motions-runtime: terminated; no output written", file=sys.stderr)
         return 143
     finally:
+        errstate.__exit__(None, None, None)
         if old is not None:
             signal.signal(signal.SIGTERM, old)
     return 1
