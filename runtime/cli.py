@@ -220,18 +220,19 @@ def _cmd_info(args) -> int:
           f"{', '.join(sb['styles'][:12])}{' ...' if len(sb['styles']) > 12 else ''}")
     print(f"encoders   sha256 {info['encoders'].get('sha256')} (text dim {info['encoders'].get('text_dim')})")
     print("graphs")
+    # informative fields the schema check does not constrain are shown as they are
+    io = lambda ts: ", ".join(f"{t.get('name')} {t.get('shape')}" if isinstance(t, dict) else repr(t)  # noqa: E731
+                              for t in (ts if isinstance(ts, list) else []))
     for g, s in info["graphs"].items():
-        ins = ", ".join(f"{t['name']} {t['shape']}" for t in s["inputs"])
-        outs = ", ".join(f"{t['name']} {t['shape']}" for t in s["outputs"])
-        print(f"  {g:<18} {s['file']:<24} {_fmt_bytes(s['bytes']):>9}  opset {s['opset']}, IR {s['ir_version']}: "
-              f"({ins}) -> ({outs})")
+        print(f"  {g:<18} {str(s.get('file')):<24} {_fmt_bytes(s.get('bytes')):>9}  opset {s.get('opset')}, "
+              f"IR {s.get('ir_version')}: ({io(s.get('inputs'))}) -> ({io(s.get('outputs'))})")
     print(f"files      {len(info['files'])} files, {_fmt_bytes(info['total_bytes'])} in all")
     for rel, n in info["files"].items():
         print(f"  {rel:<28} {_fmt_bytes(n):>9}")
     parity = info["parity"]
     print("parity     torch vs ONNX Runtime, max abs error" + ("" if parity else ": none recorded"))
     for k, v in parity.items():
-        if isinstance(v, dict) and "max_abs" in v:
+        if isinstance(v, dict) and isinstance(v.get("max_abs"), (int, float)):
             cases = [c for c, x in v.items() if isinstance(x, dict)]
             extra = f"  ({', '.join(cases)})" if cases else ""
             print(f"  {k:<18} {v['max_abs']:.2e}{extra}")

@@ -411,3 +411,16 @@ def test_gltf_key_spacing_below_rounding_gives_the_default_fps(tmp_path):
             return np.array([[0.0], [2e-6], [4e-6]])
 
     assert G._detect_fps(Raw(), [{"samplers": [{"input": 0}]}]) == G.DEFAULT_FPS
+
+
+@pytest.mark.parametrize("edit", [
+    _set("graphs.denoiser.inputs", [{"name": "x_s"}]),                 # fuzz case 3549: no "shape"
+    _set("graphs.denoiser.outputs", [7]),
+    _set("parity.denoiser", {"max_abs": {"a": 1}}),                    # fuzz case 3277: not a number
+])
+def test_info_shows_odd_informative_fields_without_a_traceback(tmp_path, capsys, edit):
+    b = _bundle_copy(tmp_path, edit)
+    rc = main(["info", str(b)])
+    out = capsys.readouterr()
+    assert rc in (0, 2)
+    assert "Traceback" not in out.err and len(out.err.strip().splitlines()) <= 1
