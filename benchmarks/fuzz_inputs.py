@@ -522,6 +522,15 @@ def _setup(case: Case, base: Path) -> Path:
     return folder
 
 
+def _rss_now() -> int:
+    """This process's resident set size now, bytes (0 where /proc is absent)."""
+    try:
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+    except (OSError, ValueError, IndexError):
+        return 0
+
+
 def run_cases(cases: list[Case], base: Path, *, workers: int = 1, time_cap: float = 20.0,
               mem_cap: int = 3 << 30, keep: Path | None = None, progress: bool = False,
               checkpoint=None) -> list[Result]:
@@ -555,6 +564,7 @@ def run_cases(cases: list[Case], base: Path, *, workers: int = 1, time_cap: floa
             folder = _setup(case, base)
             before = _tree_digest(folder, case.files)
             r, w = os.pipe()
+            parent_rss = _rss_now()
             pid = os.fork()
             if pid == 0:
                 os.close(r)
@@ -563,11 +573,11 @@ def run_cases(cases: list[Case], base: Path, *, workers: int = 1, time_cap: floa
                 finally:
                     os._exit(3)
             os.close(w)
-            running[pid] = (case, folder, r, time.time(), before)
+            running[pid] = (case, folder, r, time.time(), before, parent_rss)
         pid, status, ru = os.wait4(-1, 0)
         if pid not in running:
             continue
-        case, folder, r, t0, before = running.pop(pid)
+        case, folder, r, t0, before, parent_rss = running.pop(pid)
         dt = time.time() - t0
         with os.fdopen(r) as fh:
             line = fh.read().strip()
@@ -589,8 +599,11 @@ def run_cases(cases: list[Case], base: Path, *, workers: int = 1, time_cap: floa
                 res.outcome, res.message = "partial", f"left {leftovers + outs}"
             if outs and b"OUTSIDE-SECRET" in b"".join((folder / o).read_bytes() for o in outs):
                 res.outcome, res.message = "leak", "bytes from outside the folder in the output"
-        if res.peak_rss > MEMORY_OK and res.outcome in ("ok", "error"):
-            res.outcome, res.message = "memory", f"peak RSS {res.peak_rss / 2 ** 20:.0f} MiB"
+        # a forked child's RSS starts with the parent's resident pages (a pytest process that
+        # has loaded torch holds ~1 GB): the case is judged on what it added
+        if res.peak_rss - parent_rss > MEMORY_OK and res.outcome in ("ok", "error"):
+            res.outcome, res.message = "memory", (f"peak RSS {res.peak_rss / 2 ** 20:.0f} MiB "
+                                                  f"({parent_rss / 2 ** 20:.0f} MiB inherited)")
         if res.outcome not in ("ok", "error") and keep is not None:
             dst = keep / f"{case.kind}-{case.index:06d}"
             shutil.rmtree(dst, ignore_errors=True)
