@@ -42,4 +42,5 @@ def test_fuzz_sample_300_cases(tmp_path):
     assert not bad, [(r.kind, r.outcome, r.what, r.message[:160], r.where) for r in bad[:10]]
     outcomes = {r.outcome for r in results}
     assert outcomes == {"ok", "error"}  # the mutations both break files and leave some valid
-    assert max(r.peak_rss for r in results) <= F.MEMORY_OK
+    # a forked case inherits this (pytest) process's resident pages: judged on what it adds
+    assert max(r.peak_rss for r in results) <= F.MEMORY_OK + F._rss_now()

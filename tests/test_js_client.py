@@ -45,7 +45,8 @@ def _python_reference(text: str, x_t: np.ndarray, steps: int):
     def denoise(x, t):
         return den.run(x_s=x, s=np.full((b,), float(t), np.float32), alpha=alpha, **rep)["x0"]
 
-    x = dif.sample(denoise, m.build_schedule(), x_t.shape, sampler=dif.Sampler.DDIM, steps=steps, eta=0.0,
+    x = dif.sample(denoise, m.build_schedule(), x_t.shape, sampler=dif.Sampler(m.sampler_defaults["sampler"]),
+                   steps=steps, eta=0.0,
                    noise=x_t, rng=np.random.default_rng(0), prediction=dif.Prediction(m.prediction))
     sk = m.build_skeleton()
     rest_pos, _ = sk.rest_global()

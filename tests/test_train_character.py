@@ -34,7 +34,9 @@ def test_character_smoke_run_trains_samples_and_writes_glb(tmp_path, style_model
         assert (run / f).exists(), f
     logs = [json.loads(x) for x in (run / "log.jsonl").read_text().splitlines()]
     assert logs[-1]["step"] == 3 and all(np.isfinite(v) for v in logs[-1].values())
-    assert logs[-1]["con"] > 0 and logs[-1]["eng"] > 0 and logs[-1]["sty"] >= 0
+    # the default objective (style_target="body_parts") is Eq. 8's x0-MSE on both branches only
+    assert logs[-1]["con"] > 0 and logs[-1]["eng"] == 0 and logs[-1]["sty"] == 0 and logs[-1]["cpu"] > 0
+    assert json.loads((run / "config.json").read_text())["train"]["style_target"] == "body_parts"
 
     out = tmp_path / "wuson_old.glb"
     before = WUSON.read_bytes()
