@@ -554,36 +554,28 @@ def train_character(run: Path, motion: Motion, style_model_path: Path, cfg: Char
                 alpha = torch.from_numpy((~uncond).astype(np.float32))
                 pred = model.denoise(x_t, t.float(), f_p, mu, sigma, alpha)
                 loss = F.mse_loss(pred, x0)                                          # Eq. 8 on both branches
-                opt.zero_grad(set_to_none=True)
-                loss.backward()
-                torch.nn.utils.clip_grad_norm_(model.trainable_parameters(), 1.0)
-                opt.step()
-                step += 1
-                ema_update(ema, model, cfg.ema)
-                vals = {"loss": loss.item(), "con": loss.item(), "eng": 0.0, "sty": 0.0, "tr": 0.0}
-                _after_step(step, t0, vals)
-                if _checkpoint(step):
-                    break
-                continue
-            x0 = torch.from_numpy(sampler.batch(b))                                 # (B, T, D)
-            noise = torch.randn_like(x0)
-            x_t = sqrt_ab[t][:, None, None] * x0 + sqrt_1m[t][:, None, None] * noise
-            out = model(x_t, t.float(), f_p, mu, sigma)
-            target = F.interpolate(pdev[pi].flatten(2).transpose(1, 2), size=x0.shape[1], mode="linear",
-                                   align_corners=True).transpose(1, 2).unflatten(2, (5, 6))
-            l_con, l_eng, l_sty = tsd_losses(out, x0, target, f_p, style_model, layout, mean_t, std_t, pm)
-            loss = l_con + cfg.nu_eng * l_eng + cfg.nu_sty * l_sty                   # Eq. 11
-            l_tr = (transfer(out, mean_t, std_t, deltas[torch.from_numpy(prompts.style[pi])])
-                    if transfer is not None else torch.zeros(()))
-            loss = loss + cfg.nu_tr * l_tr                                           # ours (TransferLoss)
+                terms = {"con": loss}
+            else:
+                x0 = torch.from_numpy(sampler.batch(b))                             # (B, T, D)
+                noise = torch.randn_like(x0)
+                x_t = sqrt_ab[t][:, None, None] * x0 + sqrt_1m[t][:, None, None] * noise
+                out = model(x_t, t.float(), f_p, mu, sigma)
+                target = F.interpolate(pdev[pi].flatten(2).transpose(1, 2), size=x0.shape[1], mode="linear",
+                                       align_corners=True).transpose(1, 2).unflatten(2, (5, 6))
+                l_con, l_eng, l_sty = tsd_losses(out, x0, target, f_p, style_model, layout, mean_t, std_t, pm)
+                loss = l_con + cfg.nu_eng * l_eng + cfg.nu_sty * l_sty               # Eq. 11
+                l_tr = (transfer(out, mean_t, std_t, deltas[torch.from_numpy(prompts.style[pi])])
+                        if transfer is not None else torch.zeros(()))
+                loss = loss + cfg.nu_tr * l_tr                                       # ours (TransferLoss)
+                terms = {"con": l_con, "eng": l_eng, "sty": l_sty, "tr": l_tr}
             opt.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.trainable_parameters(), 1.0)
             opt.step()
             step += 1
             ema_update(ema, model, cfg.ema)
-            vals = {"loss": loss.item(), "con": l_con.item(), "eng": l_eng.item(), "sty": l_sty.item(),
-                    "tr": l_tr.item()}
+            vals = {"loss": loss.item(), "con": 0.0, "eng": 0.0, "sty": 0.0, "tr": 0.0} | {
+                k: v.item() for k, v in terms.items()}
             _after_step(step, t0, vals)
             if _checkpoint(step):
                 break
