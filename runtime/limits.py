@@ -106,6 +106,18 @@ def check_clip(path, frames: int, joints: int, what: str = "clip") -> None:
                                 f"frames and {MAX_FRAME_VALUES} frame-joints (docs/reliability.md)")
 
 
+def read_fd_upto(fd: int, n: int) -> bytes:
+    """At most ``n`` bytes of an open file descriptor, in 16 MiB reads (fewer at its end)."""
+    chunks, left = [], n
+    while left > 0:
+        c = os.read(fd, min(left, 1 << 24))
+        if not c:
+            break
+        chunks.append(c)
+        left -= len(c)
+    return b"".join(chunks)
+
+
 def read_bytes(path, limit: int, what: str = "file") -> bytes:
     """The bytes of the regular file ``path``, refusing files over ``limit`` bytes before
     reading them (and FIFOs or devices, without blocking): ``FormatError`` otherwise."""
@@ -123,14 +135,7 @@ def read_bytes(path, limit: int, what: str = "file") -> bytes:
         if not stat.S_ISREG(st.st_mode):
             raise FormatError(path, f"the {what} is not a regular file")
         check_size(path, st.st_size, limit, what)
-        chunks, left = [], limit + 1
-        while left > 0:
-            c = os.read(fd, min(left, 1 << 24))
-            if not c:
-                break
-            chunks.append(c)
-            left -= len(c)
-        data = b"".join(chunks)
+        data = read_fd_upto(fd, limit + 1)
         check_size(path, len(data), limit, what)  # grew while being read
         return data
     except OSError as e:

@@ -326,14 +326,7 @@ def read_confined(path: str | os.PathLike, uri: str, what: str, length: int) -> 
         st = os.fstat(fd)
         if not stat.S_ISREG(st.st_mode):
             raise FormatError(p, f"{what}: uri {uri!r} is not a regular file")
-        chunks, left = [], length
-        while left > 0:
-            c = os.read(fd, min(left, 1 << 24))
-            if not c:
-                break
-            chunks.append(c)
-            left -= len(c)
-        return b"".join(chunks)
+        return limits.read_fd_upto(fd, length)
     except OSError as e:
         raise FormatError(p, f"{what}: cannot read {uri!r}: {e.strerror or e}") from None
     finally:
