@@ -201,3 +201,19 @@ def test_motions_eval_rejects_unknown_names(tmp_path, capsys):
 
     with pytest.raises(EvalError, match="unknown source"):
         evaluate(EvalConfig(sources=("nope",)), tmp_path, tmp_path, REPO / "models/style/model.safetensors", "x")
+
+
+def test_committed_run_is_reused_only_when_trained_with_the_default_preset():
+    """The probe study reuses models/characters/<species>-walk only for the same clip, the
+    same stage-1 model and the default preset (bookkeeping fields aside)."""
+    from dataclasses import replace
+
+    from motions_training.evaluation.methods import committed_run
+    from motions_training.evaluation.protocol import REPO, SOURCES
+
+    style = REPO / "models" / "style" / "model.safetensors"
+    src = SOURCES["chicken_walk"]
+    assert committed_run(src, style) == REPO / "models" / "characters" / "chicken-walk"
+    assert committed_run(replace(src, animation="idle"), style) is None       # another clip
+    assert committed_run(src, REPO / "models" / "style" / "other.safetensors") is None
+    assert committed_run(SOURCES["deer_walk"], style) is None                  # no committed run

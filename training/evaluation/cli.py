@@ -36,6 +36,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--no-probe-study", action="store_true",
                     help="skip the probe study (committed bundles, default-preset species)")
+    ap.add_argument("--probe-retrain", action="store_true",
+                    help="train the probe species again instead of reusing their committed default-preset runs")
     ap.add_argument("--discussion", type=Path, default=None, help="a markdown file appended as the discussion")
     ap.add_argument("-v", "--verbose", action="store_true")
     args = ap.parse_args(argv)
@@ -48,6 +50,8 @@ def main(argv: list[str] | None = None) -> int:
                               "samples": args.samples, "sample_steps": args.sample_steps,
                               "max_minutes": args.max_minutes, "workers": args.workers,
                               "threads": args.threads}.items() if v is not None}
+    if args.probe_retrain:
+        over["probe_reuse"] = False
     if args.no_probe_study:
         over |= {"probe_bundles": (), "probe_species": ()}
     cfg = replace(cfg, **over)

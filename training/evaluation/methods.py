@@ -77,11 +77,47 @@ def train_config(cfg: EvalConfig, method: str):
                                 seed=cfg.seed, checkpoint_every=10 ** 9, log_every=25, **flags)
 
 
+#: fields of a run's training config that do not change the model (bookkeeping)
+_BOOKKEEPING = ("checkpoint_every", "log_every", "max_minutes")
+
+
+def committed_run(src: Source, style_model: Path) -> Path | None:
+    """The committed run ``models/characters/<species>-walk`` of a probe species when it was
+    trained with the default preset (``CharacterTrainConfig()``, bookkeeping aside) on the
+    same clip and stage-1 model; None otherwise."""
+    import json
+    from dataclasses import asdict
+
+    from motions_training.train_character import CharacterTrainConfig
+
+    run = REPO / "models" / "characters" / src.key.replace("_", "-")
+    try:
+        d = json.loads((run / "config.json").read_text())
+    except (OSError, ValueError):
+        return None
+    want = {k: v for k, v in asdict(CharacterTrainConfig()).items() if k not in _BOOKKEEPING}
+    got = {k: v for k, v in (d.get("train") or {}).items() if k not in _BOOKKEEPING}
+    same_clip = d.get("source") == {"file": src.file, "animation": src.animation}
+    same_stage1 = (REPO / str(d.get("style_model", ""))).resolve() == Path(style_model).resolve()
+    if got != want or not same_clip or not same_stage1:
+        return None
+    return run if (run / "model.safetensors").is_file() else None
+
+
 def run_tsd(c: JobContext) -> float:
-    """Train (unless trained) and sample our TSD model; returns the time training ended."""
+    """Train (unless trained, or a committed default-preset run of a probe species can be
+    reused: ``cfg.probe_reuse``) and sample our TSD model; returns the time training ended."""
+    import shutil
+
     from motions_training.style_model import load_checkpoint
     from motions_training.train_character import PromptSet, load_character_model, train_character
 
+    reuse = committed_run(c.src, c.style_model) if c.job.method == PROBE_METHOD and c.cfg.probe_reuse else None
+    if reuse is not None and not (c.run / "model.safetensors").exists():
+        c.run.mkdir(parents=True, exist_ok=True)
+        for name in ("config.json", "log.jsonl", "model.safetensors"):
+            shutil.copy2(reuse / name, c.run / name)
+        (c.run / "reused_from.txt").write_text(str(reuse.relative_to(REPO)) + "\n")
     if not (c.run / "model.safetensors").exists():
         train_character(c.run, c.motion, c.style_model, train_config(c.cfg, c.job.method),
                         prompts=PromptSet.load(c.out / "prompts.npz"),
@@ -222,7 +258,23 @@ def run_job(job: Job, cfg: EvalConfig, out: Path, style_model: Path) -> dict:
     clips = len(job.prompts) * cfg.samples if job_kind(job.method) in ("tsd", "bundle") else cfg.samples
     return {"source": job.source, "method": job.method, "model": job.model_key, "train_seconds": round(t1 - t0, 1),
             "sample_seconds": round(sample_s, 2), "clips": clips, "seconds_per_clip": round(sample_s / clips, 3),
-            "steps": steps_done(c.run), "trained_now": not trained}
+            "steps": steps_done(c.run), "trained_now": not trained,
+            "reused_run": _read_or_none(c.run / "reused_from.txt"), "train_cpu_seconds": train_cpu_seconds(c.run)}
+
+
+def _read_or_none(path: Path) -> str | None:
+    return path.read_text().strip() if path.is_file() else None
+
+
+def train_cpu_seconds(run: Path) -> float | None:
+    """CPU seconds of a run's training (its log's last ``cpu`` entry), None without one."""
+    import json
+
+    try:
+        lines = (run / "log.jsonl").read_text().strip().splitlines()
+        return float(json.loads(lines[-1])["cpu"]) if lines else None
+    except (OSError, ValueError, KeyError):
+        return None
 
 
 def steps_done(run: Path) -> int:

@@ -85,9 +85,9 @@ class EvalConfig:
     styles: tuple[str, ...] = ("old", "zombie")
     prompt_kinds: tuple[str, ...] = ("motion", "text", "text_unseen")
     model: str = "cpu"                     # TSD preset (and SinMDM's QnA sizes)
-    steps: int = 300                       # training budget per model (all methods)
+    steps: int = 1000                      # training budget per model (all methods; 1/3 of the default preset)
     batch: int = 8
-    max_minutes: float | None = 3.0        # per model
+    max_minutes: float | None = 20.0       # per model (a safety cap: 1000 steps take 2.5-7 CPU min)
     samples: int = 10                      # N per (source, prompt)
     sample_steps: int = 50                 # DDIM steps
     alpha: float = 1.0                     # the TSD's content (0) to stylised (1) blend: the bundles' default
@@ -102,9 +102,12 @@ class EvalConfig:
     # the probe study (docs/evaluation.md "The motion probe"): the committed bundles as
     # shipped, and further species trained with the default preset, on the text prompts
     probe_bundles: tuple[str, ...] = DEFAULT_BUNDLES
-    probe_species: tuple[str, ...] = ("chicken_walk", "deer_walk", "wolf_walk")
+    probe_species: tuple[str, ...] = ("chicken_walk", "wolf_walk", "tiger_walk")
     probe_steps: int | None = None         # None = the default preset's steps
     probe_minutes: float | None = 15.0     # wall-clock cap per probe-study model
+    # reuse a species' committed run (models/characters/<species>-walk) when it was trained
+    # with the default preset on the same clip, instead of training it again
+    probe_reuse: bool = True
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -125,7 +128,8 @@ class EvalConfig:
 QUICK = EvalConfig(sources=("human_walk", "chicken_walk"), styles=("old",), prompt_kinds=("motion", "text_unseen"),
                    model="cpu", steps=20, batch=2, max_minutes=1.0, samples=2, sample_steps=4, workers=1,
                    classifier_cap=1, classifier_styles=("neutral", "old", "zombie", "proud"), include_zeroad=False,
-                   probe_bundles=("wuson-walk",), probe_species=("chicken_walk",), probe_steps=10, probe_minutes=0.5)
+                   probe_bundles=("wuson-walk",), probe_species=("chicken_walk",), probe_steps=10, probe_minutes=0.5,
+                   probe_reuse=False)
 
 
 @dataclass(frozen=True)
