@@ -212,8 +212,28 @@ def test_committed_run_is_reused_only_when_trained_with_the_default_preset():
     from motions_training.evaluation.protocol import REPO, SOURCES
 
     style = REPO / "models" / "style" / "model.safetensors"
-    src = SOURCES["chicken_walk"]
-    assert committed_run(src, style) == REPO / "models" / "characters" / "chicken-walk"
+    src = SOURCES["wolf_walk"]
+    assert committed_run(src, style) == REPO / "models" / "characters" / "wolf-walk"
     assert committed_run(replace(src, animation="idle"), style) is None       # another clip
     assert committed_run(src, REPO / "models" / "style" / "other.safetensors") is None
     assert committed_run(SOURCES["deer_walk"], style) is None                  # no committed run
+    # the chicken's walk (a 19-frame cycle) now trains at 38 fps: its 30-fps run is not the default
+    import json
+
+    run = REPO / "models" / "characters" / "chicken-walk"
+    if json.loads((run / "config.json").read_text())["train"]["fps"] == 30.0:
+        assert committed_run(SOURCES["chicken_walk"], style) is None
+
+
+def test_samples_of_a_model_at_another_rate_are_brought_to_the_protocol_rate():
+    """A model trained at 17 fps (a long cycle) is asked for the protocol's 30-fps length in
+    its own frames, and its samples come back at 30 fps and exactly that length."""
+    from motions_training.evaluation.methods import at_protocol_rate, model_frames
+    from motions_runtime.canonical import canonical_skeleton
+    from motions_runtime.motion import Motion
+
+    assert model_frames(218, 17.0) == 124 and model_frames(218, 30.0) == 218 and model_frames(4, 10.0) == 8
+    sk = canonical_skeleton()
+    q = np.tile(sk.rest_rot[None], (124, 1, 1))
+    out = at_protocol_rate([Motion(sk, q, np.zeros((124, 3)), 17.0)], 218)
+    assert out[0].fps == 30.0 and out[0].num_frames == 218

@@ -42,7 +42,7 @@ from motions_runtime.skeleton import Skeleton
 
 from motions_training.qna import QnAConfig, QnADenoiserEncoder
 from motions_training.train_character import (CharacterTrainConfig, CharacterTrainError, ClipSampler, _lr,
-                                              ema_update, source_features)
+                                              ema_update, model_fps, source_features)
 from motions_training.tsd_model import TSD_PRESETS
 
 log = logging.getLogger(__name__)
@@ -104,9 +104,10 @@ def train_sinmdm(run: Path, motion: Motion, cfg: CharacterTrainConfig, *, source
     run.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
-    feats, unit = source_features(motion, cfg.fps)
+    fps = model_fps(motion, cfg.fps)
+    feats, unit = source_features(motion, fps)
     if feats.shape[0] < 8:
-        raise CharacterTrainError(f"the clip has {feats.shape[0]} frames at {cfg.fps:g} fps; at least 8 are needed")
+        raise CharacterTrainError(f"the clip has {feats.shape[0]} frames at {fps:g} fps; at least 8 are needed")
     stats = NormStats.fit([feats])
     xn = stats.normalize(feats).astype(np.float32)
     sk = motion.skeleton
@@ -118,7 +119,7 @@ def train_sinmdm(run: Path, motion: Motion, cfg: CharacterTrainConfig, *, source
     sqrt_ab = torch.tensor(np.sqrt(sched.alphas_cumprod), dtype=torch.float32)
     sqrt_1m = torch.tensor(np.sqrt(1 - sched.alphas_cumprod), dtype=torch.float32)
     sampler = ClipSampler(xn, cfg, rng)
-    extra = {"skeleton": sk.to_dict(), "layout": layout.to_dict(), "length_unit": unit, "fps": cfg.fps, "norm_mean": stats.mean.tolist(),
+    extra = {"skeleton": sk.to_dict(), "layout": layout.to_dict(), "length_unit": unit, "fps": fps, "norm_mean": stats.mean.tolist(),
              "norm_std": stats.std.tolist(), "train": cfg.to_dict(), "schedule": sched.to_dict(),
              "source": source or {}, "source_frames": int(feats.shape[0])}
     model.train()

@@ -67,7 +67,7 @@ class CharacterTrainConfig:
     resize_min: float = 0.75
     resize_max: float = 1.25
     text_prompt_prob: float = 0.5
-    fps: float = 30.0
+    fps: float | None = None         # training frame rate; None: 30, or fitted to the clip's cycle (model_fps)
     seed: int = 0
     use_tet: bool = True
     use_gcl: bool = True
@@ -234,6 +234,37 @@ class ClipSampler:
         i1 = np.minimum(i0 + 1, n - 1)
         w = (pos - i0)[:, None]
         return (x[i0] * (1 - w) + x[i1] * w).astype(np.float32)
+
+
+#: the range of cycle lengths (frames) the denoiser is fitted for. The QnA's receptive field
+#: is 17 frames (8 blocks of 3-frame windows) and the crops 96: a cycle much longer than
+#: that is generated as several short ones (the Wuson's 109-frame walk came out at 1.5-1.7×
+#: its speed, with 3-4 swings per source swing), a much shorter one has too few frames per
+#: swing. Measured in docs/training.md ("The training frame rate").
+CYCLE_FRAMES = (24.0, 64.0)
+#: the frame rate of the canonical space and of characters whose cycle fits CYCLE_FRAMES
+BASE_FPS = 30.0
+
+
+def model_fps(motion: Motion, fps: float | None = None) -> float:
+    """The frame rate a character is trained (and sampled) at: ``fps`` when given; else
+    :data:`BASE_FPS`, unless the clip's main cycle (``char_styles.gait_period`` at 30 fps)
+    lies outside :data:`CYCLE_FRAMES`, when the rate is the whole number of fps that brings
+    the cycle just inside the range (the Wuson's 109-frame walk: 17 fps, 62 frames; the
+    chicken's 19-frame walk: 38 fps, 24 frames)."""
+    if fps is not None:
+        if not np.isfinite(fps) or fps <= 0:
+            raise CharacterTrainError(f"fps must be a positive number, got {fps}")
+        return float(fps)
+    from motions_training.char_styles import gait_period
+
+    period = gait_period(motion.resample(BASE_FPS))
+    lo, hi = CYCLE_FRAMES
+    if period > hi:
+        return float(max(1, int(np.floor(BASE_FPS * hi / period))))
+    if period < lo:
+        return float(int(np.ceil(BASE_FPS * lo / period)))
+    return BASE_FPS
 
 
 def source_features(motion: Motion, fps: float) -> tuple[np.ndarray, float]:
@@ -438,13 +469,14 @@ def train_character(run: Path, motion: Motion, style_model_path: Path, cfg: Char
     for p in style_model.parameters():
         p.requires_grad_(False)
     style_stats = NormStats(np.asarray(sextra["norm_mean"]), np.asarray(sextra["norm_std"]))
-    feats, unit = source_features(motion, cfg.fps)
+    fps = model_fps(motion, cfg.fps)
+    feats, unit = source_features(motion, fps)
     if feats.shape[0] < 8:
-        raise CharacterTrainError(f"the clip has {feats.shape[0]} frames at {cfg.fps:g} fps; at least 8 are needed")
+        raise CharacterTrainError(f"the clip has {feats.shape[0]} frames at {fps:g} fps; at least 8 are needed")
     body = cfg.style_target == "body_parts"
     if prompts is None:
         prompts = PromptSet.load(run / "prompts.npz")
-    styled_raw = styled_targets(motion, cfg.fps, unit, prompts.styles) if body else {}
+    styled_raw = styled_targets(motion, fps, unit, prompts.styles) if body else {}
     stats = NormStats.fit([feats, *styled_raw.values()])      # the targets share the source's channels
     xn = stats.normalize(feats).astype(np.float32)
     styled = {k: stats.normalize(v).astype(np.float32) for k, v in styled_raw.items()}
@@ -492,7 +524,7 @@ def train_character(run: Path, motion: Motion, style_model_path: Path, cfg: Char
     pdev = torch.from_numpy(prompts.r6_dev)
     bank = prompts.bank
     by_style = [np.flatnonzero(prompts.style == k) for k in range(len(prompts.styles))]
-    extra_base = {"skeleton": sk.to_dict(), "layout": layout.to_dict(), "length_unit": unit, "fps": cfg.fps,
+    extra_base = {"skeleton": sk.to_dict(), "layout": layout.to_dict(), "length_unit": unit, "fps": fps,
                   "norm_mean": stats.mean.tolist(), "norm_std": stats.std.tolist(), "train": cfg.to_dict(),
                   "schedule": sched.to_dict(), "prediction": dif.Prediction.X0.value,
                   "style_model": str(style_model_path), "source": source or {}, "body_parts": parts.named(sk),

@@ -51,16 +51,38 @@ class JobContext:
         save_samples(sample_path(self.out, self.job.source, self.job.method, prompt_key), ms)
 
 
+def model_frames(frames: int, model_fps: float) -> int:
+    """The protocol's clip length (``frames`` at 30 fps) in frames of a model that runs at
+    ``model_fps`` (``train_character.model_fps``: a character whose cycle is long or short
+    is trained at another rate)."""
+    return max(8, int(round(frames * float(model_fps) / FPS)))
+
+
+def at_protocol_rate(ms: list[Motion], frames: int) -> list[Motion]:
+    """Samples made at a model's own rate, resampled to the protocol's 30 fps and cut to
+    ``frames`` frames (the last frame held where resampling leaves one short)."""
+    out = []
+    for m in ms:
+        r = m.resample(FPS)
+        if r.num_frames < frames:
+            idx = np.minimum(np.arange(frames), r.num_frames - 1)
+            r = r.replace(local_rot=r.local_rot[idx], root_pos=r.root_pos[idx],
+                          joint_pos=r.joint_pos[idx] if r.translated else None)
+        out.append(r if r.num_frames == frames else r.slice(0, frames))
+    return out
+
+
 def sample_tsd(model, extra: dict, cond: tuple[np.ndarray, np.ndarray, np.ndarray], frames: int,
                cfg: EvalConfig) -> list[Motion]:
     """The evaluation's one call into the TSD model's sampling: ``cfg.samples`` clips of
-    ``frames`` frames for the conditioning (f_p, μ, σ), seed ``cfg.seed``, DDIM
-    ``cfg.sample_steps`` steps, α = ``cfg.alpha``."""
+    ``frames`` frames (at 30 fps; sampled at the model's own rate) for the conditioning
+    (f_p, μ, σ), seed ``cfg.seed``, DDIM ``cfg.sample_steps`` steps, α = ``cfg.alpha``."""
     from motions_training.train_character import sample_character
 
     f_p, mu, sigma = cond
-    return sample_character(model, extra, f_p, mu, sigma, frames=frames, variations=cfg.samples, seed=cfg.seed,
-                            alpha=cfg.alpha, steps=cfg.sample_steps)
+    ms = sample_character(model, extra, f_p, mu, sigma, frames=model_frames(frames, extra["fps"]),
+                          variations=cfg.samples, seed=cfg.seed, alpha=cfg.alpha, steps=cfg.sample_steps)
+    return at_protocol_rate(ms, frames)
 
 
 def train_config(cfg: EvalConfig, method: str):
@@ -95,8 +117,14 @@ def committed_run(src: Source, style_model: Path) -> Path | None:
         d = json.loads((run / "config.json").read_text())
     except (OSError, ValueError):
         return None
+    from motions_training.evaluation.data import load_source
+    from motions_training.train_character import model_fps
+
     want = {k: v for k, v in asdict(CharacterTrainConfig()).items() if k not in _BOOKKEEPING}
     got = {k: v for k, v in (d.get("train") or {}).items() if k not in _BOOKKEEPING}
+    # the default's fps (None) is resolved from the clip; a run records what it was given
+    want["fps"] = model_fps(load_source(src))
+    got["fps"] = model_fps(load_source(src), got.get("fps"))
     same_clip = d.get("source") == {"file": src.file, "animation": src.animation}
     same_stage1 = (REPO / str(d.get("style_model", ""))).resolve() == Path(style_model).resolve()
     if got != want or not same_clip or not same_stage1:
@@ -153,9 +181,10 @@ def run_sinmdm(c: JobContext) -> float:
                      source={"file": c.src.file, "animation": c.src.animation})
     model, extra = load_sinmdm(c.run / "model.safetensors")
     t1 = time.perf_counter()
-    ms = sample_sinmdm(model, extra, frames=c.frames, variations=c.cfg.samples, seed=c.cfg.seed,
-                       steps=c.cfg.sample_steps, reference=c.motion if styled else None,
+    ms = sample_sinmdm(model, extra, frames=model_frames(c.frames, extra["fps"]), variations=c.cfg.samples,
+                       seed=c.cfg.seed, steps=c.cfg.sample_steps, reference=c.motion if styled else None,
                        ilvr_factor=c.cfg.ilvr_factor)
+    ms = at_protocol_rate(ms, c.frames)
     for pk in c.job.prompts:
         c.save(pk, ms)
     return t1
@@ -211,13 +240,14 @@ def run_bundle(c: JobContext) -> float:
     sb = manifest.style_bank
     with np.load(manifest.file(sb["file"]), allow_pickle=False) as d:
         bank = StyleBank.from_arrays({k: d[k] for k in d.files})
-    settings = resolve_settings(manifest, frames=c.frames, variations=c.cfg.samples, seed=c.cfg.seed, alpha=None,
+    settings = resolve_settings(manifest, frames=model_frames(c.frames, manifest.fps), variations=c.cfg.samples, seed=c.cfg.seed, alpha=None,
                                 steps=c.cfg.sample_steps, sampler=None, eta=None, in_place=False)
     denoiser = Graph.from_manifest_entry(manifest.path, manifest.graphs["denoiser"])
     t1 = time.perf_counter()
     for pk in c.job.prompts:
         f_p, mu, sigma = bank.lookup(c.text_z[pk], k=int(sb["k"]), temperature=float(sb["temperature"]))
-        c.save(pk, sample_motions(manifest, denoiser, StyleCode(f_p, mu, sigma), c.motion.skeleton, settings))
+        c.save(pk, at_protocol_rate(sample_motions(manifest, denoiser, StyleCode(f_p, mu, sigma), c.motion.skeleton,
+                                                   settings), c.frames))
     return t1
 
 

@@ -20,13 +20,17 @@ log = logging.getLogger(__name__)
 
 def probe_group(source: Motion, clips_by_prompt: dict[str, list[Motion]]) -> dict:
     """``{"prompts": {key: ProbeFigures.to_dict()}, "style_separation": float | None}`` of
-    one (character, method); the separation needs two prompts whose samples differ."""
+    one (character, method), with ``style_separation_posture`` (the same ratio of
+    ``probe.posture_distance``, blind to phase); the separation needs two prompts whose
+    samples differ."""
     from motions_training.probe import probe, style_separation
 
-    out = {"prompts": {k: probe(source, ms).to_dict() for k, ms in clips_by_prompt.items()}, "style_separation": None}
+    out = {"prompts": {k: probe(source, ms).to_dict() for k, ms in clips_by_prompt.items()}, "style_separation": None,
+           "style_separation_posture": None}
     if len(clips_by_prompt) >= 2:
         try:
             out["style_separation"] = round(style_separation(clips_by_prompt), 4)
+            out["style_separation_posture"] = round(style_separation(clips_by_prompt, "posture"), 4)
         except MotionsError as e:
             log.warning("probe: no style separation (%s)", e)
     return out

@@ -76,13 +76,14 @@ def wall_time_table(jobs: list[dict], methods: list[str]) -> list[str]:
 def probe_tables(probe: dict) -> list[str]:
     """Markdown lines: the probe of the protocol's methods per (source, prompt), then the
     probe study (committed bundles, default-preset species)."""
-    head = ["| character | method | prompt | speed × | spread × | seed distance | style separation |",
-            "|---|---|---|---|---|---|---|"]
+    head = ["| character | method | prompt | speed × | spread × | seed distance | style separation (frames) "
+            "| style separation (posture) |", "|---|---|---|---|---|---|---|---|"]
 
     def rows(name: str, method: str, g: dict) -> list[str]:
         out = []
         for i, (pk, f) in enumerate(g["prompts"].items()):
-            sep = _fmt(g["style_separation"]) if i == 0 else ""
+            sep = (f"{_fmt(g['style_separation'])} | {_fmt(g.get('style_separation_posture'))}" if i == 0
+                   else " | ")
             out.append(f"| {name} | {method} | {pk} | {_fmt(f['speed_ratio'])} | {_fmt(f['spread_ratio'])} | "
                        f"{_fmt(f['seed_distance'])} | {sep} |")
         return out
