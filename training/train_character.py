@@ -470,6 +470,9 @@ def train_character(run: Path, motion: Motion, style_model_path: Path, cfg: Char
         p.requires_grad_(False)
     style_stats = NormStats(np.asarray(sextra["norm_mean"]), np.asarray(sextra["norm_std"]))
     fps = model_fps(motion, cfg.fps)
+    if cfg.fps is None and fps != BASE_FPS:
+        log.info("training at %g fps: the clip's main cycle is outside %g-%g frames at %g fps (model_fps)", fps,
+                 *CYCLE_FRAMES, BASE_FPS)
     feats, unit = source_features(motion, fps)
     if feats.shape[0] < 8:
         raise CharacterTrainError(f"the clip has {feats.shape[0]} frames at {fps:g} fps; at least 8 are needed")
