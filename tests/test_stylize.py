@@ -68,6 +68,7 @@ def test_stylize_torchless_text_motion_image(tmp_path, tiny_bundle, encoders_dir
     and joints."""
     from motions_runtime.bundle import load_bundle_manifest
     from motions_runtime.formats.bvh import read_bvh
+    from motions_runtime.formats.gltf import read_gltf
 
     src = _read(WUSON)
     man = load_bundle_manifest(tiny_bundle)
@@ -75,7 +76,8 @@ def test_stylize_torchless_text_motion_image(tmp_path, tiny_bundle, encoders_dir
     runs = {
         "text": (["--style", "an old man"], None, 2 * man.character["source_frames"]),  # default length
         "motion": (["--style-motion", str(style_bvh), "--frames", "40"], "walky", 40),
-        "image": (["--style-image", str(flower), "--seconds", "1.5", "--in-place"], None, 45),
+        "image": (["--style-image", str(flower), "--seconds", "1.5", "--in-place"], None,
+                  int(round(1.5 * man.fps))),
     }
     outs = {}
     for kind, (prompt, name, frames) in runs.items():
@@ -90,7 +92,7 @@ def test_stylize_torchless_text_motion_image(tmp_path, tiny_bundle, encoders_dir
     assert WUSON.read_bytes() == before
     expected_names = {"text": "stylized_an_old_man", "motion": "walky", "image": "stylized_flower"}
     for kind, (out, frames) in outs.items():
-        ch = _read(out)
+        ch = read_gltf(out, fps=man.fps)           # the new clips' keys are at the bundle's rate
         new = sorted(set(ch.animations) - set(src.animations))
         assert set(src.animations) <= set(ch.animations)
         assert new == [f"{expected_names[kind]}_0", f"{expected_names[kind]}_1"], (kind, new)
@@ -101,10 +103,11 @@ def test_stylize_torchless_text_motion_image(tmp_path, tiny_bundle, encoders_dir
             assert np.all(np.isfinite(m.local_rot)) and np.all(np.isfinite(m.root_pos))
         a, b = (ch.animations[n] for n in new)
         assert not np.allclose(a.local_rot, b.local_rot, atol=1e-4)  # two different samples
+        orig = read_gltf(out, fps=src.fps)
         for n in src.animations:  # the originals are untouched
-            np.testing.assert_allclose(ch.animations[n].local_rot, src.animations[n].local_rot, atol=1e-6)
+            np.testing.assert_allclose(orig.animations[n].local_rot, src.animations[n].local_rot, atol=1e-6)
     # in place: the root's horizontal position never moves
-    img = _read(outs["image"][0]).animations["stylized_flower_0"]
+    img = read_gltf(outs["image"][0], fps=man.fps).animations["stylized_flower_0"]
     world = img.root_pos @ img.skeleton.base[:3, :3].T + img.skeleton.base[:3, 3]
     assert np.ptp(world[:, [0, 2]], axis=0).max() < 1e-5 and np.ptp(world[:, 1]) > 0
     # one BVH per variation, same frames and joints
