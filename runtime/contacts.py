@@ -8,12 +8,19 @@ thing everywhere.
   (``BodyParts.feet``), plus the ends of the arm chains whose rest height is as low as the
   feet (within ``QUADRUPED_HAND_HEIGHT`` of the leg length): a quadruped's forelegs
   (``bodyparts`` files them as arms) stand on the ground, a human's hands do not.
-- When a foot is in contact (``foot_contacts``): its world height (Y-up) is within
-  ``height_tol`` character lengths (``features.character_length``) of the ground and, when
-  ``speed_tol`` is given, its horizontal speed (central differences) is at most ``speed_tol``
-  character lengths per second. The ground of each foot is its lowest height in the clip
-  unless the caller passes one (e.g. measured on the source clip, so that a generated clip
-  that floats or sinks is judged against the source's floor).
+- When a foot is in contact (``foot_contacts``): its world height (Y-up) above the ground
+  is within the bottom ``lift_frac`` (a quarter) of the foot's own lift in the clip (its
+  highest point above the ground), bounded to [``MIN_HEIGHT_TOL``, ``height_tol``]
+  character lengths (``features.character_length``), and, when ``speed_tol`` is given, its
+  horizontal speed (central differences) is at most ``speed_tol`` character lengths per
+  second. The relative bound is what tells a low swing from a stance: a Wuson's or a
+  horse's feet never rise much above 5 % of its length, so with the 5 % bound alone
+  (``lift_frac=None``) nearly every swinging frame was "in contact" and the skating figure
+  measured swing speed (a walk whose stance feet stand perfectly still scored 0.29
+  lengths/s, 0.04 with the quarter of the lift). A foot that never lifts (a slide, a
+  shuffle) is in contact at every frame within ``MIN_HEIGHT_TOL``. The ground of each foot
+  is its lowest height in the clip unless the caller passes one (e.g. measured on the source
+  clip, so that a generated clip that floats or sinks is judged against the source's floor).
 - Travel (``contact_travel``): the horizontal root velocity that would make the feet in
   contact stand still, i.e. minus the mean velocity of the contact feet, smoothed and
   carried over frames without contact. It is zero for a clip whose feet are already planted
@@ -35,11 +42,15 @@ from motions_runtime.skeleton import Skeleton
 
 log = logging.getLogger(__name__)
 
-__all__ = ["HEIGHT_TOL", "SPEED_TOL", "ground_joints", "foot_indices", "foot_contacts", "clean_contacts",
+__all__ = ["HEIGHT_TOL", "MIN_HEIGHT_TOL", "LIFT_FRAC", "SPEED_TOL", "ground_joints", "foot_indices", "foot_contacts", "clean_contacts",
            "contact_travel", "skating_speeds"]
 
-#: Contact height above the ground, in character lengths (the evaluation's rule).
+#: Highest contact height above the ground, in character lengths.
 HEIGHT_TOL = 0.05
+#: Contact height bound below which a foot is always in contact, character lengths.
+MIN_HEIGHT_TOL = 0.01
+#: In contact: in the bottom LIFT_FRAC of the foot's lift (highest point above the ground).
+LIFT_FRAC = 0.25
 #: Slowest contact-speed threshold for labels that use speed, character lengths / s.
 SPEED_TOL = 0.1
 #: A hand stands on the ground when its rest height is within this fraction of the leg
@@ -83,14 +94,20 @@ def foot_indices(motion: Motion, feet: Sequence[int] | None) -> np.ndarray:
 
 def foot_contacts(motion: Motion, feet: Sequence[int] | None = None, height_tol: float = HEIGHT_TOL,
                   speed_tol: float | None = None, ground: np.ndarray | None = None,
-                  positions: np.ndarray | None = None) -> np.ndarray:
+                  positions: np.ndarray | None = None, lift_frac: float | None = LIFT_FRAC) -> np.ndarray:
     """Contact flags (F, K) bool for the K joints ``feet`` (default ``BodyParts.feet``).
+
+    Foot k is in contact at frame f when ``h[f, k] <= tol[k]`` with ``h`` the height above
+    the ground and ``tol[k] = clip(lift_frac * max_f h[f, k], MIN_HEIGHT_TOL * L,
+    height_tol * L)`` (L the character length; module docstring).
 
     Args:
         motion: the clip.
         feet: joint indices.
-        height_tol: contact height above the ground, character lengths.
+        height_tol: highest contact height above the ground, character lengths.
         speed_tol: if given, also require a horizontal speed <= this (lengths / s).
+        lift_frac: the contact height as a fraction of each foot's lift; None: ``height_tol``
+            alone (the rule before, which counts low swinging feet).
         ground: (K,) ground height per foot (file units, world Y); default each foot's
             lowest height in the clip.
         positions: (F, J, 3) world joint positions of ``motion`` if already computed.
@@ -102,7 +119,11 @@ def foot_contacts(motion: Motion, feet: Sequence[int] | None = None, height_tol:
     floor = h.min(axis=0, keepdims=True) if ground is None else np.asarray(ground, np.float64).reshape(1, -1)
     if floor.shape[1] != len(idx):
         raise MotionsError(f"ground must hold one height per foot ({len(idx)}), got {np.shape(ground)}")
-    contact = h - floor <= height_tol * unit
+    above = h - floor  # (F, K)
+    tol = np.full(len(idx), height_tol * unit)
+    if lift_frac is not None and len(above):
+        tol = np.clip(lift_frac * above.max(axis=0), min(MIN_HEIGHT_TOL, height_tol) * unit, tol)
+    contact = above <= tol
     if speed_tol is not None and len(pos) > 1:
         v = np.linalg.norm(np.gradient(pos[..., [0, 2]], axis=0), axis=-1) * motion.fps / unit
         contact &= v <= speed_tol

@@ -8,10 +8,11 @@
    clip is cleaned in that travelling frame: for a clip animated in place (all bundled
    walks are) the planted feet slide back at the walking speed, and they are locked after
    the travel has been added, not to the spot;
-3. contacts again in the travelling frame: runs of frames near the ground (height rule,
-   cleaned of flicker by ``clean_contacts``) that are slow (speed <= ``speed_tol``, by
-   default ``TRAVEL_SPEED_TOL`` of the travel speed) are steps; a step grows over the low
-   frames beside it that are slower than ``EXTEND`` x that; a low fast foot is a swing;
+3. contacts again in the travelling frame, by the one rule (``contacts.foot_contacts``:
+   in the bottom quarter of the foot's lift, so a low swing is not a contact), cleaned of
+   flicker by ``clean_contacts``: every run is a step. There is no speed test: a foot that
+   is on the ground and moves is what skating is, and the evaluation's figure counts it
+   (an explicit ``speed_tol`` still leaves fast contacts free);
 4. per step, the foot's horizontal position is locked at the mean x, z of its slow frames
    for the whole run (a foot near the ground never slides; its height stays the clip's);
    within ``blend_frames`` before and after a run, while the foot is in the air, the
@@ -38,20 +39,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from motions_runtime import rotations as rot
-from motions_runtime.contacts import (HEIGHT_TOL, SPEED_TOL, clean_contacts, contact_travel, foot_contacts,
-                                      ground_joints)
+from motions_runtime.contacts import HEIGHT_TOL, clean_contacts, contact_travel, foot_contacts, ground_joints
 from motions_runtime.errors import MotionsError
-from motions_runtime.features import character_length
 from motions_runtime.kinematics import two_bone_ik
 from motions_runtime.motion import Motion
 
 log = logging.getLogger(__name__)
-
-#: A step grows over the low frames beside it slower than EXTEND x the step speed.
-EXTEND = 3.0
-#: Default step speed: this fraction of the travel speed (a stance foot is much slower
-#: than the body, a swinging one faster).
-TRAVEL_SPEED_TOL = 0.75
 
 __all__ = ["RootMotion", "PlantResult", "plant_feet", "with_root_motion", "add_travel",
            "source_ground", "finish_clip"]
@@ -153,14 +146,12 @@ def _runs(col: np.ndarray) -> list[tuple[int, int]]:
     return out
 
 
-def _targets(pos: np.ndarray, low: np.ndarray, slow: np.ndarray, speed: np.ndarray, ext_speed: float,
-             blend: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _targets(pos: np.ndarray, steps: np.ndarray, blend: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """One foot's lock (module docstring, step 4).
 
     Args:
-        pos: (F, 3) the foot's path; low: (F,) near the ground; slow: (F,) a step (low and
-            slow, cleaned); speed: (F,) horizontal speed; ext_speed: a step grows over
-            the low frames next to it that are slower than this.
+        pos: (F, 3) the foot's path; steps: (F,) the cleaned contacts; blend: frames of
+            easing before and after a step.
 
     Returns:
         targets (F, 3) (x, z locked, y the clip's own), weights (F,) in [0, 1], and the
@@ -171,12 +162,8 @@ def _targets(pos: np.ndarray, low: np.ndarray, slow: np.ndarray, speed: np.ndarr
     weight = np.zeros(f)
     dist = np.full(f, np.inf)
     locked = np.zeros(f, bool)
-    for s, e in _runs(slow):
+    for s, e in _runs(steps):
         lock = pos[s:e, [0, 2]].mean(axis=0)
-        while s > 0 and low[s - 1] and not locked[s - 1] and speed[s - 1] <= ext_speed:
-            s -= 1
-        while e < f and low[e] and not slow[e] and speed[e] <= ext_speed:
-            e += 1
         locked[s:e] = True
         for i in range(max(0, s - blend), min(f, e + blend)):
             d = 0 if s <= i < e else (s - i if i < s else i - e + 1)
@@ -197,8 +184,8 @@ def plant_feet(motion: Motion, *, root_motion: RootMotion | str = RootMotion.KEE
         motion: the clip.
         root_motion: ``keep``, ``in-place`` or ``bake`` (``RootMotion``).
         height_tol, speed_tol: contact rule (``contacts.foot_contacts``), character
-            lengths and lengths per second; ``speed_tol`` None: ``TRAVEL_SPEED_TOL`` x
-            the clip's travel speed, at least ``SPEED_TOL``.
+            lengths and lengths per second; ``speed_tol`` None (default): no speed test,
+            every contact is locked.
         ground: ground height per ground joint, ``{joint index: world Y}`` (e.g. the
             source clip's lowest foot heights, ``source_ground``); joints it lacks use
             their lowest height in the clip.
@@ -226,19 +213,13 @@ def plant_feet(motion: Motion, *, root_motion: RootMotion | str = RootMotion.KEE
     c0 = foot_contacts(motion, feet, height_tol, ground=ground, positions=pos0)
     travel = contact_travel(motion, feet, c0, positions=pos0, ground=ground)
     moving = add_travel(motion, travel)
-    unit = character_length(sk)
-    if speed_tol is None:
-        speed_tol = max(SPEED_TOL, TRAVEL_SPEED_TOL * float(np.linalg.norm(travel, axis=1).mean()) * motion.fps / unit)
     pos, qg = moving.fk()
-    low = foot_contacts(moving, feet, height_tol, ground=ground, positions=pos)
-    slow = clean_contacts(low & foot_contacts(moving, feet, height_tol, speed_tol, ground=ground, positions=pos),
-                          min_frames=min_frames)
-    contact = np.zeros_like(low)
-    speed = np.linalg.norm(np.gradient(pos[:, list(feet)][..., [0, 2]], axis=0), axis=-1)  # (F, K) per frame
+    steps = clean_contacts(foot_contacts(moving, feet, height_tol, speed_tol, ground=ground, positions=pos),
+                           min_frames=min_frames)  # (F, K)
+    contact = np.zeros_like(steps)
     local = moving.local_rot.copy()
     for k, (a, b, c) in enumerate(chains):
-        target, w, contact[:, k] = _targets(pos[:, c], low[:, k], slow[:, k], speed[:, k], EXTEND * speed_tol * unit / motion.fps,
-                                            blend_frames)
+        target, w, contact[:, k] = _targets(pos[:, c], steps[:, k], blend_frames)
         on = w > 0
         if not on.any():
             continue

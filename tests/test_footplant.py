@@ -122,3 +122,73 @@ def test_source_ground_and_add_travel(walk):
     moved = add_travel(walk, np.tile([0.01, 0.0], (walk.num_frames, 1)))
     d = moved.positions()[:, 0] - walk.positions()[:, 0]
     np.testing.assert_allclose(d[:, 0], 0.01 * np.arange(1, walk.num_frames + 1), atol=1e-9)
+
+
+def _hop_clip(frames: int = 40, lift: float = 0.04):
+    """Both feet of the canonical T-pose, moved as one by the root: a stance of ``frames //
+    2`` frames standing still, then a low hop forward (peak ``lift`` character lengths, so
+    below the 5 % height bound everywhere)."""
+    from motions_runtime.canonical import canonical_skeleton
+    from motions_runtime.features import character_length
+    from motions_runtime.motion import Motion
+
+    sk = canonical_skeleton()
+    unit = character_length(sk)
+    half = frames // 2
+    w = np.linspace(0.0, 1.0, frames - half + 2)[1:-1]  # strictly inside the hop
+    root = np.tile(sk.offsets[0], (frames, 1)).astype(np.float64)
+    root[half:, 1] += lift * unit * np.sin(np.pi * w)
+    root[half:, 2] += 0.3 * unit * (0.5 - 0.5 * np.cos(np.pi * w))
+    return Motion(sk, np.tile(sk.rest_rot, (frames, 1, 1)), root, 30.0, "hop"), half
+
+
+def test_low_swing_is_not_a_contact():
+    """A foot swinging forward below 5 % of the character length is in the air: only the
+    standing frames (and the hop's first and last frames, in its bottom quarter) are
+    contacts, so the still stance scores no skating; the height bound alone counted the
+    swing."""
+    m, half = _hop_clip()
+    c = ct.foot_contacts(m)
+    assert c[:half].all()
+    assert c[half:].mean() < 0.25
+    old = ct.foot_contacts(m, lift_frac=None)
+    assert old.all()  # the swing was "in contact"
+    assert metrics.foot_skating(m) < 0.1 * metrics.foot_skating(m, lift_frac=None)
+
+
+def test_synthetic_walk_stance_does_not_skate(walk):
+    """The synthetic walk's stance feet stand still: its skating figure is near 0 (0.29
+    lengths/s by the height bound alone, which counted the low swing)."""
+    assert metrics.foot_skating(walk, lift_frac=None) > 0.2
+    assert metrics.foot_skating(walk) < 0.06
+
+
+def test_foot_that_never_lifts_is_always_in_contact():
+    """A shuffle: feet that never leave the ground (lift below MIN_HEIGHT_TOL) are in
+    contact at every frame, so their sliding counts in full."""
+    m, _ = _hop_clip(lift=0.005)
+    assert ct.foot_contacts(m).all()
+
+
+def test_planted_steps_do_not_slide(walk):
+    """Known answer on the two-bone legs of the walk with wobbling legs: wherever a foot is
+    locked and fully weighted its world x, z stay at the lock (zero slide)."""
+    rng = np.random.default_rng(2)
+    sk = walk.skeleton
+    legs = [sk.index(n) for n in ("l_hip", "r_hip", "l_knee", "r_knee")]
+    q = np.array(walk.local_rot)
+    wobble = rot.a_to_q(0.05 * np.sin(np.arange(walk.num_frames)[:, None, None] * 0.3 + rng.random((1, 4, 1)) * 6)
+                        * np.array([1.0, 0.0, 0.3]))
+    q[:, legs] = rot.q_mul(wobble, q[:, legs])
+    noisy = walk.replace(local_rot=q)
+    r = plant_feet(noisy, root_motion=RootMotion.BAKE)
+    xz = r.motion.positions()[:, list(r.feet)][..., [0, 2]]
+    runs = 0
+    for k in range(len(r.feet)):
+        col = r.contacts[:, k]
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], col.astype(np.int8), [0]])))
+        for s, e in zip(edges[::2], edges[1::2]):
+            np.testing.assert_allclose(xz[s:e, k], np.broadcast_to(xz[s:e, k].mean(axis=0), (e - s, 2)), atol=1e-6)
+            runs += 1
+    assert runs >= 4
+    assert metrics.foot_skating(r.motion) < 0.02

@@ -22,8 +22,8 @@ from collections.abc import Iterator, Sequence
 import numpy as np
 from scipy.spatial.distance import cdist
 
+from motions_runtime.contacts import HEIGHT_TOL, LIFT_FRAC, foot_indices
 from motions_runtime.contacts import foot_contacts as runtime_foot_contacts
-from motions_runtime.contacts import foot_indices
 from motions_runtime.errors import MotionsError
 from motions_runtime.features import character_length
 from motions_runtime.motion import Motion
@@ -248,21 +248,25 @@ def _feet(motion: Motion, feet: Sequence[int] | None) -> np.ndarray:
     return foot_indices(motion, feet)
 
 
-def foot_contacts(motion: Motion, feet: Sequence[int] | None = None, height_tol: float = 0.05,
-                  speed_tol: float | None = None) -> np.ndarray:
+def foot_contacts(motion: Motion, feet: Sequence[int] | None = None, height_tol: float = HEIGHT_TOL,
+                  speed_tol: float | None = None, lift_frac: float | None = LIFT_FRAC) -> np.ndarray:
     """Foot contact flags (F, K) bool for the K foot joints (default: body parts' feet).
 
     The one definition is ``motions_runtime.contacts.foot_contacts`` (also used by the
     runtime's ``--plant-feet``): foot k is in contact at frame f when its world height
-    (Y-up, ``motion.positions()``) is within ``height_tol * character_length`` of that
-    foot's lowest height in the clip; with ``speed_tol`` also when its horizontal (XZ)
-    speed (central differences, character lengths / s) is <= speed_tol.
+    (Y-up, ``motion.positions()``) above that foot's lowest height in the clip is within
+    the bottom ``lift_frac`` of its lift (its highest point above that), bounded to
+    [0.01, ``height_tol``] character lengths, so a foot swinging low is not a contact;
+    with ``speed_tol`` also when its horizontal (XZ) speed (central differences,
+    character lengths / s) is <= speed_tol. ``lift_frac=None``: the height bound alone
+    (the figure before issue 15's fix, which counted low swinging feet).
     """
-    return runtime_foot_contacts(motion, feet, height_tol, speed_tol)
+    return runtime_foot_contacts(motion, feet, height_tol, speed_tol, lift_frac=lift_frac)
 
 
-def foot_skating(motion: Motion, feet: Sequence[int] | None = None, height_tol: float = 0.05,
-                 speed_tol: float | None = None, per_frame: bool = False) -> float | np.ndarray:
+def foot_skating(motion: Motion, feet: Sequence[int] | None = None, height_tol: float = HEIGHT_TOL,
+                 speed_tol: float | None = None, per_frame: bool = False,
+                 lift_frac: float | None = LIFT_FRAC) -> float | np.ndarray:
     """Foot skating: mean horizontal (XZ) foot speed while in contact, character lengths / s.
 
     A (frame pair f -> f+1, foot) counts when the foot is in contact (``foot_contacts``) at
@@ -276,7 +280,7 @@ def foot_skating(motion: Motion, feet: Sequence[int] | None = None, height_tol: 
     f = motion.local_rot.shape[0]
     if idx.size == 0 or f < 2:
         return np.full(max(f - 1, 0), np.nan) if per_frame else 0.0
-    c = foot_contacts(motion, idx, height_tol, speed_tol)
+    c = foot_contacts(motion, idx, height_tol, speed_tol, lift_frac)
     pair = c[1:] & c[:-1]  # (F-1, K)
     xz = motion.positions()[:, idx][..., [0, 2]]
     v = np.linalg.norm(np.diff(xz, axis=0), axis=-1) * motion.fps / character_length(motion.skeleton)
