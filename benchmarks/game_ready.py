@@ -1,22 +1,26 @@
 #!/usr/bin/env python
-"""Game-ready clips (issue 15): foot skating before/after ``--plant-feet`` and loop seams,
-on the Wuson, the horse and the spearman with their committed bundles.
+"""Game-ready clips (issue 15): foot skating before/after ``--plant-feet``, what planting
+does to the style, and loop seams, on the Wuson, the horse and the spearman with their
+committed bundles.
 
-For each character the same sampled clips (``stylize.stylize`` with ``plant_feet=False``,
-one motion prompt, ``--variations`` seeds of one batch) are measured as sampled and after
-``footplant.finish_clip`` in each root-motion mode, next to the source clip itself:
+For each character, prompt (``--prompts``: the DeepMimic walk as a motion prompt, the text
+"an old man walking") and seed (one batch of ``--variations`` clips each), plain and with
+``--loop``, the clips sampled with ``plant_feet=False`` are measured by ``measure``: as
+sampled and after ``footplant.finish_clip``, next to the source clip itself:
 
 - foot skating: ``motions_training.metrics.foot_skating`` (the evaluation's figure: the
-  body parts' feet, height rule, character lengths per second), and the same on every
-  ground joint (a quadruped's forefeet too, ``contacts.ground_joints``);
-- with ``--loop``: the loop-seam figures of ``metrics.loop_seam`` on clips sampled with
-  ``loop=True`` and on clips sampled without.
+  body parts' feet, the one contact rule of ``contacts.foot_contacts``, character lengths
+  per second), and the figure of the old rule (the 5 % height bound alone, which counted
+  low swinging feet), all with the travel baked (the clips are animated in place);
+- the style: the probe's speed and spread ratios (``training/probe.py``) of the planted
+  clips over the unplanted ones, and their mean joint-rotation change;
+- with ``--loop``: the worst loop-seam pose ratio (``metrics.loop_seam``) after planting.
 
-Usage (repository root; a few minutes on 2 cores)::
+Usage (repository root; about 1.5 min a batch on 2 loaded cores)::
 
-    .venv/bin/python benchmarks/game_ready.py [--variations 3] [--loop] [--out benchmarks/results/game_ready.json]
+    .venv/bin/python benchmarks/game_ready.py [--prompts motion,old] [--seeds 0,1] [--loop]
 
-Prints the Markdown tables of ``docs/game-ready.md``. A script, not a test.
+Prints the Markdown table of ``docs/game-ready.md``. A script, not a test.
 """
 
 from __future__ import annotations
@@ -38,100 +42,112 @@ CHARACTERS = [
 STYLE = "data/human/deepmimic/humanoid3d_walk.txt"
 
 
-GATE = 0.25  # stance figure: contacts also need a speed <= this (character lengths / s)
-
-
-def _skate(m, feet=None, speed_tol=None) -> float:
+def _skate(m) -> float:
     from motions_training.metrics import foot_skating
 
-    return float(foot_skating(m, feet, speed_tol=speed_tol))
+    return float(foot_skating(m))
+
+
+PROMPTS = {"motion": STYLE, "old": "an old man walking"}  # --prompts keys: a motion file or a text
+
+
+def _prompt(key: str):
+    from motions_runtime.prompt_encoding import Prompt
+
+    return Prompt.motion(REPO / PROMPTS[key]) if key == "motion" else Prompt.text(PROMPTS[key])
+
+
+def measure(src, clips, *, loop: bool = False) -> dict:
+    """The figures of one batch of sampled (unplanted) ``clips`` of the source clip ``src``.
+
+    Foot skating (``metrics.foot_skating``, the one contact rule, and ``old``: the 5 %
+    height bound alone, ``lift_frac=None``) of the source and the clips with the travel
+    baked and after ``finish_clip`` (bake and keep); what planting does to the style: the
+    probe's speed and spread ratios (``training/probe.py``) of the planted clips over the
+    unplanted ones, and the mean joint-rotation change (``probe.clip_distance``, degrees);
+    jitter before and after."""
+    from motions_runtime.footplant import finish_clip, source_ground, with_root_motion
+    from motions_training.metrics import jitter
+    from motions_training.probe import angular_speed, clip_distance, pose_spread
+
+    ground = source_ground(src)
+    baked = [with_root_motion(m, "bake") for m in clips]
+    planted = [finish_clip(m, plant=True, root_motion="bake", ground=ground, loop=loop) for m in clips]
+    kept = [finish_clip(m, plant=True, root_motion="keep", ground=ground, loop=loop) for m in clips]
+    sb = with_root_motion(src, "bake")
+    mean = lambda xs: float(np.mean(xs))  # noqa: E731
+    return {
+        "source_baked": _skate(sb), "source_baked_old": float(foot_skating_old(sb)),
+        "sampled_baked": mean([_skate(m) for m in baked]), "sampled_baked_old": mean([foot_skating_old(m) for m in baked]),
+        "planted_bake": mean([_skate(m) for m in planted]), "planted_bake_old": mean([foot_skating_old(m) for m in planted]),
+        "planted_keep": mean([_skate(m) for m in kept]),
+        "speed_ratio": mean([angular_speed(p) / angular_speed(m) for p, m in zip(planted, clips)]),
+        "spread_ratio": mean([pose_spread(p) / pose_spread(m) for p, m in zip(planted, clips)]),
+        "rotation_change_deg": mean([np.degrees(clip_distance(p, m)) for p, m in zip(planted, clips)]),
+        "jitter_sampled": mean([jitter(m) for m in baked]), "jitter_planted": mean([jitter(m) for m in planted]),
+    }
+
+
+def foot_skating_old(m) -> float:
+    """The figure before the contact rule's fix: the 5 % height bound alone."""
+    from motions_training.metrics import foot_skating
+
+    return float(foot_skating(m, lift_frac=None))
 
 
 def main(argv: list[str] | None = None) -> int:
     from motions_runtime.bundle import load_bundle_manifest
-    from motions_runtime.contacts import ground_joints
-    from motions_runtime.footplant import finish_clip, source_ground, with_root_motion
     from motions_runtime.formats.gltf import read_gltf
-    from motions_runtime.prompt_encoding import Prompt
     from motions_runtime.stylize import stylize
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--variations", type=int, default=3)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--loop", action="store_true", help="also measure loop seams")
+    ap.add_argument("--variations", type=int, default=2)
+    ap.add_argument("--seeds", default="0", help="comma-separated seeds, one batch each")
+    ap.add_argument("--prompts", default="motion,old", help=f"comma-separated keys of {sorted(PROMPTS)}")
+    ap.add_argument("--loop", action="store_true", help="also sample --loop clips and measure loop seams")
     ap.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "game_ready.json")
     args = ap.parse_args(argv)
-    results = {"style_motion": STYLE, "variations": args.variations, "seed": args.seed, "characters": {}}
+    seeds = [int(x) for x in args.seeds.split(",")]
+    prompts = args.prompts.split(",")
+    results = {"variations": args.variations, "seeds": seeds, "prompts": {k: PROMPTS[k] for k in prompts},
+               "characters": {}}
     for name, char, bundle in CHARACTERS:
         t0 = time.perf_counter()
-        ch = read_gltf(REPO / char)
-        man = load_bundle_manifest(REPO / bundle)
-        src = ch.animations[man.character["animation"]]
-        feet = ground_joints(src.skeleton)
-        clips = stylize(REPO / char, REPO / bundle, Prompt.motion(REPO / STYLE), variations=args.variations,
-                        seed=args.seed, plant_feet=False)
-        ground = source_ground(src)
-        row = {
-            "source": {"as_file": _skate(src), "baked": _skate(with_root_motion(src, "bake")),
-                       "as_file_all_feet": _skate(src, feet), "baked_all_feet": _skate(with_root_motion(src, "bake"), feet),
-                       "baked_stance": _skate(with_root_motion(src, "bake"), speed_tol=GATE)},
-            "frames": clips[0].num_frames,
-            "sampled": {}, "planted": {},
-        }
-        row["sampled"] = {"as_sampled": np.mean([_skate(m) for m in clips]),
-                          "baked": np.mean([_skate(with_root_motion(m, "bake")) for m in clips]),
-                          "baked_all_feet": np.mean([_skate(with_root_motion(m, "bake"), feet) for m in clips]),
-                          "baked_stance": np.mean([_skate(with_root_motion(m, "bake"), speed_tol=GATE) for m in clips])}
-        for mode in ("keep", "bake", "in-place"):
-            out = [finish_clip(m, plant=True, root_motion=mode, ground=ground) for m in clips]
-            row["planted"][mode] = float(np.mean([_skate(m) for m in out]))
-            row["planted"][mode + "_all_feet"] = float(np.mean([_skate(m, feet) for m in out]))
-            row["planted"][mode + "_stance"] = float(np.mean([_skate(m, speed_tol=GATE) for m in out]))
-        if args.loop:
-            from motions_training.metrics import loop_seam
+        src = read_gltf(REPO / char).animations[load_bundle_manifest(REPO / bundle).character["animation"]]
+        rows = {}
+        for key in prompts:
+            for seed in seeds:
+                for loop in ((False, True) if args.loop else (False,)):
+                    clips = stylize(REPO / char, REPO / bundle, _prompt(key), variations=args.variations, seed=seed,
+                                    plant_feet=False, loop=loop)
+                    row = measure(src, clips, loop=loop)
+                    if loop:
+                        from motions_runtime.footplant import finish_clip, source_ground
+                        from motions_training.metrics import loop_seam
 
-            looped = stylize(REPO / char, REPO / bundle, Prompt.motion(REPO / STYLE), variations=args.variations,
-                             seed=args.seed, plant_feet=False, loop=True)
-            planted = stylize(REPO / char, REPO / bundle, Prompt.motion(REPO / STYLE), variations=args.variations,
-                              seed=args.seed, loop=True)
-            row["loop"] = {"plain": [loop_seam(m) for m in clips], "loop": [loop_seam(m, closed=True) for m in looped],
-                           "loop_planted": [loop_seam(m, closed=True) for m in planted],
-                           "loop_skating_planted": float(np.mean([_skate(with_root_motion(m, "bake")) for m in planted]))}
-        row["seconds"] = time.perf_counter() - t0
-        results["characters"][name] = row
-        print(f"{name}: done in {row['seconds']:.0f} s", file=sys.stderr)
+                        done = [finish_clip(m, root_motion="bake", ground=source_ground(src), loop=True) for m in clips]
+                        row["seam_pose_ratio_planted"] = max(loop_seam(m, closed=True)["pose_ratio"] for m in done)
+                    rows[f"{key} seed {seed}{' --loop' if loop else ''}"] = row
+        results["characters"][name] = {"rows": rows, "seconds": time.perf_counter() - t0}
+        print(f"{name}: done in {time.perf_counter() - t0:.0f} s", file=sys.stderr)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(results, indent=1, default=float) + "\n")
-    print("| character | source as in file | source, travel baked | sampled | sampled, travel baked | "
-          "planted keep | planted bake | planted in-place |")
-    print("|---|---|---|---|---|---|---|---|")
-    for name, r in results["characters"].items():
-        s, g, p = r["source"], r["sampled"], r["planted"]
-        print(f"| {name} | {s['as_file']:.3f} | {s['baked']:.3f} | {g['as_sampled']:.3f} | {g['baked']:.3f} | "
-              f"{p['keep']:.3f} | {p['bake']:.3f} | {p['in-place']:.3f} |")
-    print()
-    print("every ground joint (forefeet too):")
-    for name, r in results["characters"].items():
-        s, g, p = r["source"], r["sampled"], r["planted"]
-        print(f"| {name} | {s['as_file_all_feet']:.3f} | {s['baked_all_feet']:.3f} | | {g['baked_all_feet']:.3f} | "
-              f"{p['keep_all_feet']:.3f} | {p['bake_all_feet']:.3f} | {p['in-place_all_feet']:.3f} |")
-    print()
-    print(f"stance figure (contacts also slower than {GATE} lengths/s), travel baked:")
-    for name, r in results["characters"].items():
-        print(f"| {name} | {r['source']['baked_stance']:.3f} | {r['sampled']['baked_stance']:.3f} | "
-              f"{r['planted']['bake_stance']:.3f} |")
-    if args.loop:
-        print()
-        print("| character | pose ratio plain | --loop | --loop planted | velocity ratio plain | --loop | --loop planted "
-              "| root velocity ratio plain | --loop | --loop planted |")
-        for name, r in results["characters"].items():
-            cells = []
-            for key in ("pose_ratio", "velocity_ratio", "root_velocity_ratio"):
-                for part in ("plain", "loop", "loop_planted"):
-                    v = [x[key] for x in r["loop"][part]]
-                    cells.append(f"{np.mean(v):.2f} (max {np.max(v):.2f})")
-            print(f"| {name} | " + " | ".join(cells) + " |")
+    print(table(results))
     return 0
+
+
+def table(results: dict) -> str:
+    """The Markdown table of ``docs/game-ready.md`` from ``main``'s results."""
+    out = ["| character | clips | source | sampled | planted (bake) | planted (keep) | old rule: source / sampled / planted "
+           "| speed ratio | spread ratio | rotation change (deg) | jitter sampled -> planted |",
+           "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for name, ch in results["characters"].items():
+        for label, r in ch["rows"].items():
+            out.append(f"| {name} | {label} | {r['source_baked']:.3f} | {r['sampled_baked']:.3f} | **{r['planted_bake']:.3f}** "
+                       f"| {r['planted_keep']:.3f} | {r['source_baked_old']:.3f} / {r['sampled_baked_old']:.3f} / "
+                       f"{r['planted_bake_old']:.3f} | {r['speed_ratio']:.3f} | {r['spread_ratio']:.3f} "
+                       f"| {r['rotation_change_deg']:.2f} | {r['jitter_sampled']:.2f} -> {r['jitter_planted']:.2f} |")
+    return "\n".join(out)
 
 
 if __name__ == "__main__":

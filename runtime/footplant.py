@@ -13,8 +13,10 @@
    flicker by ``clean_contacts``: every run is a step. There is no speed test: a foot that
    is on the ground and moves is what skating is, and the evaluation's figure counts it
    (an explicit ``speed_tol`` still leaves fast contacts free);
-4. per step, the foot's horizontal position is locked at the mean x, z of its slow frames
-   for the whole run (a foot near the ground never slides; its height stays the clip's);
+4. per step, the foot's horizontal position is locked at the mean x, z of its frames
+   for the whole run (a foot near the ground never slides; its height stays the clip's),
+   but a foot is moved at most ``MAX_SHIFT`` off its own path (a foot that shuffles along
+   the ground through a long contact has its sliding reduced, not its leg yanked);
    within ``blend_frames`` before and after a run, while the foot is in the air, the
    target eases (smoothstep) between the clip's own foot path and the lock, so lifting and
    landing do not pop;
@@ -41,10 +43,14 @@ import numpy as np
 from motions_runtime import rotations as rot
 from motions_runtime.contacts import HEIGHT_TOL, clean_contacts, contact_travel, foot_contacts, ground_joints
 from motions_runtime.errors import MotionsError
+from motions_runtime.features import character_length
 from motions_runtime.kinematics import two_bone_ik
 from motions_runtime.motion import Motion
 
 log = logging.getLogger(__name__)
+
+#: The most the clean-up moves a foot off its sampled path, in character lengths.
+MAX_SHIFT = 0.04
 
 __all__ = ["RootMotion", "PlantResult", "plant_feet", "with_root_motion", "add_travel",
            "source_ground", "finish_clip"]
@@ -177,7 +183,7 @@ def _targets(pos: np.ndarray, steps: np.ndarray, blend: int) -> tuple[np.ndarray
 
 def plant_feet(motion: Motion, *, root_motion: RootMotion | str = RootMotion.KEEP, height_tol: float = HEIGHT_TOL,
                speed_tol: float | None = None, ground: dict[int, float] | None = None, blend_frames: int = 4,
-               min_frames: int = 3) -> PlantResult:
+               min_frames: int = 3, max_shift: float = MAX_SHIFT) -> PlantResult:
     """Lock the feet in contact (module docstring).
 
     Args:
@@ -191,6 +197,9 @@ def plant_feet(motion: Motion, *, root_motion: RootMotion | str = RootMotion.KEE
             their lowest height in the clip.
         blend_frames: frames over which a foot eases into and out of its lock.
         min_frames: shortest contact that is locked.
+        max_shift: the most a foot is moved from its own path, character lengths: a foot
+            that shuffles along the ground through a long contact is held back by at most
+            this (its sliding is reduced, not removed) instead of yanking the leg.
 
     Returns:
         a ``PlantResult``.
@@ -213,6 +222,7 @@ def plant_feet(motion: Motion, *, root_motion: RootMotion | str = RootMotion.KEE
     c0 = foot_contacts(motion, feet, height_tol, ground=ground, positions=pos0)
     travel = contact_travel(motion, feet, c0, positions=pos0, ground=ground)
     moving = add_travel(motion, travel)
+    unit = character_length(sk)
     pos, qg = moving.fk()
     steps = clean_contacts(foot_contacts(moving, feet, height_tol, speed_tol, ground=ground, positions=pos),
                            min_frames=min_frames)  # (F, K)
@@ -223,7 +233,9 @@ def plant_feet(motion: Motion, *, root_motion: RootMotion | str = RootMotion.KEE
         on = w > 0
         if not on.any():
             continue
-        tgt = pos[on, c] + w[on, None] * (target[on] - pos[on, c])
+        shift = w[on, None] * (target[on] - pos[on, c])  # (n, 3)
+        n = np.linalg.norm(shift, axis=1, keepdims=True)
+        tgt = pos[on, c] + shift * np.minimum(1.0, max_shift * unit / np.maximum(n, 1e-12))
         d1, d2 = two_bone_ik(pos[on, a], pos[on, b], pos[on, c], tgt, pos[on, b] - pos[on, a])  # keep the bend plane
         qa2 = rot.q_mul(d1, qg[on, a])
         qb2 = rot.q_mul(d2, rot.q_mul(d1, qg[on, b]))
