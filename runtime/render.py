@@ -110,8 +110,9 @@ def view_axes(motion: Motion, positions: np.ndarray | None = None) -> tuple[np.n
         ``(forward, left, how)``: unit (3,) world vectors with zero Y, ``forward = left x
         up`` (left = +X gives forward = +Z), and ``how`` in ``"travel"`` (PCA of the joint
         centroid's XZ path, when it spans more than ``TRAVEL_FRACTION`` of the body size;
-        signed along the travel), ``"left-right"`` (left-minus-right body-part offset,
-        averaged over the clip) or ``"default"`` (+X left).
+        signed along the travel), ``"left-right"`` (left-minus-right body-part offset of
+        the rest pose under the clip's root rotation, averaged over the clip: the pose of
+        the limbs does not turn it) or ``"default"`` (+X left).
     """
     pos = motion.positions() if positions is None else positions  # (F, J, 3)
     size = float(np.ptp(pos.reshape(-1, 3), axis=0).max()) or 1.0
@@ -135,7 +136,14 @@ def view_axes(motion: Motion, positions: np.ndarray | None = None) -> tuple[np.n
             li = list(groups["left_arm"]) + list(groups["left_leg"])
             ri = list(groups["right_arm"]) + list(groups["right_leg"])
             if li and ri:
-                lr = (pos[:, li].mean(axis=1) - pos[:, ri].mean(axis=1)).mean(axis=0)
+                # the rest pose carried by the clip's root (and the roots' translations): a
+                # pose that spreads or crosses the legs must not turn the camera, so the
+                # source and a restyled clip of it are seen from the same side
+                sk = motion.skeleton
+                q = np.broadcast_to(sk.rest_rot[None], motion.local_rot.shape).copy()
+                q[:, 0] = motion.local_rot[:, 0]
+                rest = fk_matrices(sk, q, motion.root_pos)[..., :3, 3]
+                lr = (rest[:, li].mean(axis=1) - rest[:, ri].mean(axis=1)).mean(axis=0)
                 lr[1] = 0.0
                 if np.linalg.norm(lr) > 1e-3 * size:
                     left = lr

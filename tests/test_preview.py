@@ -135,3 +135,23 @@ def test_progress_bar_delay():
     bar.update(3, 3)
     bar.close()
     assert "3/3" in s.getvalue()
+
+
+def test_the_camera_does_not_turn_with_the_pose_of_the_limbs():
+    """A clip whose legs are swung out (a style) is seen from the same side as the clip it
+    was made from: view_axes reads the facing from the rest pose under the clip's root."""
+    from motions_runtime import rotations as rot
+    from motions_runtime.formats import load_motion
+    from motions_runtime.render import body_part_groups, view_axes
+
+    m = load_motion(REPO / "data" / "characters" / "wuson" / "Testwuson.glb", animation="Wuson_Walk")
+    m = m.replace(root_pos=np.broadcast_to(m.root_pos[:1], m.root_pos.shape).copy())   # in place
+    groups = body_part_groups(m.skeleton)
+    q = m.local_rot.copy()
+    swing = rot.a_to_q(np.array([0.0, 0.0, 0.6]))
+    for j in list(groups["left_leg"])[:1] + list(groups["left_arm"])[:1]:
+        q[:, j] = rot.q_mul(q[:, j], swing)
+    f0, _, how0 = view_axes(m)
+    f1, _, how1 = view_axes(m.replace(local_rot=q))
+    assert how0 == how1 == "left-right"
+    assert np.degrees(np.arccos(np.clip(f0 @ f1, -1, 1))) < 1.0
