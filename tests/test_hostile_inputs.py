@@ -402,7 +402,7 @@ def test_prompt_api_validates_text():
 
 def test_gltf_key_spacing_below_rounding_gives_the_default_fps(tmp_path):
     """Fuzz case 1065: key times 2e-6 s apart rounded to a spacing of 0 (ZeroDivisionError)."""
-    from motions_runtime.formats import gltf as G
+    from motions_runtime.formats.gltf import animation as G
 
     class Raw:
         path = tmp_path / "x.glb"

@@ -19,7 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from motions_runtime.errors import FormatError
-from motions_runtime.formats.gltf import _load, _rig
+from motions_runtime.formats.gltf.container import _load
+from motions_runtime.formats.gltf.rig import _rig
 from motions_runtime.skeleton import Skeleton
 
 log = logging.getLogger(__name__)
