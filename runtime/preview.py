@@ -16,11 +16,11 @@ from __future__ import annotations
 
 import logging
 import os
-import tempfile
 from pathlib import Path
 from typing import Callable, Sequence
 
 from motions_runtime.errors import FormatError, MotionsError
+from motions_runtime.fileio import atomic_path
 
 log = logging.getLogger(__name__)
 
@@ -124,18 +124,9 @@ def preview(path: str | os.PathLike, out: str | os.PathLike, *, clips: Sequence[
     fmt = {".png": "PNG", ".jpg": "JPEG", ".jpeg": "JPEG", ".gif": "GIF", ".webp": "WEBP"}[suffix]
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
-    except OSError as e:
-        raise FormatError(out, f"cannot write the preview: {e}") from e
-    try:
-        with os.fdopen(fd, "wb") as fh:
+        with atomic_path(out) as tmp, open(tmp, "wb") as fh:
             pics[0].save(fh, format=fmt, **kw)
-        os.chmod(tmp, os.stat(out).st_mode & 0o777 if out.exists() else 0o644)  # mkstemp makes it 0600
-        os.replace(tmp, out)
     except OSError as e:
         raise FormatError(out, f"cannot write the preview: {e}") from e
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
     log.info("preview %s: %d clip(s) from %s", out, len(chosen), path)
     return out

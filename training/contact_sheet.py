@@ -28,8 +28,9 @@ Drawing choices:
   limbs blue, right limbs red, torso dark grey, props light grey; one colour when the body
   parts cannot be found.
 
-The PNG is written to a temporary file in the target directory and moved into place with
-``os.replace``: an existing file is replaced only when the whole sheet was rendered.
+The PNG is written with ``motions_runtime.fileio.atomic_path`` (a temporary file in the
+target directory, moved into place): an existing file is replaced only when the whole sheet
+was rendered.
 """
 
 from __future__ import annotations
@@ -37,13 +38,13 @@ from __future__ import annotations
 import logging
 import os
 import sys
-import tempfile
 from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 
 from motions_runtime.errors import FormatError, MotionsError
+from motions_runtime.fileio import atomic_path
 from motions_runtime.motion import Motion
 from motions_runtime.render import PART_COLOURS, PLAIN_COLOUR, PROP_COLOUR, TRAVEL_FRACTION, view_axes  # noqa: F401
 from motions_runtime.render import joint_colours
@@ -177,18 +178,10 @@ def contact_sheet(rows: Sequence[tuple[str, Motion]], path: str | os.PathLike, *
                      fontsize=9, wrap=True)
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-        except OSError as e:
-            raise FormatError(path, f"cannot write the contact sheet: {e}") from e
-        try:
-            with os.fdopen(fd, "wb") as fh:
+            with atomic_path(path) as tmp, open(tmp, "wb") as fh:
                 fig.savefig(fh, format="png", dpi=dpi, facecolor="white")
-            os.replace(tmp, path)
         except OSError as e:
             raise FormatError(path, f"cannot write the contact sheet: {e}") from e
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
     finally:
         fig.clear()
     log.info("contact sheet %s: %d rows x %d poses (%s view)", path, len(rows), frames, view)

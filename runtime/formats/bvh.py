@@ -32,8 +32,8 @@ Writing (``write_bvh``)
     rotation times scale), so the written file reproduces the motion's world FK joint
     positions. That product is a rotation when every rest scale is uniform (mirrors, i.e.
     negative scales, included); otherwise its nearest rotation is used and a warning
-    gives the position error. The file is written to a temporary file in the
-    target folder and moved into place with ``os.replace``: it is never partially written.
+    gives the position error. The file is written with ``fileio.atomic_write_text`` (a
+    temporary file in the target folder, moved into place): never partially written.
 """
 
 from __future__ import annotations
@@ -43,16 +43,14 @@ import logging
 import math
 import os
 import re
-import tempfile
-from collections.abc import Callable
 from pathlib import Path
-from typing import TextIO
 
 import numpy as np
 
 from motions_runtime import limits
 from motions_runtime import rotations as rot
 from motions_runtime.errors import FormatError, SkeletonError
+from motions_runtime.fileio import atomic_write_text  # re-exported: the one atomic writer
 from motions_runtime.motion import Motion
 from motions_runtime.skeleton import Skeleton
 
@@ -104,33 +102,6 @@ def snap_fps(fps: float, tol: float = 1e-4) -> float:
     if r > 0 and abs(fps - r) <= tol * r:
         return float(r)
     return float(fps)
-
-
-def atomic_write_text(path: str | os.PathLike, write: Callable[[TextIO], None]) -> None:
-    """Write a text file atomically: ``write(fh)`` fills a temporary file in the same
-    folder, which then replaces ``path`` (``os.replace``). On any error the temporary
-    file is removed and ``path`` is left as it was."""
-    path = Path(path)
-    folder = path.parent if str(path.parent) else Path(".")
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
-    except OSError as e:
-        raise FormatError(path, f"cannot create a file in {folder}: {e.strerror or e}") from None
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
-            write(fh)
-        try:
-            mode = os.stat(path).st_mode & 0o777 if path.exists() else 0o644
-            os.chmod(tmp, mode)
-        except OSError:
-            pass
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
 
 
 class _Tokens:
@@ -478,7 +449,7 @@ def _build_motion(path: Path, joints: list[dict], data: np.ndarray, frame_time: 
 
 # --------------------------------------------------------------------------- writing
 def write_bvh(path: str | os.PathLike, motion: Motion, *, order: str = "ZXY", precision: int = 6) -> None:
-    """Write ``motion`` as a BVH file, atomically (temporary file + ``os.replace``).
+    """Write ``motion`` as a BVH file, atomically (``fileio.atomic_write_text``).
 
     Rest rotations, rest scales and ``Skeleton.base`` are baked (module docstring), so
     ``read_bvh(path).positions()`` equals ``motion.positions()`` (world space, file
@@ -503,7 +474,7 @@ def write_bvh(path: str | os.PathLike, motion: Motion, *, order: str = "ZXY", pr
         raise FormatError(path, f"precision must be an integer in 1..17, got {precision!r}")
     text = _bvh_text(path, motion, order_u, precision)
     try:
-        atomic_write_text(path, lambda fh: fh.write(text))
+        atomic_write_text(path, text)
     except OSError as e:
         raise FormatError(path, f"cannot write: {e.strerror or e}") from None
 

@@ -4,10 +4,11 @@
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import numpy as np
+
+from motions_runtime.fileio import atomic_write_text
 
 from motions_training.evaluation.data import load_samples, load_source, sample_path
 from motions_training.evaluation.protocol import METRICS, RANKED, SOURCES, EvalConfig, Prompt
@@ -144,7 +145,7 @@ def write_report(rows: list[dict], ranks: dict, by_metric: dict, cfg: EvalConfig
     js = {"command": command, "config": cfg.to_dict(), "ranked_metrics": RANKED, "rows": rows,
           "mean_rank": ranks, "mean_rank_by_metric": by_metric, **extras}
     jpath, mpath = docs / f"{stem}.json", docs / f"{stem}.md"
-    _atomic_write(jpath, json.dumps(js, indent=1) + "\n")
+    atomic_write_text(jpath, json.dumps(js, indent=1) + "\n")
     L = _header(cfg, command, extras, stem)
     for human, title in ((True, "Human (canonical) sources"), (False, "Non-human sources")):
         if any(r["human"] == human for r in rows):
@@ -164,14 +165,8 @@ def write_report(rows: list[dict], ranks: dict, by_metric: dict, cfg: EvalConfig
     L += ["What the metrics mean, the choices behind them and what we tried: `docs/evaluation.md`.", ""]
     if extras.get("discussion"):
         L += ["## Discussion", "", extras["discussion"], ""]
-    _atomic_write(mpath, "\n".join(L) + "\n")
+    atomic_write_text(mpath, "\n".join(L) + "\n")
     return mpath, jpath
-
-
-def _atomic_write(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
 
 
 def contact_sheets(cfg: EvalConfig, out: Path, docs: Path, prompts: list[Prompt], stem: str) -> dict[str, str]:

@@ -15,8 +15,9 @@ xyzw, renormalised and hemisphere-continuous, ``ANIM_LINEAR`` interpolation, cha
 on skin joints (plus the root translation on joint 0 and the animated translations of other
 joints, ``Motion.translated``), one channel per (node, path). The
 file is built with pygltflib (the input's JSON is turned into pygltflib objects directly,
-~100x faster than its own decoder), saved with ``save_binary`` into a temporary file in the
-destination folder and moved into place with ``os.replace``. ``append_animation`` and
+~100x faster than its own decoder), saved with ``save_binary`` through
+``motions_runtime.fileio.atomic_path`` (a temporary file in the destination folder, moved
+into place). ``append_animation`` and
 ``save_glb`` are the one glTF writer, shared with ``motions_runtime.formats.glb_character``.
 
 Conventions: glTF is Y-up, metres, right-handed; quaternions are xyzw (as in

@@ -12,7 +12,6 @@ import dataclasses
 import functools
 import logging
 import os
-import tempfile
 import typing
 from collections import Counter
 from pathlib import Path
@@ -23,6 +22,7 @@ import pygltflib
 
 from motions_runtime import rotations as rot
 from motions_runtime.errors import FormatError, MotionsError
+from motions_runtime.fileio import atomic_path
 from motions_runtime.formats.gltf.container import _load, _Raw
 from motions_runtime.formats.gltf.rig import _node_local, _rig, _Rig
 from motions_runtime.formats.gltf.skin import _renormalise_into
@@ -189,8 +189,8 @@ def append_animation(g: pygltflib.GLTF2, blob: bytearray, joint_nodes: Sequence[
 
 
 def save_glb(g: pygltflib.GLTF2, blob: bytes | bytearray, path: str | os.PathLike) -> Path:
-    """Write ``g`` with ``blob`` as its BIN chunk to ``path`` (``save_binary`` into a
-    temporary file in the same folder, then ``os.replace``: never a half-written file)."""
+    """Write ``g`` with ``blob`` as its BIN chunk to ``path`` (``save_binary`` into
+    ``fileio.atomic_path``'s temporary file beside it: never a half-written file)."""
     dst = Path(path)
     if dst.suffix.lower() != ".glb":
         raise FormatError(dst, "output must be a .glb file")
@@ -201,20 +201,11 @@ def save_glb(g: pygltflib.GLTF2, blob: bytes | bytearray, path: str | os.PathLik
         g.buffers[0].uri = None
     g.set_binary_blob(bytes(blob))
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{dst.name}.", suffix=".tmp", dir=dst.parent)
-        os.close(fd)
+        with atomic_path(dst) as tmp:
+            if not g.save_binary(str(tmp)):
+                raise FormatError(dst, "pygltflib could not write the file")
     except OSError as e:
         raise FormatError(dst, f"cannot write: {e.strerror or e}") from None
-    try:
-        if not g.save_binary(tmp):
-            raise FormatError(dst, "pygltflib could not write the file")
-        os.chmod(tmp, os.stat(dst).st_mode & 0o777 if dst.exists() else 0o644)  # mkstemp makes it 0600
-        os.replace(tmp, dst)
-    except OSError as e:
-        raise FormatError(dst, f"cannot write: {e.strerror or e}") from None
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
     return dst
 
 
