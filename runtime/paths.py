@@ -42,7 +42,7 @@ DATA_PACKAGE = "motions_data"
 
 __all__ = [
     "DATA_ENV", "ENCODERS_ENV", "MODELS_ENV", "bundle_dirs", "checkout_root", "data_dir", "data_dirs",
-    "encoders_dirs", "package_dir", "project_root", "shipped_encoders_dir",
+    "encoders_dirs", "package_dir", "project_path", "project_root", "shared_data_dir", "shipped_encoders_dir",
 ]
 
 
@@ -84,6 +84,19 @@ def project_root() -> Path:
     from: the checkout, else the current directory (training and export need a checkout)."""
     root = checkout_root()
     return root if root is not None else Path.cwd()
+
+
+def project_path(p: str | os.PathLike) -> Path:
+    """A path as stored in run configs and protocols: relative ones are taken from
+    :func:`project_root`, absolute ones are returned unchanged."""
+    q = Path(p)
+    return q if q.is_absolute() else project_root() / q
+
+
+def shared_data_dir() -> Path:
+    """The developers' shared data folder, ``shared/data`` beside the project root (the
+    larger style sources and characters that do not ship). May not exist: callers check."""
+    return project_root().parent / "shared" / "data"
 
 
 def _env_dirs(var: str) -> list[Path]:

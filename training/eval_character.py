@@ -73,7 +73,7 @@ def evaluate_character(run: Path, prompts=DEFAULT_PROMPTS, seeds=(0, 1), steps: 
 
     t0 = time.perf_counter()
     info = json.loads((run / "config.json").read_text())
-    from motions_training.cli import _resolve
+    from motions_runtime.paths import project_path as _resolve
 
     sm, sextra = load_checkpoint(_resolve(info["style_model"]))
     model, extra = load_character_model(run / "model.safetensors", sm)

@@ -12,7 +12,7 @@ from motions_runtime.features import motion_to_features
 from motions_runtime.motion import Motion
 
 from motions_training.evaluation.data import load_source
-from motions_training.evaluation.protocol import REPO, SOURCES, EvalConfig, EvalError
+from motions_training.evaluation.protocol import SOURCES, EvalConfig, EvalError
 
 
 def motion_descriptor(canon: Motion) -> np.ndarray:
@@ -85,7 +85,7 @@ def build_classifiers(cfg: EvalConfig, seed: int = 0) -> Classifiers:
     from motions_training.style_library import build_style_library, load_default_sources, split
 
     srcs = load_default_sources(paths.data_dir(), include=("deepmimic",))
-    shared = REPO.parent / "shared" / "data"
+    shared = paths.shared_data_dir()
     if cfg.include_zeroad and shared.is_dir():
         srcs += _cap_per_action(load_default_sources(shared, include=("zeroad",),
                                                      zeroad_actions=("walk", "run", "idle")), cfg.classifier_cap, seed)

@@ -3,7 +3,6 @@ the SinMDM / GenMM style motions, computed once per work folder; sample files.""
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
@@ -11,19 +10,19 @@ import numpy as np
 from motions_runtime import paths
 from motions_runtime.canonical import canonical_skeleton
 from motions_runtime.features import NormStats, features_to_motion, motion_to_features
+from motions_runtime.fileio import atomic_path
 from motions_runtime.motion import Motion
 from motions_runtime.skeleton import Skeleton
 
-from motions_training.evaluation.protocol import REPO, EvalConfig, EvalError, Prompt, Source, build_prompts, probe_prompts
+from motions_training.evaluation.protocol import EvalConfig, EvalError, Prompt, Source, build_prompts, probe_prompts
 
 #: the canonical frame rate every source is resampled to
 FPS = 30.0
 
 
 def resolve(p: str | Path) -> Path:
-    """A path relative to the repository (absolute paths unchanged)."""
-    q = Path(p)
-    return q if q.is_absolute() else REPO / q
+    """A path relative to the repository (absolute paths unchanged): ``paths.project_path``."""
+    return paths.project_path(p)
 
 
 def load_source(src: Source) -> Motion:
@@ -108,9 +107,8 @@ def prepare(cfg: EvalConfig, out: Path, style_model: Path) -> dict:
             arrays[f"{p.key}|z"] = z
         arrays |= {f"{p.key}|f_p": f_p, f"{p.key}|mu": mu, f"{p.key}|sigma": sigma,
                    f"{p.key}|local_rot": m.local_rot, f"{p.key}|root_pos": m.root_pos}
-    tmp = out / "protocol.tmp.npz"
-    np.savez(tmp, **arrays)
-    os.replace(tmp, out / "protocol.npz")
+    with atomic_path(out / "protocol.npz", suffix=".npz") as tmp:
+        np.savez(tmp, **arrays)
     return info
 
 
@@ -134,10 +132,9 @@ def sample_path(out: Path, source: str, method: str, prompt_key: str) -> Path:
 def save_samples(path: Path, ms: list[Motion]) -> None:
     """Write clips of one length and skeleton as stacked arrays (atomically)."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez_compressed(tmp, local_rot=np.stack([m.local_rot for m in ms]).astype(np.float32),
-                        root_pos=np.stack([m.root_pos for m in ms]).astype(np.float32))
-    os.replace(tmp, path)
+    with atomic_path(path, suffix=".npz") as tmp:
+        np.savez_compressed(tmp, local_rot=np.stack([m.local_rot for m in ms]).astype(np.float32),
+                            root_pos=np.stack([m.root_pos for m in ms]).astype(np.float32))
 
 
 def load_samples(path: Path, skeleton: Skeleton, fps: float = FPS) -> list[Motion]:
