@@ -23,6 +23,7 @@ Everything here is numpy only (no torch), like ``style_ops``.
 from __future__ import annotations
 
 import csv
+import importlib
 import logging
 import re
 from dataclasses import dataclass
@@ -399,22 +400,20 @@ def split(samples: Sequence[StyleSample], held_out_fraction: float = 0.15,
 
 
 # =========================================================================== loaders
-def _retargeter() -> Callable[[Motion], Motion] | None:
-    try:
-        from motions_runtime.retarget import retarget_to_canonical
-    except ImportError as e:
-        log.warning("motions_runtime.retarget is not available (%s): no sources can be retargeted", e)
-        return None
+def _retargeter() -> Callable[[Motion], Motion]:
+    """``retarget.retarget_to_canonical``, imported when a library is built. A failing
+    import is a broken installation and propagates: skipping the sources would silently
+    shrink the training data."""
+    from motions_runtime.retarget import retarget_to_canonical
+
     return retarget_to_canonical
 
 
-def _reader(module: str, name: str) -> Callable | None:
-    try:
-        mod = __import__(f"motions_runtime.formats.{module}", fromlist=[name])
-        return getattr(mod, name)
-    except (ImportError, AttributeError) as e:
-        log.warning("motions_runtime.formats.%s.%s is not available (%s); skipping those sources", module, name, e)
-        return None
+def _reader(module: str, name: str) -> Callable:
+    """The reader ``name`` of ``motions_runtime.formats.<module>``, imported when it is
+    needed; an ``ImportError`` or a missing name propagates (see ``_retargeter``)."""
+    mod = importlib.import_module(f"motions_runtime.formats.{module}")
+    return getattr(mod, name)
 
 
 _DEEPMIMIC_ACTIONS = {
@@ -447,8 +446,6 @@ def load_default_sources(shared_data: Path, *, fps: float = 30.0, include: Seque
     if unknown:
         raise StyleLibraryError(f"unknown source families {sorted(unknown)}; known: {SOURCE_FAMILIES}")
     retarget = _retargeter()
-    if retarget is None:
-        return []
     out: list[tuple[Motion, str, str]] = []
 
     def add(motion: Motion, action: str, name: str) -> None:
@@ -462,8 +459,8 @@ def load_default_sources(shared_data: Path, *, fps: float = 30.0, include: Seque
     bvh_all = (("cmu", "cmu/01_01.bvh", "hop"), ("cmu", "cmu/01_03.bvh", "climb"),
                ("boxing", "boxing/Boxing_Toes.bvh", "box"))
     bvh_files = [(rel, action) for fam, rel, action in bvh_all if fam in include]
-    read_bvh = _reader("bvh", "read_bvh") if bvh_files else None
-    if read_bvh is not None:
+    if bvh_files:
+        read_bvh = _reader("bvh", "read_bvh")
         for rel, action in bvh_files:
             p = root / "human" / rel
             if p.is_file():
@@ -471,8 +468,8 @@ def load_default_sources(shared_data: Path, *, fps: float = 30.0, include: Seque
                     add(_as_motion(read_bvh(p)), action, Path(rel).stem)
                 except MotionsError as e:
                     log.warning("skipping %s: %s", p, e)
-    read_dm = _reader("deepmimic", "read_deepmimic") if "deepmimic" in include else None
-    if read_dm is not None:
+    if "deepmimic" in include:
+        read_dm = _reader("deepmimic", "read_deepmimic")
         dm = root / "human" / "deepmimic"
         for p in sorted(dm.glob("humanoid3d_*.txt")) + sorted((dm / "walker").glob("*.txt")):
             key = p.stem.replace("humanoid3d_", "")
@@ -482,8 +479,8 @@ def load_default_sources(shared_data: Path, *, fps: float = 30.0, include: Seque
                     else f"deepmimic/{p.stem}")
             except MotionsError as e:
                 log.warning("skipping %s: %s", p, e)
-    read_gltf = _reader("gltf", "read_gltf") if "zeroad" in include else None
-    if read_gltf is not None:
+    if "zeroad" in include:
+        read_gltf = _reader("gltf", "read_gltf")
         for p in sorted((root / "human" / "zeroad").glob("biped_*.glb")):
             try:
                 anims = read_gltf(p).animations
@@ -567,9 +564,6 @@ def load_bvh_style_folder(root: Path, *, fps: float = 30.0, window: int | None =
         reader = _reader("bvh", "read_bvh")
     if retarget is None:
         retarget = _retargeter()
-    if reader is None or retarget is None:
-        raise StyleLibraryError("load_bvh_style_folder needs motions_runtime.formats.bvh.read_bvh and "
-                                "motions_runtime.retarget.retarget_to_canonical")
     cuts_path = root / "Frame_Cuts.csv"
     cuts = read_frame_cuts(cuts_path) if cuts_path.is_file() else {}
     loose = sorted(p.name for p in root.glob("*.bvh"))
