@@ -1,5 +1,9 @@
 """Style prompt → style code (f_p, μ, σ) at run time, numpy + onnxruntime (bundle contract).
 
+This module runs the encoders (and owns the :class:`Prompt` type); the preprocessing it
+calls (tokenizer, image and video loading, ConSE) is ``motions_runtime.prompts``, shared
+with training.
+
 Four kinds of prompt (:class:`Prompt`), two routes:
 
 - **motion** (a BVH / glTF / DeepMimic / egg clip of a human): retarget to the canonical

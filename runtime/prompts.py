@@ -1,5 +1,10 @@
 """Torch-free preprocessing of style prompts (DESIGN §5), shared by training and runtime.
 
+This module turns a prompt's *input* (text, an image file, a video file) into encoder
+inputs and back (tokens, pixel arrays, ConSE); it runs no model. The runtime's step from a
+prompt to a style code (f_p, μ, σ) through the bundle's ONNX encoders and style bank is
+``motions_runtime.prompt_encoding``, which calls this module.
+
 Glossary: a *prompt* is text, an image or a video; its *feature* lives in the 384-d
 all-MiniLM-L6-v2 sentence space, our stand-in for CLIP's joint space.
 

@@ -15,7 +15,7 @@ from conftest import REPO
 from motions_runtime import bundle as B
 from motions_runtime.errors import FormatError, MotionsError
 
-# The contract (notes/bundle_contract.md), written out here so that a drift of
+# The contract (DESIGN §8, docs/architecture.md "The bundle"), written out here so that a drift of
 # B.BUNDLE_KEYS from the contract fails a test.
 CONTRACT_KEYS = {
     "format_version", "kind", "name", "character", "skeleton", "fps", "length_unit", "feature_layout", "norm",

@@ -1,7 +1,7 @@
 """SinMDM's QnA denoiser: the TSD diffusion encoder (paper §3.3, DESIGN §6).
 
 QnA ("Learned Queries for Efficient Local Attention", Arar et al. 2022) as used by SinMDM
-(Raab et al. 2023, ``models/qna.py``, ``models/mdm_qnanet.py``): in every layer ONE
+(Raab et al. 2023; in the SinMDM repository ``models/qna.py`` and ``models/mdm_qnanet.py``): in every layer ONE
 learned query per head, shared over time, attends over the keys/values of a small local
 window of frames around each output frame, with a learned relative position bias per
 (head, offset). Frames outside the clip take no part (SinMDM zero-pads ``exp(score)``,
