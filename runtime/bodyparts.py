@@ -371,6 +371,10 @@ def _pairs(sk: Skeleton, pos: np.ndarray, body: np.ndarray) -> list[_Pair]:
 
 
 def _by_geometry(sk: Skeleton, prop: np.ndarray) -> np.ndarray:
+    """Body-part labels of the non-prop joints from the rest pose alone (lateral axis, then
+    forward, then arms or legs). Long (~85 lines) on purpose: one geometric argument whose
+    steps share the axes they derive; split, each step would take and return the same six
+    arrays."""
     j = len(sk)
     label = np.where(prop, -1, 0)
     body = ~prop

@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import logging
 import os
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -139,8 +140,29 @@ def auto_joint_map(skeleton: Skeleton, parts: BodyParts | None = None) -> dict[s
     parts = parts or body_parts(sk)
     pos, _ = sk.rest_global()
     scale = max(float(np.ptp(pos[:, 1])), float(np.ptp(pos, axis=0).max()), 1e-9)
-    m: dict[str, int] = {}
+    m = _map_limbs(sk, parts, pos, scale)
+    if not all(f"{s}_{j}" in m for s in "lr" for j in ("hip", "knee", "ankle")):
+        raise SkeletonError(
+            f"auto_joint_map: cannot find both legs (hip, knee, ankle) in {list(sk.names)}; "
+            "pass a joint map (load_joint_map)")
 
+    limb_tops = [m[k] for k in ("l_hip", "r_hip", "l_shoulder", "r_shoulder") if k in m]
+    tops = [m.get(f"{s}_collar", m.get(f"{s}_shoulder")) for s in "lr"]
+    pelvis = _lca(sk, [sk.parents[m["l_hip"]], sk.parents[m["r_hip"]]] + [sk.parents[t] for t in tops if t is not None])
+    if pelvis is None or pelvis < 0:
+        pelvis = _lca(sk, limb_tops) or 0
+    m["pelvis"] = pelvis
+    if all(t is not None for t in tops):
+        chest = _lca(sk, [int(sk.parents[t]) for t in tops])
+        if chest is not None and chest != pelvis and pelvis in _ancestors(sk, chest):
+            _map_torso(sk, parts, pos, scale, m, chest)
+    return {k: sk.names[v] for k, v in sorted(m.items(), key=lambda kv: CANONICAL_JOINTS.index(kv[0]))}
+
+
+def _map_limbs(sk: Skeleton, parts: BodyParts, pos: np.ndarray, scale: float) -> dict[str, int]:
+    """The legs' and arms' canonical joints (``auto_joint_map``): canonical name -> joint
+    index; ``pos`` (J, 3) rest positions, ``scale`` the rest pose's size."""
+    m: dict[str, int] = {}
     for side, s in (("left", "l"), ("right", "r")):
         leg = _limb_path(sk, parts, f"{side}_leg", pos)
         if leg:
@@ -167,58 +189,50 @@ def auto_joint_map(skeleton: Skeleton, parts: BodyParts | None = None) -> dict[s
                     hand = _next_apart(arm, k + 1, pos, scale)
                     if hand is not None:
                         m[f"{s}_hand"] = hand
-    if not all(f"{s}_{j}" in m for s in "lr" for j in ("hip", "knee", "ankle")):
-        raise SkeletonError(
-            f"auto_joint_map: cannot find both legs (hip, knee, ankle) in {list(sk.names)}; "
-            "pass a joint map (load_joint_map)")
+    return m
 
-    limb_tops = [m[k] for k in ("l_hip", "r_hip", "l_shoulder", "r_shoulder") if k in m]
-    tops = [m.get(f"{s}_collar", m.get(f"{s}_shoulder")) for s in "lr"]
-    pelvis = _lca(sk, [sk.parents[m["l_hip"]], sk.parents[m["r_hip"]]] + [sk.parents[t] for t in tops if t is not None])
-    if pelvis is None or pelvis < 0:
-        pelvis = _lca(sk, limb_tops) or 0
-    m["pelvis"] = pelvis
-    if all(t is not None for t in tops):
-        chest = _lca(sk, [int(sk.parents[t]) for t in tops])
-        if chest is not None and chest != pelvis and pelvis in _ancestors(sk, chest):
-            m["spine3"] = chest
-            chain = _ancestors(sk, chest)[::-1]
-            chain = chain[chain.index(pelvis):]  # pelvis ... chest
-            cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pos[chain], axis=0), axis=1))])
-            total = max(cum[-1], 1e-9)
-            inter = [(j, cum[i] / total) for i, j in enumerate(chain[1:-1], start=1)
-                     if not _coincident(pos, j, chain[i - 1], scale)]
-            if len(inter) == 1:
-                j, f = inter[0]
-                key = "spine1" if abs(f - _SPINE_FRACTIONS[0]) <= abs(f - _SPINE_FRACTIONS[1]) else "spine2"
-                m[key] = j
-            elif len(inter) >= 2:
-                best = None
-                for a in range(len(inter)):
-                    for b in range(a + 1, len(inter)):
-                        cost = abs(inter[a][1] - _SPINE_FRACTIONS[0]) + abs(inter[b][1] - _SPINE_FRACTIONS[1])
-                        if best is None or cost < best[0]:
-                            best = (cost, a, b)
-                m["spine1"], m["spine2"] = inter[best[1]][0], inter[best[2]][0]
-            # neck and head: the torso chain above the chest.
-            torso = np.zeros(len(sk), dtype=bool)
-            torso[list(parts.groups["torso"])] = True
-            ch = child_lists(sk.parents, torso)
-            above = ch[chest]
-            if above:
-                # the chain reaching highest along the body's up direction
-                up_axis = _unit(pos[chest] - 0.5 * (pos[m["l_hip"]] + pos[m["r_hip"]]))
-                neck_chains = [longest_path(ch, pos, c) for c in above]
-                path = max(neck_chains, key=lambda p: float(pos[p[-1]] @ up_axis))
-                m["neck"] = path[0]
-                head = next((j for j in path if "head" in name_tokens(sk.names[j])), None)
-                if head is None:
-                    head = next((j for j in path[1:] if len(ch[j]) >= 2), None)
-                if head is None and len(path) >= 2:
-                    head = path[-1]
-                if head is not None and head != path[0]:
-                    m["head"] = head
-    return {k: sk.names[v] for k, v in sorted(m.items(), key=lambda kv: CANONICAL_JOINTS.index(kv[0]))}
+
+def _map_torso(sk: Skeleton, parts: BodyParts, pos: np.ndarray, scale: float, m: dict[str, int], chest: int) -> None:
+    """Add spine1..3, neck and head to ``m`` (``auto_joint_map``), ``chest`` being the joint
+    the arms hang from and ``m["pelvis"]`` one of its ancestors."""
+    pelvis = m["pelvis"]
+    m["spine3"] = chest
+    chain = _ancestors(sk, chest)[::-1]
+    chain = chain[chain.index(pelvis):]  # pelvis ... chest
+    cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pos[chain], axis=0), axis=1))])
+    total = max(cum[-1], 1e-9)
+    inter = [(j, cum[i] / total) for i, j in enumerate(chain[1:-1], start=1)
+             if not _coincident(pos, j, chain[i - 1], scale)]
+    if len(inter) == 1:
+        j, f = inter[0]
+        key = "spine1" if abs(f - _SPINE_FRACTIONS[0]) <= abs(f - _SPINE_FRACTIONS[1]) else "spine2"
+        m[key] = j
+    elif len(inter) >= 2:
+        best = None
+        for a in range(len(inter)):
+            for b in range(a + 1, len(inter)):
+                cost = abs(inter[a][1] - _SPINE_FRACTIONS[0]) + abs(inter[b][1] - _SPINE_FRACTIONS[1])
+                if best is None or cost < best[0]:
+                    best = (cost, a, b)
+        m["spine1"], m["spine2"] = inter[best[1]][0], inter[best[2]][0]
+    # neck and head: the torso chain above the chest.
+    torso = np.zeros(len(sk), dtype=bool)
+    torso[list(parts.groups["torso"])] = True
+    ch = child_lists(sk.parents, torso)
+    above = ch[chest]
+    if above:
+        # the chain reaching highest along the body's up direction
+        up_axis = _unit(pos[chest] - 0.5 * (pos[m["l_hip"]] + pos[m["r_hip"]]))
+        neck_chains = [longest_path(ch, pos, c) for c in above]
+        path = max(neck_chains, key=lambda p: float(pos[p[-1]] @ up_axis))
+        m["neck"] = path[0]
+        head = next((j for j in path if "head" in name_tokens(sk.names[j])), None)
+        if head is None:
+            head = next((j for j in path[1:] if len(ch[j]) >= 2), None)
+        if head is None and len(path) >= 2:
+            head = path[-1]
+        if head is not None and head != path[0]:
+            m["head"] = head
 
 
 def load_joint_map(path: str | os.PathLike) -> dict[str, str]:
@@ -490,14 +504,51 @@ def retarget_from_canonical(motion: Motion, skeleton: Skeleton, joint_map: dict[
     sk = skeleton
     jm = dict(joint_map) if joint_map is not None else auto_joint_map(sk)
     cmap = _check_map(sk, jm)  # canonical index -> target index
-    inv = {s: c for c, s in cmap.items()}  # target index -> canonical index
+    fr = _from_canonical_frames(motion, sk, jm, cmap, rest_motion)
+    g, reaimed = _target_globals(fr)
+    local = np.zeros_like(g)
+    for j in range(len(sk)):
+        p = int(sk.parents[j])
+        g_par = g[:, p] if p >= 0 else np.broadcast_to(fr.base_q, (motion.num_frames, 4))
+        local[:, j] = rot.q_mul(rot.q_conj(g_par), g[:, j])
+    local = rot.q_continuous(rot.q_normalize(local), axis=0)
+    root, k, shift = _target_root(motion, fr, jm, cmap, local)
+    if shift is not None:
+        log.debug("retarget %s -> %d joints: scale %.4g, re-aimed bones %s, ground shift %.3g", motion.name, len(sk),
+                  k, reaimed, shift)
+    return Motion(sk, local, root, motion.fps, motion.name)
+
+
+@dataclass(frozen=True, eq=False)
+class _Frames:
+    """What the steps of ``retarget_from_canonical`` share: the target at its reference
+    pose and the canonical clip, in world space (names as in its docstring)."""
+
+    sk: Skeleton
+    inv: dict[int, int]      # target joint index -> canonical joint index
+    c_mat: np.ndarray        # (3, 3) F: target world -> canonical axes (rows left, up, forward)
+    fq: np.ndarray           # (4,) F as a quaternion
+    base_q: np.ndarray       # (4,) rotation of ``sk.base``
+    rest_local: np.ndarray   # (J, 4) reference local rotations
+    rest_root: np.ndarray    # (3,) reference root translation
+    tpos0: np.ndarray        # (J, 3) reference world positions
+    tq0: np.ndarray          # (J, 4) reference world rotations
+    scale: float             # size of the reference pose (largest extent)
+    cpos0: np.ndarray        # (24, 3) canonical rest positions
+    cpos: np.ndarray         # (F, 24, 3) canonical world positions
+    cq: np.ndarray           # (F, 24, 4) canonical world rotations
+    yaw: np.ndarray          # (F, 4) canonical pelvis heading
+
+    def to_target(self, q: np.ndarray) -> np.ndarray:
+        """``F^T q F``: a canonical-frame rotation in target world."""
+        return rot.q_mul(rot.q_conj(self.fq), rot.q_mul(q, self.fq))
+
+
+def _from_canonical_frames(motion: Motion, sk: Skeleton, jm: dict[str, str], cmap: dict[int, int],
+                           rest_motion: Motion | None) -> _Frames:
+    """The target's facing and reference pose (``rest_motion``'s first frame, else the
+    rest) and the canonical clip's FK, for ``retarget_from_canonical``."""
     c_mat = limb_facing(sk, jm)
-    fq = rot.r_to_q(c_mat)  # target world -> canonical
-    fq_t = rot.q_conj(fq)
-
-    def to_target(q: np.ndarray) -> np.ndarray:  # F^T q F: a canonical-frame rotation in target world
-        return rot.q_mul(fq_t, rot.q_mul(q, fq))
-
     if rest_motion is not None:
         if tuple(rest_motion.skeleton.names) != tuple(sk.names):
             raise SkeletonError("retarget_from_canonical: rest_motion is not on the target skeleton")
@@ -505,74 +556,98 @@ def retarget_from_canonical(motion: Motion, skeleton: Skeleton, joint_map: dict[
     else:
         rest_local, rest_root = sk.rest_rot, sk.offsets[0]
     tpos0, tq0 = (a[0] for a in fk(sk, rest_local[None], rest_root[None]))
-    cpos0, _ = can.rest_global()
+    cpos0, _ = canonical_skeleton().rest_global()
     cpos, cq = motion.fk()  # (F, 24, 3), (F, 24, 4) canonical world
-    f = motion.num_frames
-    scale = max(float(np.ptp(tpos0, axis=0).max()), 1e-9)
-    yaw = _heading(cq[:, 0])  # (F, 4)
-    max_cos = np.cos(np.deg2rad(ABSOLUTE_MAX_DEG))
+    return _Frames(
+        sk=sk, inv={t: c for c, t in cmap.items()}, c_mat=c_mat, fq=rot.r_to_q(c_mat),
+        base_q=rot.r_to_q(_orthonormal(sk.base[:3, :3])), rest_local=rest_local, rest_root=rest_root,
+        tpos0=tpos0, tq0=tq0, scale=max(float(np.ptp(tpos0, axis=0).max()), 1e-9), cpos0=cpos0, cpos=cpos, cq=cq,
+        yaw=_heading(cq[:, 0]),
+    )
 
-    def targets(j: int) -> list[int]:
-        out, stack = [], list(sk.children(j))
-        while stack:
-            k = stack.pop(0)
-            if k in inv and not _coincident(tpos0, k, j, scale):
-                out.append(k)
-            else:
-                stack.extend(sk.children(k))
-        return out
 
-    base_q = rot.r_to_q(_orthonormal(sk.base[:3, :3]))
+def _aim_targets(fr: _Frames, j: int) -> list[int]:
+    """The nearest mapped joints below target joint ``j``, one per branch, skipping those
+    on top of ``j``: the joints its rest bones aim at."""
+    out, stack = [], list(fr.sk.children(j))
+    while stack:
+        k = stack.pop(0)
+        if k in fr.inv and not _coincident(fr.tpos0, k, j, fr.scale):
+            out.append(k)
+        else:
+            stack.extend(fr.sk.children(k))
+    return out
+
+
+def _target_globals(fr: _Frames) -> tuple[np.ndarray, list[str]]:
+    """(F, J, 4) global rotation of every target joint (``retarget_from_canonical``,
+    "Rotations"), and the re-aimed bones as ``"joint->child"`` names."""
+    sk, inv, tq0 = fr.sk, fr.inv, fr.tq0
+    f = fr.cq.shape[0]
     g = np.zeros((f, len(sk), 4))  # target global rotations
     reaimed: list[str] = []
     for j in range(len(sk)):
         p = int(sk.parents[j])
-        g_par = g[:, p] if p >= 0 else np.broadcast_to(base_q, (f, 4))
+        g_par = g[:, p] if p >= 0 else np.broadcast_to(fr.base_q, (f, 4))
         if j not in inv:
-            g[:, j] = rot.q_mul(g_par, rest_local[j])
+            g[:, j] = rot.q_mul(g_par, fr.rest_local[j])
             continue
         c = inv[j]
-        tg = targets(j)
+        tg = _aim_targets(fr, j)
         if not tg:
             a = p
             while a >= 0 and a not in inv:
                 a = int(sk.parents[a])
             if a < 0:
-                g[:, j] = rot.q_mul(g_par, rest_local[j])
+                g[:, j] = rot.q_mul(g_par, fr.rest_local[j])
                 continue
-            rel = to_target(rot.q_mul(rot.q_conj(cq[:, inv[a]]), cq[:, c]))  # (F, 4)
+            rel = fr.to_target(rot.q_mul(rot.q_conj(fr.cq[:, inv[a]]), fr.cq[:, c]))  # (F, 4)
             g[:, j] = rot.q_mul(rot.q_mul(g[:, a], rot.q_conj(tq0[a])), rot.q_mul(rel, tq0[j]))
             continue
-        cks = [inv[k] for k in tg]
-        u_t = _unit(cpos[:, cks] - cpos[:, c][:, None])  # (F, N, 3) canonical bones
-        u_0 = _unit(cpos0[cks] - cpos0[c])  # (N, 3)
-        w_0 = _unit(tpos0[tg] - tpos0[j])  # (N, 3) target rest bones, world
-        fw_0 = w_0 @ c_mat.T  # (N, 3) in canonical axes
-        u_y = rot.q_rotate(rot.q_conj(yaw)[:, None], u_t)  # heading removed
-        mean = u_y.mean(axis=0)
-        ok = np.linalg.norm(mean, axis=-1) > 1e-6
-        mean = np.where(ok[:, None], _unit(mean), u_0)
-        s_k = np.where((np.sum(mean * fw_0, -1) >= max_cos)[:, None], rot.q_identity((len(tg),)),
-                       rot.q_between(mean, fw_0))  # (N, 4)
-        reaimed += [f"{sk.names[j]}->{sk.names[k]}" for k, q in zip(tg, s_k) if q[3] < 1.0 - 1e-12]
-        ys = rot.q_mul(yaw[:, None], rot.q_mul(s_k[None], rot.q_conj(yaw)[:, None]))  # (F, N, 4)
-        w_t = rot.q_rotate(rot.q_mul(fq_t, ys), u_t)  # (F, N, 3) desired, target world
-        v_loc = rot.q_rotate(rot.q_conj(tq0[j]), w_0)  # (N, 3) rest bones, joint frame
-        if len(tg) >= 2 and np.linalg.svd(v_loc, compute_uv=False)[1] > 0.1:
-            g[:, j] = rot.r_to_q(_kabsch(v_loc, w_t))
-        else:
-            v, w = _unit(v_loc.mean(0)), _unit(w_t.mean(1))  # (3,), (F, 3)
-            r_j = rot.q_mul(rot.q_between(_unit(w_0.mean(0)), _unit(u_0.mean(0)) @ c_mat), tq0[j])
-            b = rot.q_mul(to_target(rot.q_mul(ys[:, 0], cq[:, c])), r_j)  # (F, 4)
-            pred = rot.q_rotate(b, np.broadcast_to(v, (f, 3)))
-            g[:, j] = rot.q_mul(rot.q_between(pred, w), b)
-    local = np.zeros_like(g)
-    for j in range(len(sk)):
-        p = int(sk.parents[j])
-        g_par = g[:, p] if p >= 0 else np.broadcast_to(base_q, (f, 4))
-        local[:, j] = rot.q_mul(rot.q_conj(g_par), g[:, j])
-    local = rot.q_continuous(rot.q_normalize(local), axis=0)
+        g[:, j], names = _aimed_global(fr, j, c, tg)
+        reaimed += names
+    return g, reaimed
 
+
+def _aimed_global(fr: _Frames, j: int, c: int, tg: list[int]) -> tuple[np.ndarray, list[str]]:
+    """(F, 4) global rotation of target joint ``j`` (canonical ``c``) whose rest bones aim at
+    the joints ``tg``: Kabsch over two or more non-parallel bones, else swing plus the
+    canonical twist; and the names of its re-aimed bones."""
+    sk, tq0, c_mat = fr.sk, fr.tq0, fr.c_mat
+    f = fr.cq.shape[0]
+    yaw = fr.yaw
+    max_cos = np.cos(np.deg2rad(ABSOLUTE_MAX_DEG))
+    cks = [fr.inv[k] for k in tg]
+    u_t = _unit(fr.cpos[:, cks] - fr.cpos[:, c][:, None])  # (F, N, 3) canonical bones
+    u_0 = _unit(fr.cpos0[cks] - fr.cpos0[c])  # (N, 3)
+    w_0 = _unit(fr.tpos0[tg] - fr.tpos0[j])  # (N, 3) target rest bones, world
+    fw_0 = w_0 @ c_mat.T  # (N, 3) in canonical axes
+    u_y = rot.q_rotate(rot.q_conj(yaw)[:, None], u_t)  # heading removed
+    mean = u_y.mean(axis=0)
+    ok = np.linalg.norm(mean, axis=-1) > 1e-6
+    mean = np.where(ok[:, None], _unit(mean), u_0)
+    s_k = np.where((np.sum(mean * fw_0, -1) >= max_cos)[:, None], rot.q_identity((len(tg),)),
+                   rot.q_between(mean, fw_0))  # (N, 4)
+    reaimed = [f"{sk.names[j]}->{sk.names[k]}" for k, q in zip(tg, s_k) if q[3] < 1.0 - 1e-12]
+    ys = rot.q_mul(yaw[:, None], rot.q_mul(s_k[None], rot.q_conj(yaw)[:, None]))  # (F, N, 4)
+    w_t = rot.q_rotate(rot.q_mul(rot.q_conj(fr.fq), ys), u_t)  # (F, N, 3) desired, target world
+    v_loc = rot.q_rotate(rot.q_conj(tq0[j]), w_0)  # (N, 3) rest bones, joint frame
+    if len(tg) >= 2 and np.linalg.svd(v_loc, compute_uv=False)[1] > 0.1:
+        return rot.r_to_q(_kabsch(v_loc, w_t)), reaimed
+    v, w = _unit(v_loc.mean(0)), _unit(w_t.mean(1))  # (3,), (F, 3)
+    r_j = rot.q_mul(rot.q_between(_unit(w_0.mean(0)), _unit(u_0.mean(0)) @ c_mat), tq0[j])
+    b = rot.q_mul(fr.to_target(rot.q_mul(ys[:, 0], fr.cq[:, c])), r_j)  # (F, 4)
+    pred = rot.q_rotate(b, np.broadcast_to(v, (f, 3)))
+    return rot.q_mul(rot.q_between(pred, w), b), reaimed
+
+
+def _target_root(motion: Motion, fr: _Frames, jm: dict[str, str], cmap: dict[int, int], local: np.ndarray
+                 ) -> tuple[np.ndarray, float, float | None]:
+    """(F, 3) root translation of the target (``retarget_from_canonical``, "Root"), the leg
+    scale ``k`` and the ground shift (None when the root stays at rest: mapped joints hang
+    from a second root)."""
+    sk, c_mat, rest_root, f = fr.sk, fr.c_mat, fr.rest_root, motion.num_frames
+    can = canonical_skeleton()
     # Root: the rest translation plus the scaled canonical root displacement.
     k = source_leg_length(sk, jm) / max(leg_length(can), 1e-12)
     lin_inv = np.linalg.inv(sk.base[:3, :3])
@@ -584,18 +659,15 @@ def retarget_from_canonical(motion: Motion, skeleton: Skeleton, joint_map: dict[
     for j in range(len(sk)):
         if sk.parents[j] >= 0:
             top[j] = top[sk.parents[j]]
-    detached = sorted({sk.names[top[j]] for j in inv if top[j] != top[0]})
+    detached = sorted({sk.names[top[j]] for j in fr.inv if top[j] != top[0]})
     if detached:
         log.warning("retarget %s: mapped joints hang from other roots %s; the root stays at rest (in place)",
                     motion.name, detached)
-        return Motion(sk, local, np.tile(rest_root, (f, 1)), motion.fps, motion.name)
+        return np.tile(rest_root, (f, 1)), k, None
     out = Motion(sk, local, root, motion.fps, motion.name)
     feet = [cmap[CANONICAL_JOINTS.index(n)] for n in FOOT_JOINTS if n in jm]
     up = c_mat[1]
     low = (out.positions()[:, feet] @ up).min(axis=1)
-    rest_low = float((tpos0[feet] @ up).min())
+    rest_low = float((fr.tpos0[feet] @ up).min())
     shift = rest_low - float(np.percentile(low, 5))
-    root = root + (shift * up) @ lin_inv.T
-    log.debug("retarget %s -> %d joints: scale %.4g, re-aimed bones %s, ground shift %.3g", motion.name, len(sk), k,
-              reaimed, shift)
-    return out.replace(root_pos=root)
+    return root + (shift * up) @ lin_inv.T, k, shift

@@ -184,7 +184,9 @@ def read_bvh(path: str | os.PathLike, *, unit: float | None = None, end_sites: b
 
 
 def _parse_hierarchy(path: Path, tk: _Tokens) -> list[dict]:
-    """Joint records in file order: name, parent, offset, channels [(kind, axis, column)]."""
+    """Joint records in file order: name, parent, offset, channels [(kind, axis, column)].
+    One recursive-descent parser over the token stream (~80 lines): split, the grammar's
+    states would be spread over functions that share the stack and the column counter."""
     if tk.peek() is None:
         raise FormatError(path, "empty hierarchy (line 1)")
     t, ln = tk.next("HIERARCHY")
@@ -363,6 +365,9 @@ def _diagnose_frames(path: Path, lines: list[str], start: int, frames: int, n_ch
 
 def _build_motion(path: Path, joints: list[dict], data: np.ndarray, frame_time: float,
                   unit: float | None, end_sites: bool) -> Motion:
+    """The ``Motion`` of parsed joint records and the (F, channels) frame data
+    (``read_bvh``). One function (~85 lines): rest offsets, the unit guess, end-site
+    dropping and the per-joint channel decoding index the same records in one pass."""
     f = data.shape[0]
     # Rest positions (identity rest rotations) of every record, end sites included: the
     # unit guess uses the head/toe tips even when end sites are dropped.
@@ -480,6 +485,9 @@ def write_bvh(path: str | os.PathLike, motion: Motion, *, order: str = "ZXY", pr
 
 
 def _bvh_text(path: Path, motion: Motion, order: str, precision: int) -> str:
+    """The BVH text of ``motion`` (``write_bvh``): bake, check the bake, write hierarchy and
+    frames. One function (~85 lines): the written joint order, the channel columns and the
+    baked rotations are built together and must stay in step."""
     sk = motion.skeleton
     jn = sk.num_joints
     pos_w = motion.positions(world=True)  # (F, J, 3)

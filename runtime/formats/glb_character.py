@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import logging
 import os
-from collections import Counter
 from pathlib import Path
 from typing import Sequence
 
@@ -25,6 +24,7 @@ import pygltflib
 from motions_runtime import rotations as rot
 from motions_runtime.errors import FormatError
 from motions_runtime.formats.gltf import append_animation, save_glb
+from motions_runtime.formats.gltf.writer import _new_names
 from motions_runtime.motion import Motion
 from motions_runtime.skeleton import Skeleton, side_of_name
 
@@ -172,36 +172,30 @@ def make_character_glb(skeleton: Skeleton, motions: Sequence[Motion], path: str 
         if not m.skeleton.same_topology(skeleton):
             diff = skeleton.topology_diff(m.skeleton)
             raise FormatError(dst, f"motion {i} ({m.name!r}) is on another skeleton: " + "; ".join(diff[:10]))
-    if names is None:
-        names = [m.name or f"motion_{i}" for i, m in enumerate(motions)]
-    names = [str(n) for n in names]
-    if len(names) != len(motions):
-        raise FormatError(dst, f"{len(motions)} motions but {len(names)} names")
-    rep = sorted(n for n, c in Counter(names).items() if c > 1)
-    if rep or any(not n for n in names):
-        raise FormatError(dst, f"animation names must be non-empty and distinct; repeated: {rep}")
-
+    names = _new_names(dst, motions, names)
     j = len(skeleton)
     root_m = skeleton.base.copy()
     if to_metres and skeleton.unit != 1.0:
         root_m = np.diag([skeleton.unit] * 3 + [1.0]) @ root_m
-    world = root_m @ _rest_world(skeleton)  # (J, 4, 4)
-    ibm = np.linalg.inv(world)
-    ibm[:, 3, :] = (0.0, 0.0, 0.0, 1.0)
-
-    pos, nrm, tri, jnt = bone_mesh(skeleton)
-    lin = root_m[:3, :3]
-    pos = pos @ lin.T + root_m[:3, 3]
-    nrm = nrm @ np.linalg.inv(lin)  # inverse transpose, applied to row vectors
-    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
-    if np.linalg.det(lin) < 0:
-        tri = tri[:, ::-1]
-    colours = np.array([_COLOURS[side_of_name(skeleton.names[k])] for k in jnt])
-
     g = pygltflib.GLTF2()
     g.asset = pygltflib.Asset(generator="motions make_character_glb (pygltflib)", version="2.0")
     blob = bytearray()
     g.buffers = [pygltflib.Buffer(byteLength=0)]
+    _add_nodes(g, skeleton, root_m)
+    v = _add_bone_mesh(g, blob, skeleton, root_m)
+    g.buffers[0].byteLength = len(blob)
+    joint_nodes = list(range(1, j + 1))
+    for m, n in zip(motions, names):
+        append_animation(g, blob, joint_nodes, m, n, root_motion=root_motion)
+    out = save_glb(g, blob, dst)
+    logger.info("%s: wrote a %d-joint character (%d vertices) with %d animation(s)", out, j, v, len(motions))
+    return out
+
+
+def _add_nodes(g: pygltflib.GLTF2, skeleton: Skeleton, root_m: np.ndarray) -> None:
+    """The node tree and scene: node 0 the ``Armature`` holding ``root_m`` (TRS when it is
+    one, else a matrix), nodes 1..J the joints at their rest TRS, node J + 1 the mesh."""
+    j = len(skeleton)
     # nodes: 0 = Armature, 1..J = joints, J + 1 = mesh
     t, q, s = rot.matrix_to_trs(root_m)
     arm = pygltflib.Node(name="Armature", children=[1 + r for r in skeleton.roots])
@@ -228,6 +222,24 @@ def make_character_glb(skeleton: Skeleton, motions: Sequence[Motion], path: str 
     g.nodes.append(pygltflib.Node(name="mesh", mesh=0, skin=0))
     g.scenes = [pygltflib.Scene(name="Scene", nodes=[0, j + 1])]
     g.scene = 0
+
+
+def _add_bone_mesh(g: pygltflib.GLTF2, blob: bytearray, skeleton: Skeleton, root_m: np.ndarray) -> int:
+    """The bone mesh (``bone_mesh``, under ``root_m``, coloured by body side), its material
+    and the skin (inverse bind matrices of the rest pose), appended to ``g`` and ``blob``;
+    returns the vertex count."""
+    j = len(skeleton)
+    world = root_m @ _rest_world(skeleton)  # (J, 4, 4)
+    ibm = np.linalg.inv(world)
+    ibm[:, 3, :] = (0.0, 0.0, 0.0, 1.0)
+    pos, nrm, tri, jnt = bone_mesh(skeleton)
+    lin = root_m[:3, :3]
+    pos = pos @ lin.T + root_m[:3, 3]
+    nrm = nrm @ np.linalg.inv(lin)  # inverse transpose, applied to row vectors
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    if np.linalg.det(lin) < 0:
+        tri = tri[:, ::-1]
+    colours = np.array([_COLOURS[side_of_name(skeleton.names[k])] for k in jnt])
 
     v = pos.shape[0]
     a_pos = _add_accessor(g, blob, pos.astype(np.float32), pygltflib.FLOAT, pygltflib.VEC3, pygltflib.ARRAY_BUFFER, True)
@@ -256,10 +268,4 @@ def make_character_glb(skeleton: Skeleton, motions: Sequence[Motion], path: str 
         indices=a_idx, material=0, mode=pygltflib.TRIANGLES,
     )])]
     g.skins = [pygltflib.Skin(name="skeleton", inverseBindMatrices=a_ibm, skeleton=0, joints=list(range(1, j + 1)))]
-    g.buffers[0].byteLength = len(blob)
-    joint_nodes = list(range(1, j + 1))
-    for m, n in zip(motions, names):
-        append_animation(g, blob, joint_nodes, m, n, root_motion=root_motion)
-    out = save_glb(g, blob, dst)
-    logger.info("%s: wrote a %d-joint character (%d vertices) with %d animation(s)", out, j, v, len(motions))
-    return out
+    return v

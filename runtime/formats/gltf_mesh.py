@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from motions_runtime.errors import FormatError
-from motions_runtime.formats.gltf.container import _load
+from motions_runtime.formats.gltf.container import _load, _Raw
 from motions_runtime.formats.gltf.rig import _rig
 from motions_runtime.skeleton import Skeleton
 
@@ -131,27 +131,8 @@ def read_skinned_mesh(path: str | os.PathLike, *, skin: int | str | None = None)
             tri = _triangles(raw, prim, len(p), where)
             if tri is None or not len(tri):
                 continue
-            sets = [s for s in range(8) if f"JOINTS_{s}" in att and f"WEIGHTS_{s}" in att]
-            if not sets:
-                raise raw.fail(f"{where}: a skinned primitive needs JOINTS_0 and WEIGHTS_0")
-            jj = np.concatenate([raw.accessor(att[f"JOINTS_{s}"], as_float=False) for s in sets], axis=1)
-            ww = np.concatenate([raw.accessor(att[f"WEIGHTS_{s}"]) for s in sets], axis=1)
-            if jj.shape != ww.shape or jj.shape[0] != len(p):
-                raise raw.fail(f"{where}: JOINTS/WEIGHTS shapes {jj.shape} / {ww.shape} do not match {len(p)} vertices")
-            jj = jj.astype(np.int64)
-            if jj.size and (jj.min() < 0 or jj.max() >= len(skin_joints)):
-                raise raw.fail(f"{where}: joint indices outside the skin's {len(skin_joints)} joints")
-            if "COLOR_0" in att:
-                c = raw.accessor(att["COLOR_0"])[:, :3]
-                col = c[tri].mean(axis=1)
-            else:
-                mi = prim.get("material")
-                rgb = DEFAULT_COLOUR
-                if isinstance(mi, int) and 0 <= mi < len(materials):
-                    f = (materials[mi].get("pbrMetallicRoughness") or {}).get("baseColorFactor")
-                    if isinstance(f, list) and len(f) >= 3:
-                        rgb = tuple(float(x) for x in f[:3])
-                col = np.tile(np.asarray(rgb, np.float64), (len(tri), 1))
+            jj, ww = _joints_weights(raw, att, where, len(p), len(skin_joints))
+            col = _face_colours(raw, prim, tri, materials)
             if "NORMAL" in att:
                 nrm = raw.accessor(att["NORMAL"])
                 if nrm.shape == p.shape:
@@ -186,3 +167,36 @@ def read_skinned_mesh(path: str | os.PathLike, *, skin: int | str | None = None)
                            winding)
     except ValueError as e:  # pragma: no cover - shapes were checked above
         raise FormatError(raw.path, f"cannot assemble the skinned mesh: {e}") from None
+
+
+def _joints_weights(raw: _Raw, att: dict, where: str, nverts: int, nskin: int) -> tuple[np.ndarray, np.ndarray]:
+    """(V, 4 * sets) skin-joint indices (int64, into the skin's ``joints``) and weights of a
+    primitive's JOINTS_n / WEIGHTS_n sets, checked against its ``nverts`` vertices and the
+    skin's ``nskin`` joints."""
+    sets = [s for s in range(8) if f"JOINTS_{s}" in att and f"WEIGHTS_{s}" in att]
+    if not sets:
+        raise raw.fail(f"{where}: a skinned primitive needs JOINTS_0 and WEIGHTS_0")
+    jj = np.concatenate([raw.accessor(att[f"JOINTS_{s}"], as_float=False) for s in sets], axis=1)
+    ww = np.concatenate([raw.accessor(att[f"WEIGHTS_{s}"]) for s in sets], axis=1)
+    if jj.shape != ww.shape or jj.shape[0] != nverts:
+        raise raw.fail(f"{where}: JOINTS/WEIGHTS shapes {jj.shape} / {ww.shape} do not match {nverts} vertices")
+    jj = jj.astype(np.int64)
+    if jj.size and (jj.min() < 0 or jj.max() >= nskin):
+        raise raw.fail(f"{where}: joint indices outside the skin's {nskin} joints")
+    return jj, ww
+
+
+def _face_colours(raw: _Raw, prim: dict, tri: np.ndarray, materials: list) -> np.ndarray:
+    """(T, 3) colour per triangle: the mean COLOR_0 of its corners, else the material's
+    base colour, else ``DEFAULT_COLOUR``."""
+    att = prim.get("attributes") or {}
+    if "COLOR_0" in att:
+        c = raw.accessor(att["COLOR_0"])[:, :3]
+        return c[tri].mean(axis=1)
+    mi = prim.get("material")
+    rgb = DEFAULT_COLOUR
+    if isinstance(mi, int) and 0 <= mi < len(materials):
+        f = (materials[mi].get("pbrMetallicRoughness") or {}).get("baseColorFactor")
+        if isinstance(f, list) and len(f) >= 3:
+            rgb = tuple(float(x) for x in f[:3])
+    return np.tile(np.asarray(rgb, np.float64), (len(tri), 1))

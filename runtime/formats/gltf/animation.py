@@ -123,44 +123,11 @@ def _sample_animation(raw: _Raw, rig: _Rig, anim: dict, ai: int, fps: float, nam
     """One animation on the frame grid ``k / fps`` (see ``read_gltf``)."""
     sk = rig.skeleton
     jnode = rig.node_to_joint
-    samplers = anim.get("samplers") or []
-    channels = anim.get("channels") or []
 
     def fail(msg: str) -> FormatError:
         return raw.fail(f"animation {ai} ({name!r}): {msg}")
 
-    targets: dict[tuple[int, str], tuple[dict, np.ndarray]] = {}
-    tmax = 0.0
-    for ci, c in enumerate(channels):
-        tgt = c.get("target") or {}
-        s = c.get("sampler")
-        if not isinstance(s, int) or not 0 <= s < len(samplers):
-            raise fail(f"channel {ci} names missing sampler {s}")
-        smp = samplers[s]
-        x = raw.accessor(smp.get("input", -1))[:, 0]
-        if x.size == 0:
-            raise fail(f"sampler {s} has no keys")
-        if not np.all(np.isfinite(x)):
-            raise fail(f"sampler {s} has key times that are NaN or infinite")
-        if float(x[-1]) > limits.MAX_SECONDS:
-            raise fail(f"sampler {s} has a key at {float(x[-1]):.6g} s, over the limit of {limits.MAX_SECONDS:g} s")
-        tmax = max(tmax, float(x[-1]))
-        node, path = tgt.get("node"), tgt.get("path")
-        if node in jnode and path in ("rotation", "translation", "scale"):
-            targets[(node, path)] = (smp, x)  # a repeated (node, path): the last one wins
-        elif node in rig.above_nodes and path in ("rotation", "translation", "scale"):
-            # a node above the skeleton (its transform is Skeleton.base): report if it moves
-            ref = rig.above_nodes[node][("translation", "rotation", "scale").index(path)]
-            vals = raw.accessor(smp.get("output", -1))
-            if smp.get("interpolation") == "CUBICSPLINE":
-                vals = vals[1::3]
-            if vals.shape[1:] == ref.shape:
-                dev = np.abs(vals - ref)
-                if path == "rotation":
-                    dev = np.minimum(dev, np.abs(vals + ref))
-                if np.max(dev) > 1e-5 * max(1.0, float(np.max(np.abs(ref)))):
-                    nm = raw.list("nodes")[node].get("name") or f"node_{node}"
-                    warned.setdefault(f"{path} of node above the skeleton (base)", set()).add(str(nm))
+    targets, tmax = _channel_targets(raw, rig, anim, fail, warned)
     f = int(round(tmax * fps)) + 1
     j = sk.num_joints
     limits.check_clip(raw.path, f, j, f"animation {ai} ({name!r}) at {fps:g} fps")
@@ -198,19 +165,9 @@ def _sample_animation(raw: _Raw, rig: _Rig, anim: dict, ai: int, fps: float, nam
             dest = trans.setdefault(ji, np.array(np.broadcast_to(sk.offsets[ji], (f, 3))))
         else:
             dest = root
-        ck = (f, interp == "STEP", x.tobytes())
-        hit = interp_cache.get(ck)
-        if hit is None:
-            if k > 1 and np.any(x[1:] < x[:-1]):
-                raise fail(f"key times of the {path} sampler of node {node} are not increasing")
-            i0, i1, w = _interp_weights(x, t, 1e-4 / fps, step=interp == "STEP")
-            # keys on the frame grid: no interpolation needed (w is 0 or 1 everywhere)
-            exact = not np.any((w > 0) & (w < 1))
-            if exact:
-                i0 = np.where(w >= 1, i1, i0)
-            hit = (i0, i1, w, exact)
-            interp_cache[ck] = hit
-        i0, i1, w, exact = hit
+        if k > 1 and np.any(x[1:] < x[:-1]):
+            raise fail(f"key times of the {path} sampler of node {node} are not increasing")
+        i0, i1, w, exact = _frame_weights(x, t, fps, interp == "STEP", interp_cache)
         if cubic:
             a, v, b = out[0::3], out[1::3], out[2::3]
             val = _hermite(v[i0], b[i0], v[i1], a[i1], w, x[i1] - x[i0])
@@ -238,6 +195,68 @@ def _sample_animation(raw: _Raw, rig: _Rig, anim: dict, ai: int, fps: float, nam
                      raw.path, name, len(quiet), sorted(quiet)[:8])
     tr = tuple(sorted(trans))
     return Motion(sk, local, root, fps, name, tr, np.stack([trans[i] for i in tr], axis=1) if tr else None)
+
+
+def _channel_targets(raw: _Raw, rig: _Rig, anim: dict, fail, warned: dict[str, set]
+                     ) -> tuple[dict[tuple[int, str], tuple[dict, np.ndarray]], float]:
+    """The channels of ``anim`` on skin joints, as (node, path) -> (sampler, key times), and
+    the last key time over all channels. Key times are checked (finite, within
+    ``limits.MAX_SECONDS``); channels that move a node above the skeleton are noted in
+    ``warned``; ``fail(msg)`` makes the animation's ``FormatError``."""
+    jnode = rig.node_to_joint
+    samplers = anim.get("samplers") or []
+    channels = anim.get("channels") or []
+    targets: dict[tuple[int, str], tuple[dict, np.ndarray]] = {}
+    tmax = 0.0
+    for ci, c in enumerate(channels):
+        tgt = c.get("target") or {}
+        s = c.get("sampler")
+        if not isinstance(s, int) or not 0 <= s < len(samplers):
+            raise fail(f"channel {ci} names missing sampler {s}")
+        smp = samplers[s]
+        x = raw.accessor(smp.get("input", -1))[:, 0]
+        if x.size == 0:
+            raise fail(f"sampler {s} has no keys")
+        if not np.all(np.isfinite(x)):
+            raise fail(f"sampler {s} has key times that are NaN or infinite")
+        if float(x[-1]) > limits.MAX_SECONDS:
+            raise fail(f"sampler {s} has a key at {float(x[-1]):.6g} s, over the limit of {limits.MAX_SECONDS:g} s")
+        tmax = max(tmax, float(x[-1]))
+        node, path = tgt.get("node"), tgt.get("path")
+        if node in jnode and path in ("rotation", "translation", "scale"):
+            targets[(node, path)] = (smp, x)  # a repeated (node, path): the last one wins
+        elif node in rig.above_nodes and path in ("rotation", "translation", "scale"):
+            # a node above the skeleton (its transform is Skeleton.base): report if it moves
+            ref = rig.above_nodes[node][("translation", "rotation", "scale").index(path)]
+            vals = raw.accessor(smp.get("output", -1))
+            if smp.get("interpolation") == "CUBICSPLINE":
+                vals = vals[1::3]
+            if vals.shape[1:] == ref.shape:
+                dev = np.abs(vals - ref)
+                if path == "rotation":
+                    dev = np.minimum(dev, np.abs(vals + ref))
+                if np.max(dev) > 1e-5 * max(1.0, float(np.max(np.abs(ref)))):
+                    nm = raw.list("nodes")[node].get("name") or f"node_{node}"
+                    warned.setdefault(f"{path} of node above the skeleton (base)", set()).add(str(nm))
+    return targets, tmax
+
+
+def _frame_weights(x: np.ndarray, t: np.ndarray, fps: float, step: bool, cache: dict
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
+    """``_interp_weights`` of key times ``x`` on the frame times ``t``, cached per file by
+    (frames, step, keys), and whether every frame falls on a key (``exact``: then ``i0`` is
+    that key and no interpolation is needed)."""
+    ck = (t.shape[0], step, x.tobytes())
+    hit = cache.get(ck)
+    if hit is None:
+        i0, i1, w = _interp_weights(x, t, 1e-4 / fps, step=step)
+        # keys on the frame grid: no interpolation needed (w is 0 or 1 everywhere)
+        exact = not np.any((w > 0) & (w < 1))
+        if exact:
+            i0 = np.where(w >= 1, i1, i0)
+        hit = (i0, i1, w, exact)
+        cache[ck] = hit
+    return hit
 
 
 def read_gltf(path: str | os.PathLike, *, fps: float | None = None,

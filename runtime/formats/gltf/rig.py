@@ -118,6 +118,7 @@ def _choose_skin(raw: _Raw, skin: int | str | None) -> tuple[int, tuple[int, ...
 
 
 def _rig(raw: _Raw, skin: int | str | None = None) -> _Rig:
+    """The skeleton of the chosen skin (the rules are at ``read_gltf``)."""
     k, skinned, nverts = _choose_skin(raw, skin)
     nodes = raw.list("nodes")
     joints = raw.list("skins")[k].get("joints") or []
@@ -126,20 +127,30 @@ def _rig(raw: _Raw, skin: int | str | None = None) -> _Rig:
     if any(not isinstance(j, int) or not 0 <= j < len(nodes) for j in joints) or len(set(joints)) != len(joints):
         raise raw.fail(f"skin {k} joints must be distinct existing node indices")
     parent = _node_parents(raw)
-    jset = set(joints)
+    jp = _joint_parents(raw, parent, joints)
+    order = _joint_order(nodes, parent, joints, jp)
+    sk = _skeleton(raw, k, parent, order, jp)
+    above_nodes = {}
+    for r in np.flatnonzero(sk.parents < 0):
+        a = int(parent[order[r]])
+        while a >= 0:
+            above_nodes[a] = _node_local(nodes[a])
+            a = int(parent[a])
+    return _Rig(k, sk, tuple(int(n) for n in order), skinned, nverts, above_nodes)
 
-    def joint_parent(node: int) -> tuple[int, list[int]]:
-        """Nearest ancestor that is a joint, and the non-joint nodes passed on the way."""
-        between = []
-        a = int(parent[node])
+
+def _joint_parents(raw: _Raw, parent: np.ndarray, joints: list[int]) -> dict[int, int]:
+    """Joint node -> its nearest ancestor node that is a joint (-1 for a root joint); warns
+    when non-joint nodes that move lie between two joints (the skeleton ignores them)."""
+    nodes = raw.list("nodes")
+    jset = set(joints)
+    jp = {}
+    for j in joints:
+        between = []  # the non-joint nodes passed on the way up
+        a = int(parent[j])
         while a >= 0 and a not in jset:
             between.append(a)
             a = int(parent[a])
-        return a, between
-
-    jp = {}
-    for j in joints:
-        a, between = joint_parent(j)
         if a >= 0 and between:
             moved = [b for b in between if not np.allclose(_node_matrix(nodes[b]), np.eye(4), atol=1e-7)]
             if moved:
@@ -148,11 +159,16 @@ def _rig(raw: _Raw, skin: int | str | None = None) -> _Rig:
                     "ignored by the skeleton", raw.path, moved, nodes[a].get("name"), nodes[j].get("name"),
                 )
         jp[j] = a
+    return jp
 
+
+def _joint_order(nodes: list, parent: np.ndarray, joints: list[int], jp: dict[int, int]) -> list[int]:
+    """The skin's joints in skin order when that is topological (parents first), else in
+    depth-first pre-order of the node tree (children in file order)."""
     order = list(joints)
     pos = {n: i for i, n in enumerate(order)}
     if any(jp[n] >= 0 and pos[jp[n]] >= i for i, n in enumerate(order)):
-        # Not topological: depth-first pre-order of the node tree (children in file order).
+        jset = set(joints)
         order = []
         stack = [n for n in range(len(nodes)) if parent[n] < 0][::-1]
         while stack:
@@ -160,7 +176,15 @@ def _rig(raw: _Raw, skin: int | str | None = None) -> _Rig:
             if n in jset:
                 order.append(n)
             stack.extend((nodes[n].get("children") or [])[::-1])
-        pos = {n: i for i, n in enumerate(order)}
+    return order
+
+
+def _skeleton(raw: _Raw, k: int, parent: np.ndarray, order: list[int], jp: dict[int, int]) -> Skeleton:
+    """The ``Skeleton`` of joints ``order``: node names (repeats get ``.1``, ``.2``), rest TRS,
+    and as ``base`` the world matrix of the nodes above root joint 0 (a warning when another
+    root joint has other ones above it)."""
+    nodes = raw.list("nodes")
+    pos = {n: i for i, n in enumerate(order)}
     names, seen = [], Counter()
     for i, n in enumerate(order):
         nm = str(nodes[n].get("name") or f"node_{n}")
@@ -186,7 +210,7 @@ def _rig(raw: _Raw, skin: int | str | None = None) -> _Rig:
                     "%s: root joint %r has another parent transform than %r; the skeleton uses "
                     "the first root's (base)", raw.path, names[i], names[0],
                 )
-        sk = Skeleton(
+        return Skeleton(
             tuple(names),
             parents,
             np.array([t for t, _, _ in trs]),
@@ -197,10 +221,3 @@ def _rig(raw: _Raw, skin: int | str | None = None) -> _Rig:
         )
     except (ValueError, TypeError) as e:  # SkeletonError is a ValueError
         raise raw.fail(f"skin {k}: bad joint node transforms ({e})") from None
-    above_nodes = {}
-    for r in np.flatnonzero(parents < 0):
-        a = int(parent[order[r]])
-        while a >= 0:
-            above_nodes[a] = _node_local(nodes[a])
-            a = int(parent[a])
-    return _Rig(k, sk, tuple(int(n) for n in order), skinned, nverts, above_nodes)

@@ -89,74 +89,83 @@ def _check_schema(p: Path, doc: dict) -> None:
     if not limits.json_depth_ok(doc):
         raise FormatError(p, f"glTF JSON nests deeper than {limits.MAX_JSON_DEPTH} levels")
     sizes = {k: len(doc[k]) if isinstance(doc.get(k), list) else 0 for k in _GLTF_SCHEMA}
-
-    def bad(where: str, want: str, v) -> FormatError:
-        shown = repr(v)
-        return FormatError(p, f"{where} must be {want}, got {shown[:60]}")
-
-    def check(where: str, spec, v) -> None:
-        if isinstance(spec, dict):
-            if not isinstance(v, dict):
-                raise bad(where, "an object", v)
-            for k, sub in spec.items():
-                if k in v:
-                    check(f"{where}.{k}", sub, v[k])
-            return
-        if spec == _UINT:
-            if not (_is_int(v) and v >= 0):
-                raise bad(where, "an integer >= 0", v)
-        elif spec == _STR:
-            if not isinstance(v, str):
-                raise bad(where, "a string", v)
-        elif spec == _BOOL:
-            if not isinstance(v, bool):
-                raise bad(where, "true or false", v)
-        elif spec[0] == "enum":
-            if v not in spec[1] or isinstance(v, bool):
-                raise bad(where, f"one of {list(spec[1])}", v)
-        elif spec[0] == "range":
-            lo, hi = spec[1]
-            if not (_is_int(v) and lo <= v <= hi):
-                raise bad(where, f"an integer in {lo}..{hi}", v)
-        elif spec[0] == "index":
-            if not (_is_int(v) and 0 <= v < sizes[spec[1]]):
-                raise bad(where, f"an index into '{spec[1]}' (0..{sizes[spec[1]] - 1})", v)
-        elif spec[0] == "index list":
-            if not isinstance(v, list):
-                raise bad(where, f"a list of indices into '{spec[1]}'", v)
-            for i, x in enumerate(v):
-                check(f"{where}[{i}]", ("index", spec[1]), x)
-        elif spec[0] == "index map":
-            if not isinstance(v, dict):
-                raise bad(where, f"an object of indices into '{spec[1]}'", v)
-            for k, x in v.items():
-                check(f"{where}.{k}", ("index", spec[1]), x)
-        elif spec[0] == "numbers":
-            n = spec[1]
-            if not (isinstance(v, list) and (len(v) == n if n > 0 else 1 <= len(v) <= -n)
-                    and all(isinstance(x, (int, float)) and not isinstance(x, bool) and np.isfinite(x) for x in v)):
-                raise bad(where, f"a list of {n if n > 0 else f'1..{-n}'} finite numbers", v)
-        elif spec[0] == "list":
-            if not isinstance(v, list):
-                raise bad(where, "a list", v)
-            for i, x in enumerate(v):
-                check(f"{where}[{i}]", spec[1], x)
-        else:  # pragma: no cover
-            raise AssertionError(spec)
-
     if "scene" in doc:
-        check("scene", ("index", "scenes"), doc["scene"])
+        _check_value(p, sizes, "scene", ("index", "scenes"), doc["scene"])
     for key, spec in _GLTF_SCHEMA.items():
         if key not in doc:
             continue
         items = doc[key]
         if not isinstance(items, list):
-            raise bad(f"'{key}'", "a list", items)
+            raise _bad(p, f"'{key}'", "a list", items)
         for i, item in enumerate(items):
-            check(f"{key}[{i}]", spec, item)
+            _check_value(p, sizes, f"{key}[{i}]", spec, item)
             for r in _REQUIRED.get(key, ()):
                 if r not in item:
                     raise FormatError(p, f"{key}[{i}] has no '{r}'")
+    _check_parts(p, doc)
+
+
+def _bad(p: Path, where: str, want: str, v) -> FormatError:
+    shown = repr(v)
+    return FormatError(p, f"{where} must be {want}, got {shown[:60]}")
+
+
+def _check_value(p: Path, sizes: dict[str, int], where: str, spec, v) -> None:
+    """Raise ``FormatError`` if the value ``v`` at ``where`` does not fit ``spec`` (one entry
+    of ``_GLTF_SCHEMA``); ``sizes`` is the length of each top-level list (index ranges)."""
+    if isinstance(spec, dict):
+        if not isinstance(v, dict):
+            raise _bad(p, where, "an object", v)
+        for k, sub in spec.items():
+            if k in v:
+                _check_value(p, sizes, f"{where}.{k}", sub, v[k])
+        return
+    if spec == _UINT:
+        if not (_is_int(v) and v >= 0):
+            raise _bad(p, where, "an integer >= 0", v)
+    elif spec == _STR:
+        if not isinstance(v, str):
+            raise _bad(p, where, "a string", v)
+    elif spec == _BOOL:
+        if not isinstance(v, bool):
+            raise _bad(p, where, "true or false", v)
+    elif spec[0] == "enum":
+        if v not in spec[1] or isinstance(v, bool):
+            raise _bad(p, where, f"one of {list(spec[1])}", v)
+    elif spec[0] == "range":
+        lo, hi = spec[1]
+        if not (_is_int(v) and lo <= v <= hi):
+            raise _bad(p, where, f"an integer in {lo}..{hi}", v)
+    elif spec[0] == "index":
+        if not (_is_int(v) and 0 <= v < sizes[spec[1]]):
+            raise _bad(p, where, f"an index into '{spec[1]}' (0..{sizes[spec[1]] - 1})", v)
+    elif spec[0] == "index list":
+        if not isinstance(v, list):
+            raise _bad(p, where, f"a list of indices into '{spec[1]}'", v)
+        for i, x in enumerate(v):
+            _check_value(p, sizes, f"{where}[{i}]", ("index", spec[1]), x)
+    elif spec[0] == "index map":
+        if not isinstance(v, dict):
+            raise _bad(p, where, f"an object of indices into '{spec[1]}'", v)
+        for k, x in v.items():
+            _check_value(p, sizes, f"{where}.{k}", ("index", spec[1]), x)
+    elif spec[0] == "numbers":
+        n = spec[1]
+        if not (isinstance(v, list) and (len(v) == n if n > 0 else 1 <= len(v) <= -n)
+                and all(isinstance(x, (int, float)) and not isinstance(x, bool) and np.isfinite(x) for x in v)):
+            raise _bad(p, where, f"a list of {n if n > 0 else f'1..{-n}'} finite numbers", v)
+    elif spec[0] == "list":
+        if not isinstance(v, list):
+            raise _bad(p, where, "a list", v)
+        for i, x in enumerate(v):
+            _check_value(p, sizes, f"{where}[{i}]", spec[1], x)
+    else:  # pragma: no cover
+        raise AssertionError(spec)
+
+
+def _check_parts(p: Path, doc: dict) -> None:
+    """The checks across properties, on a document whose types ``_check_schema`` has checked:
+    the accessor count limit, complete sparse blocks, channels and samplers with their parts."""
     for i, a in enumerate(doc.get("accessors") or []):
         if a["count"] > limits.MAX_ACCESSOR_ELEMENTS:
             raise FormatError(p, f"accessors[{i}].count {a['count']} is over the limit of "

@@ -15,7 +15,7 @@ import os
 import typing
 from collections import Counter
 from pathlib import Path
-from typing import Sequence
+from typing import Iterable, Sequence
 
 import numpy as np
 import pygltflib
@@ -27,6 +27,7 @@ from motions_runtime.formats.gltf.container import _load, _Raw
 from motions_runtime.formats.gltf.rig import _node_local, _rig, _Rig
 from motions_runtime.formats.gltf.skin import _renormalise_into
 from motions_runtime.motion import Motion
+from motions_runtime.skeleton import Skeleton
 
 logger = logging.getLogger(__package__)  # one logger for the package: "motions_runtime.formats.gltf"
 
@@ -268,35 +269,9 @@ def add_animations(src_path: str | os.PathLike, dst_path: str | os.PathLike, mot
     motions = list(motions)
     if not motions:
         raise FormatError(dst, "no motions to add")
-    if names is None:
-        names = [m.name or f"motion_{i}" for i, m in enumerate(motions)]
-    names = [str(n) for n in names]
-    if len(names) != len(motions):
-        raise FormatError(dst, f"{len(motions)} motions but {len(names)} names")
     existing = {str(a.get("name")) for a in raw.list("animations") if a.get("name")}
-    clash = sorted(set(names) & existing)
-    if clash:
-        raise FormatError(src, f"animation names {clash} already exist in the file")
-    rep = sorted(n for n, c in Counter(names).items() if c > 1)
-    if rep or any(not n for n in names):
-        raise FormatError(dst, f"animation names must be non-empty and distinct; repeated: {rep}")
-    file_sk = rig.skeleton
-    ordered = []
-    for m, n in zip(motions, names):
-        sk = m.skeleton
-        if sk.names != file_sk.names or not np.array_equal(sk.parents, file_sk.parents):
-            diff = file_sk.topology_diff(sk)
-            if diff and diff != ["same joints in a different order"]:
-                raise FormatError(src, f"motion {n!r} is on another skeleton than the file's: " + "; ".join(diff[:10]))
-            perm = [sk.index(x) for x in file_sk.names]
-            inv = {old: new for new, old in enumerate(perm)}
-            moved = sorted((inv[i], k) for k, i in enumerate(m.translated) if inv[i] != 0)
-            m = Motion(file_sk, m.local_rot[:, perm], m.root_pos, m.fps, m.name, tuple(i for i, _ in moved),
-                       m.joint_pos[:, [k for _, k in moved]] if moved else None)
-            if perm[0] != 0:
-                logger.warning("%s: motion %r has another root joint order; its root_pos is written on %r",
-                               src, n, file_sk.names[0])
-        ordered.append(m)
+    names = _new_names(dst, motions, names, existing, src)
+    ordered = [_on_skeleton(src, rig.skeleton, m, n) for m, n in zip(motions, names)]
     g, blob = _to_pygltf(raw)
     _matrix_joints_to_trs(raw, g, rig)
     changed = _renormalise_into(raw, g, blob, rig)
@@ -307,4 +282,43 @@ def add_animations(src_path: str | os.PathLike, dst_path: str | os.PathLike, mot
         append_animation(g, blob, rig.joint_nodes, m, n, root_motion=root_motion)
     out = save_glb(g, blob, dst)
     logger.info("%s: wrote %d new animation(s) %s", out, len(ordered), names)
+    return out
+
+
+def _new_names(dst: Path, motions: Sequence[Motion], names: Sequence[str] | None, existing: Iterable[str] = (),
+               src: Path | None = None) -> list[str]:
+    """The names of the new animations (default ``motion.name`` or ``motion_<i>``): one per
+    motion, non-empty, distinct, and none of ``existing`` (the animations already in
+    ``src``); ``FormatError`` naming ``dst`` (or ``src`` for a clash) otherwise."""
+    if names is None:
+        names = [m.name or f"motion_{i}" for i, m in enumerate(motions)]
+    names = [str(n) for n in names]
+    if len(names) != len(motions):
+        raise FormatError(dst, f"{len(motions)} motions but {len(names)} names")
+    clash = sorted(set(names) & set(existing))
+    if clash:
+        raise FormatError(src or dst, f"animation names {clash} already exist in the file")
+    rep = sorted(n for n, c in Counter(names).items() if c > 1)
+    if rep or any(not n for n in names):
+        raise FormatError(dst, f"animation names must be non-empty and distinct; repeated: {rep}")
+    return names
+
+
+def _on_skeleton(src: Path, file_sk: Skeleton, m: Motion, n: str) -> Motion:
+    """Motion ``m`` (to be written as ``n``) with its joints in the order of the file's
+    skeleton; ``FormatError`` when it is on another skeleton (``Skeleton.topology_diff``)."""
+    sk = m.skeleton
+    if sk.names == file_sk.names and np.array_equal(sk.parents, file_sk.parents):
+        return m
+    diff = file_sk.topology_diff(sk)
+    if diff and diff != ["same joints in a different order"]:
+        raise FormatError(src, f"motion {n!r} is on another skeleton than the file's: " + "; ".join(diff[:10]))
+    perm = [sk.index(x) for x in file_sk.names]
+    inv = {old: new for new, old in enumerate(perm)}
+    moved = sorted((inv[i], k) for k, i in enumerate(m.translated) if inv[i] != 0)
+    out = Motion(file_sk, m.local_rot[:, perm], m.root_pos, m.fps, m.name, tuple(i for i, _ in moved),
+                 m.joint_pos[:, [k for _, k in moved]] if moved else None)
+    if perm[0] != 0:
+        logger.warning("%s: motion %r has another root joint order; its root_pos is written on %r",
+                       src, n, file_sk.names[0])
     return out
