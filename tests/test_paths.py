@@ -37,3 +37,18 @@ def test_no_library_module_assumes_the_repository_layout():
             if path.name == "paths.py":
                 continue
             assert not pattern.search(path.read_text()), f"{path}: use motions_runtime.paths"
+
+
+def test_project_paths_are_taken_from_the_checkout(tmp_path):
+    assert paths.project_path("models/bundles") == REPO / "models" / "bundles"
+    assert paths.project_path(tmp_path) == tmp_path  # absolute paths are kept
+    assert paths.shared_data_dir() == REPO.parent / "shared" / "data"
+
+
+def test_library_modules_do_not_import_a_cli():
+    """The CLIs import the library, never the other way round (no import circle)."""
+    pattern = re.compile(r"from motions_\w+\.(?:evaluation\.)?cli import|import motions_\w+(?:\.evaluation)?\.cli\b")
+    for folder in ("runtime", "training", "export"):
+        for path in (REPO / folder).rglob("*.py"):
+            if path.name != "cli.py":
+                assert not pattern.search(path.read_text()), f"{path}: imports a CLI module"
