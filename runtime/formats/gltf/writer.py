@@ -163,27 +163,18 @@ def append_animation(g: pygltflib.GLTF2, blob: bytearray, joint_nodes: Sequence[
         min=[float(times[0])], max=[float(times[-1])],
     ))
     anim = pygltflib.Animation(name=name, samplers=[], channels=[])
-    for jj in range(j):
+    channels = [(offsets[1 + jj], pygltflib.VEC4, int(joint_nodes[jj]), pygltflib.ROTATION) for jj in range(j)]
+    channels += [(off, pygltflib.VEC3, int(joint_nodes[jt]), pygltflib.TRANSLATION)
+                 for (jt, _), off in zip(moves, move_offsets)]
+    for off, atype, node, path in channels:
         g.accessors.append(pygltflib.Accessor(
-            bufferView=view, byteOffset=offsets[1 + jj], componentType=pygltflib.FLOAT, count=f,
-            type=pygltflib.VEC4,
+            bufferView=view, byteOffset=off, componentType=pygltflib.FLOAT, count=f, type=atype,
         ))
         anim.samplers.append(pygltflib.AnimationSampler(input=first, output=len(g.accessors) - 1,
                                                         interpolation=pygltflib.ANIM_LINEAR))
         anim.channels.append(pygltflib.AnimationChannel(
             sampler=len(anim.samplers) - 1,
-            target=pygltflib.AnimationChannelTarget(node=int(joint_nodes[jj]), path=pygltflib.ROTATION),
-        ))
-    for (jt, _), off in zip(moves, move_offsets):
-        g.accessors.append(pygltflib.Accessor(
-            bufferView=view, byteOffset=off, componentType=pygltflib.FLOAT, count=f,
-            type=pygltflib.VEC3,
-        ))
-        anim.samplers.append(pygltflib.AnimationSampler(input=first, output=len(g.accessors) - 1,
-                                                        interpolation=pygltflib.ANIM_LINEAR))
-        anim.channels.append(pygltflib.AnimationChannel(
-            sampler=len(anim.samplers) - 1,
-            target=pygltflib.AnimationChannelTarget(node=int(joint_nodes[jt]), path=pygltflib.TRANSLATION),
+            target=pygltflib.AnimationChannelTarget(node=node, path=path),
         ))
     g.animations.append(anim)
     return len(g.animations) - 1
