@@ -1,7 +1,8 @@
 """Character bundles and the shared encoders directory: manifests and integrity (DESIGN §8).
 
 Torch-free (numpy + the standard library). The exporter (``motions_export.bundle``) writes
-what this module reads; the contract is ``notes/bundle_contract.md``.
+what this module reads; the contract is the key list :data:`BUNDLE_KEYS` below, and the
+character's part of it is one :class:`motions_runtime.spec.CharacterSpec` (``Manifest.spec``).
 
 A bundle directory holds ``manifest.json`` plus the files it lists under ``"files"``
 (relative path -> sha256 hex). :func:`verify_bundle` checks the format version, the kind,
@@ -25,6 +26,7 @@ from typing import Any, Iterable, Mapping
 from motions_runtime.diffusion import Sampler
 from motions_runtime.errors import FormatError
 from motions_runtime.paths import ENCODERS_ENV
+from motions_runtime.spec import CharacterSpec, SpecError
 
 PathLike = str | os.PathLike
 
@@ -282,13 +284,16 @@ def _manifest_path(path: PathLike) -> Path:
 class Manifest:
     """A character bundle's parsed ``manifest.json`` (every contract key, as JSON values).
 
-    ``path`` is the bundle directory and ``sha256`` the digest of its manifest.json. The
-    ``build_*`` helpers turn the JSON parts into runtime objects (no hidden defaults: each
-    reads only what the manifest holds).
+    ``path`` is the bundle directory and ``sha256`` the digest of its manifest.json;
+    ``spec`` is the character's :class:`~motions_runtime.spec.CharacterSpec` (skeleton,
+    layout, norm stats, schedule, fps, units, prediction, source frames, body parts)
+    read from the manifest's keys. The ``build_*`` helpers return its parts (no hidden
+    defaults: each reads only what the manifest holds).
     """
 
     path: Path
     sha256: str
+    spec: CharacterSpec
     format_version: int
     kind: str
     name: str
@@ -329,7 +334,11 @@ class Manifest:
                 raise BundleError(mpath, f"graphs.{g}: file {spec['file']!r} is not listed in files")
         if d["style_bank"].get("file") not in d["files"]:
             raise BundleError(mpath, f"style_bank: file {d['style_bank'].get('file')!r} is not listed in files")
-        return cls(path=Path(path), sha256=sha256, **{k: d[k] for k in BUNDLE_KEYS})
+        try:
+            spec = CharacterSpec.from_manifest(d, str(mpath))
+        except SpecError as e:
+            raise BundleError(mpath, str(e).removeprefix(f"{mpath}: ")) from None
+        return cls(path=Path(path), sha256=sha256, spec=spec, **{k: d[k] for k in BUNDLE_KEYS})
 
     def to_dict(self) -> dict:
         """The JSON object (contract keys only)."""
@@ -348,24 +357,20 @@ class Manifest:
         return self.file(self.graphs[graph]["file"])
 
     def build_skeleton(self):
-        from motions_runtime.skeleton import Skeleton
-        return Skeleton.from_dict(self.skeleton)
+        return self.spec.skeleton
 
     def build_layout(self):
-        from motions_runtime.features import FeatureLayout
-        return FeatureLayout.from_dict(self.feature_layout)
+        return self.spec.layout
 
     def build_norm(self):
-        from motions_runtime.features import NormStats
-        return NormStats.from_dict(self.norm)
+        return self.spec.norm
 
     def build_style_norm(self):
         from motions_runtime.features import NormStats
         return NormStats.from_dict(self.style_norm)
 
     def build_schedule(self):
-        from motions_runtime.diffusion import Schedule
-        return Schedule.from_dict(self.schedule)
+        return self.spec.schedule
 
 
 def load_bundle_manifest(path: PathLike) -> Manifest:

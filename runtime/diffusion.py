@@ -46,9 +46,9 @@ DEFAULT_DDIM_STEPS = 50
 DEFAULT_DPM_STEPS = 10
 
 #: The sampler and chain length a newly exported bundle names in its manifest's
-#: ``sampler_defaults`` (``motions_export.bundle.SAMPLER_DEFAULTS``): DPM-Solver++(2M) at
-#: the smallest step count whose motion-probe figures stayed within noise of 50-step DDIM
-#: on the Wuson bundle (benchmarks/bench_sampler_steps.py, docs/performance.md).
+#: ``sampler_defaults`` (:class:`SamplerDefaults`): DPM-Solver++(2M) at the smallest step
+#: count whose motion-probe figures stayed within noise of 50-step DDIM on the Wuson
+#: bundle (benchmarks/bench_sampler_steps.py, docs/performance.md).
 DEFAULT_SAMPLER = "dpmpp_2m"
 DEFAULT_SAMPLER_STEPS = DEFAULT_DPM_STEPS
 
@@ -67,6 +67,27 @@ class Sampler(enum.Enum):
     DDPM = "ddpm"
     DDIM = "ddim"
     DPMPP_2M = "dpmpp_2m"
+
+
+@dataclass(frozen=True)
+class SamplerDefaults:
+    """The one home of the sampling settings a new bundle's manifest names
+    (``sampler_defaults``): the runtime takes each setting a caller leaves as None from
+    there. ``sampler`` is a :class:`Sampler` value, ``alpha`` the branch blend in [0, 1],
+    ``guidance`` the classifier-free guidance scale (1 = none)."""
+
+    sampler: str = DEFAULT_SAMPLER
+    steps: int = DEFAULT_SAMPLER_STEPS
+    eta: float = 0.0
+    alpha: float = 1.0
+    guidance: float = 1.0
+
+    def __post_init__(self) -> None:
+        Sampler(self.sampler)  # a ValueError names a sampler that does not exist
+
+    def to_dict(self) -> dict:
+        return {"sampler": self.sampler, "steps": self.steps, "eta": self.eta, "alpha": self.alpha,
+                "guidance": self.guidance}
 
 
 def _frozen(a: np.ndarray) -> np.ndarray:

@@ -31,6 +31,12 @@ import numpy as np
 from motions_runtime.errors import MotionsError
 
 
+#: the bank lookup's neighbour count and softmax temperature: :meth:`StyleBank.lookup`'s
+#: defaults, and what an exported bundle's manifest names (``style_bank.k`` / ``.temperature``)
+LOOKUP_K = 8
+LOOKUP_TEMPERATURE = 0.05
+
+
 @dataclass(frozen=True, eq=False)
 class StyleBank:
     """Arrays of N prompt motions: ``proj`` (N, 384) unit vectors, ``f_p`` (N, C),
@@ -70,7 +76,7 @@ class StyleBank:
         w = self.text_weight
         return (1.0 - w) * (self.proj @ z) + w * (self.label @ z)
 
-    def lookup(self, z: np.ndarray, k: int = 8, temperature: float = 0.05) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def lookup(self, z: np.ndarray, k: int = LOOKUP_K, temperature: float = LOOKUP_TEMPERATURE) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(f_p, μ, σ), each (C,), for a prompt vector z (384,) in the text space."""
         cos = self.scores(z)
         k = max(1, min(k, len(cos)))

@@ -47,6 +47,7 @@ from motions_runtime.motion import Motion
 from motions_runtime.onnx_session import LEAN_MEMORY_FRAMES, Graph, Optimization
 from motions_runtime.prompt_encoding import Prompt, PromptEncoder, PromptKind, StyleCode
 from motions_runtime.skeleton import Skeleton
+from motions_runtime.spec import MIN_FRAMES  # the shortest clip generated (training's limit too)
 
 log = logging.getLogger(__name__)
 
@@ -55,8 +56,6 @@ __all__ = [
     "check_bundle_id", "check_outputs_writable", "default_name", "find_bundle", "list_bundles", "output_paths", "stylize", "write_outputs",
 ]
 
-#: Shortest clip the pipeline generates (the training side's ``sample_character`` limit).
-MIN_FRAMES = 8
 #: Extra bundle folders (``os.pathsep``-separated): each is a bundle or holds bundles.
 MODELS_ENV = paths.MODELS_ENV
 

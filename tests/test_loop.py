@@ -1,0 +1,136 @@
+"""The training-loop toolkit (training/loop.py) and the character spec (runtime/spec.py):
+the loop's noising is the runtime's q_sample, configs and specs read back strictly, and a
+2-process torchrun-style (gloo) run equals the single-process run with the same global
+batch."""
+
+import json
+import os
+import socket
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+import torch
+
+from conftest import REPO
+
+
+def test_noiser_equals_runtime_q_sample():
+    from motions_runtime import diffusion as dif
+    from motions_training.loop import Noiser
+
+    sched = dif.cosine_schedule(1000)
+    rng = np.random.default_rng(0)
+    x0 = rng.standard_normal((5, 7, 11)).astype(np.float32)
+    noise = rng.standard_normal(x0.shape).astype(np.float32)
+    t = np.array([0, 1, 500, 998, 999])
+    noiser = Noiser(sched)
+    got = noiser(torch.from_numpy(x0), torch.from_numpy(t), torch.from_numpy(noise)).numpy()
+    np.testing.assert_allclose(got, dif.q_sample(sched, x0, t, noise), rtol=1e-6, atol=1e-6)
+    ts = noiser.timesteps(np.random.default_rng(1), 64)
+    assert ts.dtype == torch.int64 and 0 <= int(ts.min()) and int(ts.max()) < 1000
+
+
+def test_config_from_dict_refuses_unknown_and_names_missing_keys():
+    from motions_training.loop import ConfigError, config_from_dict
+    from motions_training.train_character import CharacterTrainConfig
+    from motions_training.train_style import StyleTrainConfig
+
+    for cls in (CharacterTrainConfig, StyleTrainConfig):
+        d = cls().to_dict()
+        assert config_from_dict(cls, d) == cls() == cls.from_dict(json.loads(json.dumps(d)))
+        with pytest.raises(ConfigError, match="unknown keys \\['bogus'\\]"):
+            cls.from_dict(d | {"bogus": 1})
+        with pytest.raises(ConfigError, match="lacks keys \\['seed'\\]"):
+            cls.from_dict({k: v for k, v in d.items() if k != "seed"})
+
+
+def test_committed_run_configs_read_back_without_backfill():
+    from motions_training.train_character import CharacterTrainConfig
+    from motions_training.train_style import StyleTrainConfig
+
+    for cfg in sorted((REPO / "models" / "characters").glob("*/config.json")):
+        CharacterTrainConfig.from_dict(json.loads(cfg.read_text())["train"], str(cfg))
+    StyleTrainConfig.from_dict(json.loads((REPO / "models" / "style" / "config.json").read_text())["train"])
+
+
+def test_character_spec_round_trip_and_strict_keys():
+    from motions_runtime.canonical import canonical_skeleton
+    from motions_runtime.diffusion import Prediction, cosine_schedule
+    from motions_runtime.features import FeatureLayout, NormStats
+    from motions_runtime.spec import CharacterSpec, SpecError
+
+    sk = canonical_skeleton()
+    lay = FeatureLayout(sk.num_joints)
+    spec = CharacterSpec(sk, lay, NormStats(np.zeros(lay.dim), np.ones(lay.dim)), cosine_schedule(1000), 30, 1.5,
+                         Prediction.X0, 40, {"torso": ["pelvis"]})
+    d = json.loads(json.dumps(spec.to_dict()))
+    back = CharacterSpec.from_dict(d)
+    assert back.to_dict() == spec.to_dict() and back.layout == lay and back.prediction is Prediction.X0
+    with pytest.raises(SpecError, match="unknown keys \\['extra'\\]"):
+        CharacterSpec.from_dict(d | {"extra": 1})
+    with pytest.raises(SpecError, match="missing keys \\['fps'\\]"):
+        CharacterSpec.from_dict({k: v for k, v in d.items() if k != "fps"})
+    with pytest.raises(SpecError, match="norm stats have 3 channels"):
+        CharacterSpec(sk, lay, NormStats(np.zeros(3), np.ones(3)), cosine_schedule(10), 30, 1, "x0", 40, {})
+    man = spec.to_manifest() | {"character": {"source_frames": 40}}
+    assert CharacterSpec.from_manifest(man).to_dict() == spec.to_dict()
+
+
+# ----------------------------------------------------------------------------- torchrun
+@dataclass(frozen=True)
+class _Job:
+    run: str
+    world: int
+    port: int
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _train_sinmdm(run: str) -> None:
+    from pathlib import Path
+
+    from motions_runtime.formats import load_motion
+    from motions_training.sinmdm import train_sinmdm
+    from motions_training.train_character import CharacterTrainConfig
+
+    motion = load_motion(REPO / "data" / "characters" / "wuson" / "Testwuson.glb", "Wuson_Walk")
+    # drop_path 0: the model's own randomness would differ between one and two processes
+    cfg = CharacterTrainConfig(model="tiny", steps=4, batch=4, crop=24, log_every=1, drop_path=0.0, warmup=2)
+    train_sinmdm(Path(run), motion, cfg)
+
+
+def _rank(rank: int, job: _Job) -> None:
+    """One process of a torchrun-style job (the environment torchrun sets)."""
+    os.environ.update({"RANK": str(rank), "WORLD_SIZE": str(job.world), "LOCAL_RANK": str(rank),
+                       "MASTER_ADDR": "127.0.0.1", "MASTER_PORT": str(job.port)})
+    torch.set_num_threads(1)
+    _train_sinmdm(job.run)
+    torch.distributed.destroy_process_group()
+
+
+@pytest.mark.slow
+def test_two_gloo_processes_equal_one_process_with_the_same_global_batch(tmp_path, monkeypatch):
+    from safetensors.torch import load_file
+
+    for k in ("RANK", "WORLD_SIZE", "LOCAL_RANK"):
+        monkeypatch.delenv(k, raising=False)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        _train_sinmdm(str(tmp_path / "one"))
+    finally:
+        torch.set_num_threads(threads)
+    torch.multiprocessing.spawn(_rank, args=(_Job(str(tmp_path / "two"), 2, _free_port()),), nprocs=2, join=True)
+    one, two = ([json.loads(x) for x in (tmp_path / r / "log.jsonl").read_text().splitlines()] for r in ("one", "two"))
+    assert [r["step"] for r in one] == [r["step"] for r in two] == [1, 2, 3, 4]
+    np.testing.assert_allclose([r["loss"] for r in two], [r["loss"] for r in one], rtol=1e-4, atol=1e-5)
+    w1 = load_file(str(tmp_path / "one" / "model.safetensors"))
+    w2 = load_file(str(tmp_path / "two" / "model.safetensors"))
+    assert w1.keys() == w2.keys()
+    for k in w1:
+        np.testing.assert_allclose(w2[k].numpy(), w1[k].numpy(), rtol=1e-4, atol=1e-5, err_msg=k)
