@@ -50,8 +50,8 @@ def main(argv: list[str] | None = None) -> int:
     prompts = PromptSet.load(args.run / "prompts.npz")
     cfg = json.loads((args.run / "config.json").read_text())
     src_file = cfg["source"]["file"]
-    source = load_motion(src_file, animation=cfg["source"].get("animation")).resample(extra["fps"])
-    frames = 2 * int(extra["source_frames"])
+    source = load_motion(src_file, animation=cfg["source"].get("animation")).resample(extra.spec.fps)
+    frames = 2 * extra.spec.source_frames
     bank = prompts.bank
     mu_ref, sg_ref = bank.mu.mean(0), bank.sigma.mean(0)
     rows = []
@@ -76,7 +76,7 @@ def main(argv: list[str] | None = None) -> int:
                          "seconds": round(time.perf_counter() - t0, 1)})
             print(f"{style:8s} {name:32s} speed x{f.speed_ratio:.2f}  spread x{f.spread_ratio:.2f}  "
                   f"seeds {f.seed_distance:.3f}", flush=True)
-    half = int(extra["source_frames"]) // 2
+    half = extra.spec.source_frames // 2
     f_p, mu, sg = bank.f_p.mean(0), bank.mu.mean(0), bank.sigma.mean(0)
     scale = pr.half_clip_self_distance(source)
     a = sample_character(model, extra, f_p, mu, sg, frames=frames, variations=1, seed=0, alpha=0.0, steps=args.steps)[0]

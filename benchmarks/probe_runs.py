@@ -37,8 +37,8 @@ def probe_run(run: Path, style_model: Path, guidance: float, seeds: int, steps: 
     model, extra = load_character_model(run / weights, sm)
     ps = PromptSet.load(run / "prompts.npz")
     cfg = json.loads((run / "config.json").read_text())
-    source = load_motion(cfg["source"]["file"], animation=cfg["source"].get("animation")).resample(extra["fps"])
-    frames = 2 * int(extra["source_frames"])
+    source = load_motion(cfg["source"]["file"], animation=cfg["source"].get("animation")).resample(extra.spec.fps)
+    frames = 2 * extra.spec.source_frames
     clips, rows = {}, {}
     for text in prompts:
         if text not in ps.texts:
@@ -47,7 +47,7 @@ def probe_run(run: Path, style_model: Path, guidance: float, seeds: int, steps: 
         clips[text] = sample_character(model, extra, f_p, mu, sg, frames=frames, variations=seeds, seed=0,
                                        alpha=alpha, steps=steps, guidance=guidance, sampler=sampler)
         rows[text] = pr.probe(source, clips[text]).to_dict()
-    summary = {"run": str(run), "step": extra.get("step"), "guidance": guidance, "alpha": alpha,
+    summary = {"run": str(run), "step": extra.step, "guidance": guidance, "alpha": alpha,
                "sampler": sampler, "steps": steps,
                "speed_ratio": float(np.mean([r["speed_ratio"] for r in rows.values()])),
                "spread_ratio": float(np.mean([r["spread_ratio"] for r in rows.values()])),

@@ -1,4 +1,6 @@
-"""Export a trained character run as a runtime bundle (DESIGN §8, notes/bundle_contract.md).
+"""Export a trained character run as a runtime bundle (DESIGN §8; the manifest's keys are
+``motions_runtime.bundle.BUNDLE_KEYS``, the character's part of them the run's
+``motions_runtime.spec.CharacterSpec``).
 
     run dir (config.json, model.safetensors, prompts.npz) + the style model it names
       ├─► style_encoder.onnx      motion (B, F, 147) → f_p, mu, sigma (B, C), proj (B, 384)
@@ -19,7 +21,6 @@ failure never leaves a half-written bundle.
 
 from __future__ import annotations
 
-import inspect
 import json
 import logging
 import os
@@ -40,8 +41,9 @@ from torch import nn
 from motions_export import onnx_rules as R
 from motions_export import parity as P
 from motions_runtime import bundle as B
-from motions_runtime.diffusion import DEFAULT_SAMPLER, DEFAULT_SAMPLER_STEPS
+from motions_runtime.diffusion import SamplerDefaults
 from motions_runtime.errors import FormatError, MotionsError
+from motions_runtime.style_bank import LOOKUP_K, LOOKUP_TEMPERATURE
 
 log = logging.getLogger(__name__)
 
@@ -55,10 +57,8 @@ PARITY_FRAMES = (37, 96)
 PARITY_BATCH = 2
 TRAJECTORY_STEPS = 20
 DYNAMIC_DIMS = frozenset({"batch", "frames"})
-#: what a new bundle's manifest names as its sampler; the sampler and step count are the
-#: runtime's constants (``motions_runtime.diffusion.DEFAULT_SAMPLER[_STEPS]``)
-SAMPLER_DEFAULTS = {"sampler": DEFAULT_SAMPLER, "steps": DEFAULT_SAMPLER_STEPS, "eta": 0.0, "alpha": 1.0,
-                    "guidance": 1.0}
+#: what a new bundle's manifest names as its sampler (the runtime's one home of them)
+SAMPLER_DEFAULTS = SamplerDefaults().to_dict()
 
 Progress = Callable[[str], None]
 
@@ -244,9 +244,9 @@ class CharacterRun:
     run: Path
     info: dict                # config.json
     style_model: nn.Module    # StyleModel
-    style_extra: dict
+    style_norm: Any           # NormStats of the style model's canonical features
     model: nn.Module          # TSDModel (EMA weights)
-    extra: dict
+    checkpoint: Any           # train_character.CharacterCheckpoint (its .spec: the CharacterSpec)
     bank: Any                 # StyleBank
 
 
@@ -263,7 +263,7 @@ def _style_model_path(run: Path, info: dict) -> Path:
 
 def load_run(run: str | os.PathLike) -> CharacterRun:
     """Load a character run directory (config.json, model.safetensors, prompts.npz)."""
-    from motions_training.style_model import load_checkpoint
+    from motions_training.style_model import load_checkpoint, style_norm
     from motions_training.train_character import PromptSet, load_character_model
 
     run = Path(run)
@@ -278,13 +278,11 @@ def load_run(run: str | os.PathLike) -> CharacterRun:
         if k not in info:
             raise FormatError(run / "config.json", f"lacks key {k!r}")
     sm, sextra = load_checkpoint(_style_model_path(run, info))
-    for k in ("norm_mean", "norm_std"):
-        if k not in sextra:
-            raise FormatError(info["style_model"], f"style model checkpoint lacks {k!r}")
-    model, extra = load_character_model(run / "model.safetensors", sm)
+    snorm = style_norm(sextra, info["style_model"])
+    model, ck = load_character_model(run / "model.safetensors", sm)
     model.eval()
     bank = PromptSet.load(run / "prompts.npz").bank
-    return CharacterRun(run, info, sm, sextra, model, extra, bank)
+    return CharacterRun(run, info, sm, snorm, model, ck, bank)
 
 
 def _default_name(info: dict) -> str:
@@ -292,13 +290,6 @@ def _default_name(info: dict) -> str:
     stem = Path(src["file"]).stem
     parts = [stem] + ([src["animation"]] if src.get("animation") else [])
     return re.sub(r"[^a-z0-9]+", "-", "-".join(parts).lower()).strip("-") or "character"
-
-
-def _lookup_defaults() -> tuple[int, float]:
-    from motions_runtime.style_bank import StyleBank
-
-    p = inspect.signature(StyleBank.lookup).parameters
-    return int(p["k"].default), float(p["temperature"].default)
 
 
 def export_bundle(
@@ -336,8 +327,6 @@ def export_bundle(
         UnsafeGraphError: a graph breaks the ONNX rules.
         ParityError: ORT and torch disagree beyond the tolerance.
     """
-    from motions_runtime.diffusion import Schedule
-    from motions_runtime.features import NormStats
     from motions_training.tsd_model import DENOISER_INPUTS, DENOISER_OUTPUTS, DenoiseGraph
 
     say = progress or (lambda msg: None)
@@ -347,7 +336,7 @@ def export_bundle(
     enc = resolve_encoders(encoders)
     say(f"loading run {run}")
     cr = load_run(run)
-    sm, model, extra = cr.style_model, cr.model, cr.extra
+    sm, model, spec = cr.style_model, cr.model, cr.checkpoint.spec
     c = sm.config.encoder.dim
     in_dim = sm.config.encoder.in_dim
     char_dim = model.config.char_dim
@@ -355,9 +344,9 @@ def export_bundle(
     if cr.bank.proj.shape[1] != text_dim or cr.bank.f_p.shape[1] != c:
         raise FormatError(run / "prompts.npz", f"style bank is (proj {cr.bank.proj.shape}, f_p {cr.bank.f_p.shape}); "
                                                f"the style model needs ({text_dim}, {c})")
-    style_norm = NormStats(np.asarray(cr.style_extra["norm_mean"]), np.asarray(cr.style_extra["norm_std"]))
-    norm = NormStats(np.asarray(extra["norm_mean"]), np.asarray(extra["norm_std"]))
-    schedule = Schedule.from_dict(extra["schedule"])
+    if char_dim != spec.dim:
+        raise FormatError(run / "model.safetensors", f"the TSD config has {char_dim} channels, its spec {spec.dim}")
+    schedule = spec.schedule
     batch, frames = _dims()
     g = torch.Generator().manual_seed(0)
     bx, fx = PARITY_BATCH, EXPORT_FRAMES
@@ -440,7 +429,6 @@ def export_bundle(
 
     # ---- write everything into a temp dir, verify, rename
     say(f"writing {out}")
-    k, temperature = _lookup_defaults()
     tmp = _tmp_dir_beside(out)
     try:
         files: dict[str, str] = {}
@@ -455,25 +443,20 @@ def export_bundle(
             "kind": B.BUNDLE_KIND,
             "name": name or _default_name(cr.info),
             "character": {"source_file": Path(src["file"]).name, "animation": src.get("animation"),
-                          "source_frames": int(extra["source_frames"])},
-            "skeleton": extra["skeleton"],
-            "fps": float(extra["fps"]),
-            "length_unit": float(extra["length_unit"]),
-            "feature_layout": extra["layout"],
-            "norm": norm.to_dict(),
-            "style_norm": style_norm.to_dict(),
-            "schedule": schedule.to_dict(),
-            "prediction": extra["prediction"],
+                          "source_frames": spec.source_frames},
+            **spec.to_manifest(),   # skeleton, fps, length_unit, feature_layout, norm, schedule, prediction, body_parts
+            "style_norm": cr.style_norm.to_dict(),
             "sampler_defaults": dict(SAMPLER_DEFAULTS),
-            "style_bank": {"file": "style_bank.npz", "k": k, "temperature": temperature, "phrases": phrases},
+            "style_bank": {"file": "style_bank.npz", "k": LOOKUP_K, "temperature": LOOKUP_TEMPERATURE,
+                           "phrases": phrases},
             "graphs": {gname: ex.manifest_entry(f"{gname}.onnx") for gname, ex in graphs.items()},
             "configs": {"tsd": model.config.to_dict(), "style_model": sm.config.to_dict()},
             "encoders": {"sha256": enc.sha256, "text_dim": text_dim},
-            "body_parts": extra["body_parts"],
             "files": files,
             "parity": parity,
             "created_by": created_by(),
         }
+        manifest = {k: manifest[k] for k in B.BUNDLE_KEYS}      # the contract's order
         write_json(tmp / B.MANIFEST_NAME, manifest)
         B.verify_bundle(tmp)  # the runtime's reader accepts what we wrote
         publish_dir(tmp, out, force=force)

@@ -25,15 +25,30 @@ def trained():
     torch.set_num_threads(2)
     manifest = verify_bundle(BUNDLE)
     sm, _ = load_checkpoint(REPO / "models" / "style" / "model.safetensors")
-    model, extra = load_character_model(RUN / "model.safetensors", sm)
-    return manifest, sm.eval(), model.eval(), extra
+    model, ck = load_character_model(RUN / "model.safetensors", sm)
+    return manifest, sm.eval(), model.eval(), ck.spec
 
 
 def test_bundle_matches_the_committed_run(trained):
-    manifest, _, _, extra = trained
+    manifest, _, _, spec = trained
     info = json.loads((BUNDLE / "manifest.json").read_text())
-    assert info["skeleton"]["names"] == extra["skeleton"]["names"]
-    assert np.allclose(info["norm"]["mean"], extra["norm_mean"])
+    assert info["skeleton"]["names"] == list(spec.skeleton.names)
+    assert np.allclose(info["norm"]["mean"], spec.norm.mean)
+
+
+def test_committed_runs_read_through_the_legacy_spec_reader_as_their_bundles_say():
+    """The committed runs (checkpoint format motions-tsd/1, flat metadata) give the same
+    CharacterSpec as the manifests of the bundles exported from them (bundle format 1)."""
+    from motions_runtime.bundle import load_bundle_manifest
+    from motions_runtime.spec import CharacterSpec, spec_from_legacy_extra
+    from motions_training.train_character import read_safetensors
+
+    for bundle in sorted((REPO / "models" / "bundles").iterdir()):
+        fmt, _, extra, _ = read_safetensors(REPO / "models" / "characters" / bundle.name / "model.safetensors",
+                                            ("motions-tsd/1",))
+        spec = spec_from_legacy_extra(extra)
+        m = load_bundle_manifest(bundle)
+        assert spec.to_dict() == m.spec.to_dict() == CharacterSpec.from_dict(spec.to_dict()).to_dict()
 
 
 def _cases(rng, frames, shapes):
@@ -44,10 +59,10 @@ def _cases(rng, frames, shapes):
 def test_graph_parity(trained):
     from motions_export.parity import check_graph
 
-    manifest, sm, model, extra = trained
+    manifest, sm, model, spec = trained
     rng = np.random.default_rng(0)
     c = sm.config.dim
-    d = extra["layout"]["dim"]
+    d = spec.dim
     # denoiser
     cases = _cases(rng, (37, 96), {"x_s": ("batch", "frames", d), "f_p": ("batch", c), "mu": ("batch", c),
                                    "sigma": ("batch", c)})
@@ -80,8 +95,7 @@ def test_graph_parity(trained):
 def test_whole_trajectory_parity(trained):
     from motions_export.parity import trajectory_parity
 
-    manifest, sm, model, extra = trained
-    from motions_runtime.diffusion import Schedule
+    manifest, sm, model, spec = trained
     from motions_runtime.style_bank import StyleBank
 
     with np.load(BUNDLE / "style_bank.npz", allow_pickle=False) as z:
@@ -94,5 +108,5 @@ def test_whole_trajectory_parity(trained):
         return model.denoise(torch.from_numpy(x), torch.from_numpy(s), t["f_p"], t["mu"], t["sigma"], t["alpha"]).numpy()
 
     rep = trajectory_parity(denoise, (BUNDLE / "denoiser.onnx").read_bytes(), cond,
-                            Schedule.from_dict(extra["schedule"]), (2, 60, extra["layout"]["dim"]), steps=10)
+                            spec.schedule, (2, 60, spec.dim), steps=10)
     assert rep["max_abs"] < 1e-3, rep

@@ -138,7 +138,7 @@ def test_sinmdm_trains_and_samples_with_ilvr(tmp_path):
     cfg = CharacterTrainConfig(model="tiny", steps=3, batch=2, log_every=1)
     path = train_sinmdm(tmp_path / "run", m, cfg)
     model, extra = load_sinmdm(path)
-    assert extra["step"] == 3 and len((tmp_path / "run" / "log.jsonl").read_text().splitlines()) == 3
+    assert extra.step == 3 and len((tmp_path / "run" / "log.jsonl").read_text().splitlines()) == 3
     out = sample_sinmdm(model, extra, frames=40, variations=2, steps=3, reference=m)
     assert len(out) == 2 and out[0].num_frames == 40 and out[0].skeleton.names == m.skeleton.names
     assert all(np.isfinite(o.local_rot).all() for o in out)

@@ -221,7 +221,7 @@ def test_tiny_training_on_a_0ad_animal_learns_and_writes_its_translations(tmp_pa
     _, path, motion, prompts = hawk_run
     sm, _ = load_checkpoint(tiny_style_model)
     model, extra = load_character_model(path, sm)
-    lay = FeatureLayout.from_dict(extra["layout"])
+    lay = extra.spec.layout
     assert lay.translated == motion.translated and model.config.translated == motion.translated
     assert model.config.char_dim == lay.dim == motion.skeleton.num_joints * 6 + 3 + 3 * len(motion.translated)
     assert model.root_net.convs[-1].out_channels == 3 + 3 * len(motion.translated)

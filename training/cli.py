@@ -18,6 +18,7 @@ import sys
 from pathlib import Path
 
 from motions_runtime import paths
+from motions_runtime.diffusion import DEFAULT_DDIM_STEPS
 from motions_runtime.errors import MotionsError
 
 log = logging.getLogger("motions_training")
@@ -112,7 +113,7 @@ def _parser() -> argparse.ArgumentParser:
     m.add_argument("--variations", type=int, default=1)
     m.add_argument("--seed", type=int, default=0)
     m.add_argument("--alpha", type=float, default=1.0)
-    m.add_argument("--steps", type=int, default=50, help="DDIM steps")
+    m.add_argument("--steps", type=int, default=DEFAULT_DDIM_STEPS, help="DDIM steps")
     m.add_argument("--guidance", type=float, default=1.0,
                    help="classifier-free guidance scale on the style (1 = none; the content branch is the "
                         "unconditioned model)")
@@ -160,6 +161,7 @@ def _cmd_style(args, argv) -> int:
 
     from tqdm import tqdm
 
+    from motions_training.loop import Dist, RunWriter
     from motions_training.style_data import prepare_style_dataset
     from motions_training.train_style import StyleDataset, StyleTrainConfig, TrainError, train_style
 
@@ -180,18 +182,22 @@ def _cmd_style(args, argv) -> int:
         if args.batch is not None:
             over["batch"] = args.batch
         cfg = StyleTrainConfig.from_dict(StyleTrainConfig().to_dict() | over)
+    dist = Dist.from_env()                     # under torchrun: rank 0 writes, every rank trains
     run.mkdir(parents=True, exist_ok=True)
     ds_path = run / "dataset.npz"
-    if ds_path.exists():
-        data = StyleDataset.load(ds_path)
-    else:
+    data = None
+    if dist.main and not ds_path.exists():
         data = prepare_style_dataset(args.data or _default_data(), style_dirs=args.style_data, cfg=cfg,
                                      max_windows=args.max_windows)
         data.save(ds_path)
-    cfg_path.write_text(json.dumps({"train": cfg.to_dict(), "command": "motions-train " + shlex.join(argv or sys.argv[1:]),
-                                    "windows": int(len(data.x)), "held_out": int(data.split.sum()),
-                                    "styles": data.styles}, indent=2) + "\n")
-    bar = tqdm(total=cfg.steps, desc="style pre-training", unit="step", dynamic_ncols=True, disable=None)
+    dist.barrier()
+    if data is None:
+        data = StyleDataset.load(ds_path)
+    RunWriter(run, dist, log=False).write_config({
+        "train": cfg.to_dict(), "command": "motions-train " + shlex.join(argv or sys.argv[1:]),
+        "windows": int(len(data.x)), "held_out": int(data.split.sum()), "styles": data.styles})
+    bar = tqdm(total=cfg.steps, desc="style pre-training", unit="step", dynamic_ncols=True,
+               disable=None if dist.main else True)
 
     def progress(step: int, total: int, vals: dict) -> None:
         bar.update(step - bar.n)
@@ -237,16 +243,14 @@ def _cmd_style_eval(args, argv) -> int:
 def _cmd_character(args, argv) -> int:
     import json
 
-    import numpy as np
-
     from tqdm import tqdm
 
     from motions_runtime.formats import load_motion
     from motions_training.encoders import MiniLMEfficientNetEncoder
-    from motions_training.style_model import load_checkpoint
-    from motions_training.train_character import (CharacterTrainConfig, CharacterTrainError, PromptSet,
-                                                  build_prompt_set, default_prompt_sources, train_character)
-    from motions_runtime.features import NormStats
+    from motions_training.loop import Dist, RunWriter
+    from motions_training.style_model import load_checkpoint, style_norm
+    from motions_training.train_character import (CharacterTrainConfig, CharacterTrainError, build_prompt_set,
+                                                  default_prompt_sources, train_character)
 
     run: Path = args.out
     style_path = _style_model_path(args.style_model)
@@ -276,16 +280,19 @@ def _cmd_character(args, argv) -> int:
         cfg = CharacterTrainConfig.from_dict(CharacterTrainConfig().to_dict() | over)
         src = {"file": _portable(args.source), "animation": args.animation}
     motion = load_motion(_resolve(src["file"]), src["animation"])
+    dist = Dist.from_env()                     # under torchrun: rank 0 writes, every rank trains
     run.mkdir(parents=True, exist_ok=True)
-    if not (run / "prompts.npz").exists():
+    if dist.main and not (run / "prompts.npz").exists():
         sm, sextra = load_checkpoint(style_path)
-        stats = NormStats(np.asarray(sextra["norm_mean"]), np.asarray(sextra["norm_std"]))
-        prompts = build_prompt_set(sm, stats, default_prompt_sources(paths.data_dir()), MiniLMEfficientNetEncoder(),
-                                   seed=cfg.seed)
+        prompts = build_prompt_set(sm, style_norm(sextra, style_path), default_prompt_sources(paths.data_dir()),
+                                   MiniLMEfficientNetEncoder(), seed=cfg.seed)
         prompts.save(run / "prompts.npz")
-    cfg_path.write_text(json.dumps({"train": cfg.to_dict(), "source": src, "style_model": _portable(style_path),
-                                    "command": "motions-train " + shlex.join(argv or sys.argv[1:])}, indent=2) + "\n")
-    bar = tqdm(total=cfg.steps, desc=f"training {Path(src['file']).stem}", unit="step", dynamic_ncols=True, disable=None)
+    dist.barrier()
+    RunWriter(run, dist, log=False).write_config({"train": cfg.to_dict(), "source": src,
+                                                   "style_model": _portable(style_path),
+                                                   "command": "motions-train " + shlex.join(argv or sys.argv[1:])})
+    bar = tqdm(total=cfg.steps, desc=f"training {Path(src['file']).stem}", unit="step", dynamic_ncols=True,
+               disable=None if dist.main else True)
 
     def progress(step: int, total: int, vals: dict) -> None:
         bar.update(step - bar.n)
@@ -340,7 +347,7 @@ def _cmd_sample(args, argv) -> int:
     if out.resolve() == src_file.resolve():
         raise MotionsError(f"{out}: refusing to overwrite the input character")
     sm, sextra = load_checkpoint(_resolve(info["style_model"]))
-    model, extra = load_character_model(run / "model.safetensors", sm)
+    model, ck = load_character_model(run / "model.safetensors", sm)
     prompts = PromptSet.load(run / "prompts.npz")
     if args.style is not None:
         if not args.style.strip():
@@ -351,18 +358,20 @@ def _cmd_sample(args, argv) -> int:
         f_p, mu, sigma = prompts.bank.lookup(z)
         print("nearest styles:", ", ".join(f"{n} ({c:.2f})" for n, c in prompts.bank.nearest_styles(z, 3)))
     else:
-        from motions_runtime.features import NormStats, motion_to_features
+        from motions_runtime.features import motion_to_features
         from motions_runtime.retarget import retarget_to_canonical
+        from motions_runtime.spec import CANONICAL_FPS
+        from motions_training.style_model import style_norm
 
-        canon = retarget_to_canonical(load_motion(args.style_motion)).resample(30.0)
-        stats = NormStats(np.asarray(sextra["norm_mean"]), np.asarray(sextra["norm_std"]))
+        canon = retarget_to_canonical(load_motion(args.style_motion)).resample(CANONICAL_FPS)
+        stats = style_norm(sextra, info["style_model"])
         x = torch.from_numpy(stats.normalize(motion_to_features(canon, 1.0))[None].astype(np.float32))
         with torch.no_grad():
             fp_t, _, mu_t, sg_t = sm.encoder(x)
         f_p, mu, sigma = fp_t[0].numpy(), mu_t[0].numpy(), sg_t[0].numpy()
-    frames = args.frames or 2 * int(extra["source_frames"])
+    frames = args.frames or 2 * ck.spec.source_frames
     bar = ProgressBar("sampling", args.steps, unit="step")
-    motions = sample_character(model, extra, f_p, mu, sigma, frames=frames, variations=args.variations,
+    motions = sample_character(model, ck, f_p, mu, sigma, frames=frames, variations=args.variations,
                                seed=args.seed, alpha=args.alpha, steps=args.steps, guidance=args.guidance,
                                progress=bar.update)
     bar.close()

@@ -28,9 +28,8 @@ import torch
 import torch.nn.functional as F
 
 from motions_runtime.bodyparts import body_parts
-from motions_runtime.features import FeatureLayout, NormStats, character_length, motion_to_features
+from motions_runtime.features import character_length, motion_to_features
 from motions_runtime.formats import load_motion
-from motions_runtime.skeleton import Skeleton
 
 from motions_training.style_model import load_checkpoint
 from motions_training.train_character import (PromptSet, load_character_model, part_deviation,
@@ -76,14 +75,13 @@ def evaluate_character(run: Path, prompts=DEFAULT_PROMPTS, seeds=(0, 1), steps: 
     from motions_training.cli import _resolve
 
     sm, sextra = load_checkpoint(_resolve(info["style_model"]))
-    model, extra = load_character_model(run / "model.safetensors", sm)
+    model, ck = load_character_model(run / "model.safetensors", sm)
     model.eval()
     ps = PromptSet.load(run / "prompts.npz")
-    sk = Skeleton.from_dict(extra["skeleton"])
-    stats = NormStats(np.asarray(extra["norm_mean"]), np.asarray(extra["norm_std"]))
-    lay = FeatureLayout.from_dict(extra["layout"])              # joint translations included
-    src = load_motion(_resolve(info["source"]["file"]), info["source"]["animation"]).resample(extra["fps"])
-    src_raw = motion_to_features(src, extra["length_unit"])[:, lay.rot]
+    spec = ck.spec
+    sk, stats, lay, unit = spec.skeleton, spec.norm, spec.layout, spec.length_unit   # lay: joint translations included
+    src = load_motion(_resolve(info["source"]["file"]), info["source"]["animation"]).resample(spec.fps)
+    src_raw = motion_to_features(src, unit)[:, lay.rot]
     frames = 2 * src.num_frames
     enc = MiniLMEfficientNetEncoder()
     zs = enc.encode_text(list(prompts))
@@ -96,9 +94,9 @@ def evaluate_character(run: Path, prompts=DEFAULT_PROMPTS, seeds=(0, 1), steps: 
         nearest = int(np.argmax(ps.bank.proj @ (z / np.linalg.norm(z))))
         target = torch.from_numpy(ps.r6_dev[nearest])                            # (Tp, 5, 6)
         for alpha in (1.0, 0.0):
-            ms = sample_character(model, extra, f_p, mu, sigma, frames=frames, variations=len(seeds), seed=seeds[0],
+            ms = sample_character(model, ck, f_p, mu, sigma, frames=frames, variations=len(seeds), seed=seeds[0],
                                   alpha=alpha, steps=steps)
-            feats = np.stack([stats.normalize(motion_to_features(m, extra["length_unit"], lay)) for m in ms])
+            feats = np.stack([stats.normalize(motion_to_features(m, unit, lay)) for m in ms])
             x = torch.from_numpy(feats.astype(np.float32))
             # canonical view of the output (Eq. 10): E(linear(blend(f_Ω)))
             fo, _ = model._canonical(x, torch.zeros(len(ms)), torch.from_numpy(f_p[None].repeat(len(ms), 0)))
@@ -115,7 +113,7 @@ def evaluate_character(run: Path, prompts=DEFAULT_PROMPTS, seeds=(0, 1), steps: 
                 cos1.append(c)
                 en1.append(e)
                 speeds += [_speed(m) / max(_speed(src), 1e-8) for m in ms]
-                raw = np.stack([motion_to_features(m, extra["length_unit"])[:, lay.rot] for m in ms])
+                raw = np.stack([motion_to_features(m, unit)[:, lay.rot] for m in ms])
                 if len(ms) > 1:
                     shift = np.roll(src_raw, src_raw.shape[0] // 2, axis=0)
                     ref = np.linalg.norm(src_raw - shift, axis=-1).mean()

@@ -22,9 +22,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from motions_runtime.features import NormStats
 
-from motions_training.style_model import StyleModel, load_checkpoint
+from motions_training.style_model import StyleModel, load_checkpoint, style_norm
 from motions_training.train_style import StyleDataset, StyleLoss, StyleTrainConfig
 
 log = logging.getLogger(__name__)
@@ -78,8 +77,9 @@ def embed(model: StyleModel, xn: np.ndarray, batch: int = 64) -> tuple[np.ndarra
 
 def evaluate_style_run(model_path: Path, data: StyleDataset, picture: Path | None = None) -> StyleEval:
     model, extra = load_checkpoint(model_path)
-    stats = NormStats(np.asarray(extra["norm_mean"]), np.asarray(extra["norm_std"]))
-    cfg = StyleTrainConfig.from_dict(extra.get("train", {}))
+    stats = style_norm(extra, model_path)
+    # a checkpoint saved outside train_style (no "train"): the loss weights of the defaults
+    cfg = StyleTrainConfig.from_dict(extra["train"], f"{model_path}: train") if "train" in extra else StyleTrainConfig()
     test = np.flatnonzero(data.split)
     if len(test) == 0:
         raise ValueError("the dataset has no held-out windows")

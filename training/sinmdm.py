@@ -15,7 +15,9 @@ No canonical space, no style input. Two uses in the evaluation:
   express a style; paper Table 1).
 
 Training uses the stage-2 loop's data pipeline (``ClipSampler``: random crops resized
-×0.75-1.25), cosine schedule, x0 prediction, AdamW, EMA and the same
+×0.75-1.25), cosine schedule, x0 prediction and the loop toolkit
+(:mod:`motions_training.loop`: noising, AdamW, LR schedule, clipping, EMA, budget, run
+writer), with the same
 :class:`~motions_training.train_character.CharacterTrainConfig` budget fields (steps,
 batch, crop, lr, warmup, ema, seed, max_minutes), so a baseline gets the same budget as
 the TSD model it is compared with.
@@ -23,10 +25,7 @@ the TSD model it is compared with.
 
 from __future__ import annotations
 
-import json
 import logging
-import os
-import time
 from pathlib import Path
 from typing import Callable
 
@@ -36,13 +35,16 @@ import torch.nn.functional as F
 from torch import nn
 
 from motions_runtime import diffusion as dif
+from motions_runtime.bodyparts import body_parts
 from motions_runtime.features import FeatureLayout, NormStats, features_to_motion
 from motions_runtime.motion import Motion
 from motions_runtime.skeleton import Skeleton
+from motions_runtime.spec import MIN_FRAMES, CharacterSpec
 
+from motions_training import loop as L
 from motions_training.qna import QnAConfig, QnADenoiserEncoder
-from motions_training.train_character import (CharacterTrainConfig, CharacterTrainError, ClipSampler, _lr,
-                                              ema_update, source_features)
+from motions_training.train_character import (CharacterCheckpoint, CharacterTrainConfig, CharacterTrainError,
+                                              ClipSampler, _check_clip, read_safetensors, source_features)
 from motions_training.tsd_model import TSD_PRESETS
 
 log = logging.getLogger(__name__)
@@ -70,88 +72,74 @@ class SinMDMModel(nn.Module):
         return self.net(x_s, s)
 
 
-def _save(path: Path, model: SinMDMModel, extra: dict, state: dict | None = None) -> None:
-    from safetensors.torch import save_file
-
-    tensors = {k: v.detach().contiguous() for k, v in (state or model.state_dict()).items()}
-    meta = {"format": "motions-sinmdm/1", "config": json.dumps(model.config.__dict__), "extra": json.dumps(extra)}
-    tmp = path.with_name(path.name + ".tmp")
-    save_file(tensors, str(tmp), metadata=meta)
-    os.replace(tmp, path)
+#: the checkpoint format this module writes; ``/1`` (flat metadata, before the spec) is read too
+SINMDM_FORMAT = "motions-sinmdm/2"
+_SINMDM_LEGACY_FORMAT = "motions-sinmdm/1"
 
 
-def load_sinmdm(path: Path) -> tuple[SinMDMModel, dict]:
-    """A trained SinMDM model (EMA weights) and its metadata."""
-    from safetensors import safe_open
-
-    path = Path(path)
-    if not path.exists():
-        raise CharacterTrainError(f"{path}: no such checkpoint")
-    with safe_open(str(path), "pt") as f:
-        meta = f.metadata() or {}
-        if meta.get("format") != "motions-sinmdm/1":
-            raise CharacterTrainError(f"{path}: not a SinMDM checkpoint")
-        state = {k: f.get_tensor(k) for k in f.keys()}
-    model = SinMDMModel(QnAConfig(**json.loads(meta["config"])))
+def load_sinmdm(path: Path) -> tuple[SinMDMModel, CharacterCheckpoint]:
+    """A trained SinMDM model (EMA weights) and its :class:`CharacterCheckpoint`."""
+    fmt, config, extra, state = read_safetensors(path, (SINMDM_FORMAT, _SINMDM_LEGACY_FORMAT))
+    model = SinMDMModel(QnAConfig(**config))
     model.load_state_dict(state)
-    return model, json.loads(meta["extra"])
+    return model, CharacterCheckpoint.from_header(path, fmt, extra, _SINMDM_LEGACY_FORMAT)
 
 
 def train_sinmdm(run: Path, motion: Motion, cfg: CharacterTrainConfig, *, source: dict | None = None,
                  progress: Callable[[int, int, dict], None] | None = None) -> Path:
     """Train SinMDM on ``motion`` (the character's skeleton) in ``run``; returns
-    ``model.safetensors`` (EMA weights). Loss: ‖x0 − x̂0‖² (SinMDM's x0 objective)."""
+    ``model.safetensors`` (EMA weights). Loss: ‖x0 − x̂0‖² (SinMDM's x0 objective).
+    Runs under ``torchrun`` as :func:`~motions_training.train_character.train_character`."""
+    dist = L.Dist.from_env()
     run.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     feats, unit = source_features(motion, cfg.fps)
-    if feats.shape[0] < 8:
-        raise CharacterTrainError(f"the clip has {feats.shape[0]} frames at {cfg.fps:g} fps; at least 8 are needed")
+    _check_clip(feats.shape[0], cfg.fps)
     stats = NormStats.fit([feats])
     xn = stats.normalize(feats).astype(np.float32)
     sk = motion.skeleton
     layout = FeatureLayout.for_motion(motion)                    # every channel, as source_features
     model = SinMDMModel.for_skeleton(sk, cfg.model, layout)
-    ema = {k: v.detach().clone() for k, v in model.state_dict().items()}
-    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    stepper = L.Stepper(model, model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay, warmup=cfg.warmup,
+                        steps=cfg.steps, ema=cfg.ema)
+    net = dist.wrap(model)
     sched = dif.cosine_schedule(1000)
-    sqrt_ab = torch.tensor(np.sqrt(sched.alphas_cumprod), dtype=torch.float32)
-    sqrt_1m = torch.tensor(np.sqrt(1 - sched.alphas_cumprod), dtype=torch.float32)
+    noiser = L.Noiser(sched)
     sampler = ClipSampler(xn, cfg, rng)
-    extra = {"skeleton": sk.to_dict(), "layout": layout.to_dict(), "length_unit": unit, "fps": cfg.fps, "norm_mean": stats.mean.tolist(),
-             "norm_std": stats.std.tolist(), "train": cfg.to_dict(), "schedule": sched.to_dict(),
-             "source": source or {}, "source_frames": int(feats.shape[0])}
+    spec = CharacterSpec(sk, layout, stats, sched, cfg.fps, unit, dif.Prediction.X0, int(feats.shape[0]),
+                         body_parts(sk).named(sk))
+    writer = L.RunWriter(run, dist)
+    budget = L.TimeBudget(cfg.max_minutes, dist)
+    sl = dist.share(cfg.batch)
     model.train()
-    t0 = time.perf_counter()
     step = 0
-    with open(run / "log.jsonl", "a", encoding="utf-8") as logf:
+    try:
         while step < cfg.steps:
-            x0 = torch.from_numpy(sampler.batch(cfg.batch))
-            t = torch.from_numpy(rng.integers(0, sched.num_steps, size=cfg.batch))
-            x_t = sqrt_ab[t][:, None, None] * x0 + sqrt_1m[t][:, None, None] * torch.randn_like(x0)
-            for g in opt.param_groups:
-                g["lr"] = _lr(step, cfg)
-            loss = F.mse_loss(model(x_t, t.float()), x0)
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
-            opt.step()
+            x0 = torch.from_numpy(sampler.batch(cfg.batch))                      # (B, T, D), the global batch
+            t = noiser.timesteps(rng, cfg.batch)
+            x_t = noiser(x0, t, torch.randn_like(x0))
+            loss = F.mse_loss(net(x_t[sl], t[sl].float()), x0[sl])
+            stepper.update(loss, step)
             step += 1
-            ema_update(ema, model, cfg.ema)
+            vals = dist.mean({"loss": loss.item()})
             if step % cfg.log_every == 0 or step == cfg.steps:
-                logf.write(json.dumps({"step": step, "time": round(time.perf_counter() - t0, 2),
-                                       "loss": round(loss.item(), 6)}) + "\n")
+                writer.log(step, vals)
             if progress:
-                progress(step, cfg.steps, {"loss": loss.item()})
-            if cfg.max_minutes is not None and time.perf_counter() - t0 > 60 * cfg.max_minutes:
+                progress(step, cfg.steps, vals)
+            if budget.spent():
                 log.warning("SinMDM: stopping at step %d of %d: the %.1f-minute budget is spent", step, cfg.steps,
                             cfg.max_minutes)
                 break
-    _save(run / "model.safetensors", model, extra | {"step": step, "ema": cfg.ema}, state=ema)
+    finally:
+        writer.close()
+    ck = CharacterCheckpoint(spec, step, cfg.to_dict(), None, source or {})
+    writer.save_tensors("model.safetensors", stepper.ema,
+                        L.checkpoint_meta(SINMDM_FORMAT, vars(model.config), ck.to_extra(ema=cfg.ema)))
     return run / "model.safetensors"
 
 
-def sample_sinmdm(model: SinMDMModel, extra: dict, *, frames: int, variations: int = 1, seed: int = 0,
+def sample_sinmdm(model: SinMDMModel, ck: CharacterCheckpoint, *, frames: int, variations: int = 1, seed: int = 0,
                   steps: int = 50, reference: Motion | None = None, ilvr_factor: int = 4,
                   ilvr_stop_below: int = 0) -> list[Motion]:
     """``variations`` clips of ``frames`` frames (DDIM, the runtime sampler). With a
@@ -159,13 +147,11 @@ def sample_sinmdm(model: SinMDMModel, extra: dict, *, frames: int, variations: i
     ``frames``), ILVR harmonisation makes the samples follow its low frequencies."""
     from motions_runtime.features import motion_to_features
 
-    if frames < 8:
-        raise CharacterTrainError(f"frames must be >= 8, got {frames}")
+    if frames < MIN_FRAMES:
+        raise CharacterTrainError(f"frames must be >= {MIN_FRAMES}, got {frames}")
     model.eval()
-    sched = dif.Schedule.from_dict(extra["schedule"])
-    sk = Skeleton.from_dict(extra["skeleton"])
-    stats = NormStats(np.asarray(extra["norm_mean"]), np.asarray(extra["norm_std"]))
-    layout = FeatureLayout.from_dict(extra.get("layout", {"num_joints": sk.num_joints}))
+    spec = ck.spec
+    sched, sk, stats, layout = spec.schedule, spec.skeleton, spec.norm, spec.layout
     d = layout.dim
 
     @torch.no_grad()
@@ -177,12 +163,12 @@ def sample_sinmdm(model: SinMDMModel, extra: dict, *, frames: int, variations: i
         if reference.skeleton.num_joints != sk.num_joints:
             raise CharacterTrainError(f"ILVR reference has {reference.skeleton.num_joints} joints, the model "
                                       f"{sk.num_joints}")
-        ref = motion_to_features(reference.resample(extra["fps"]), extra["length_unit"], layout)
+        ref = motion_to_features(reference.resample(spec.fps), spec.length_unit, layout)
         ref = np.concatenate([ref] * (-(-frames // ref.shape[0])))[:frames]
         guide = dif.ilvr_guide(stats.normalize(ref)[None], sched, ilvr_factor, np.random.default_rng([seed, 1]),
                                ilvr_stop_below)
     x = dif.sample(denoise, sched, (variations, frames, d), sampler=dif.Sampler.DDIM, steps=steps,
                    rng=np.random.default_rng(seed), guide=guide)
     feats = stats.denormalize(x)
-    return [features_to_motion(feats[i], sk, extra["fps"], extra["length_unit"], layout=layout)
+    return [features_to_motion(feats[i], sk, spec.fps, spec.length_unit, layout=layout)
             for i in range(variations)]

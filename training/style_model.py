@@ -27,7 +27,6 @@ import dataclasses
 import json
 import logging
 import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -61,6 +60,7 @@ __all__ = [
     "StyleModelOutput",
     "canonical_token_adjacency",
     "load_checkpoint",
+    "style_norm",
     "save_checkpoint",
 ]
 
@@ -454,7 +454,7 @@ def save_checkpoint(path: str | os.PathLike, model: StyleModel,
 
     ``extra`` values that are numpy arrays / tensors are stored as tensors (e.g. feature
     normalisation stats); everything else must be JSON-serialisable and goes to the header
-    metadata. Written to a temp file in the same directory, then renamed.
+    metadata. Written atomically (``motions_runtime.fileio.atomic_path``).
     """
     from safetensors.torch import save_file
 
@@ -475,14 +475,10 @@ def save_checkpoint(path: str | os.PathLike, model: StyleModel,
         raise FormatError(path, f"extra is not JSON-serialisable: {e}") from None
     if not path.parent.is_dir():
         raise FormatError(path, "directory does not exist")
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        save_file(tensors, tmp, metadata=meta)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
+    from motions_runtime.fileio import atomic_path
+
+    with atomic_path(path) as tmp:
+        save_file(tensors, str(tmp), metadata=meta)
     log.info("saved style model checkpoint %s (%d tensors)", path, len(tensors))
 
 
@@ -522,6 +518,17 @@ def load_checkpoint(path: str | os.PathLike) -> tuple[StyleModel, dict[str, Any]
                                 f"unexpected {sorted(unexpected)}")
     model.eval()
     return model, extra
+
+
+def style_norm(extra: dict[str, Any], path: str | os.PathLike = "style model") -> NormStats:
+    """The canonical feature normalisation a style model was trained with (the
+    ``norm_mean`` / ``norm_std`` of its checkpoint's ``extra``, :func:`load_checkpoint`)."""
+    from motions_runtime.features import NormStats
+
+    missing = [k for k in ("norm_mean", "norm_std") if k not in extra]
+    if missing:
+        raise FormatError(path, f"style model checkpoint lacks {missing}")
+    return NormStats(np.asarray(extra["norm_mean"]), np.asarray(extra["norm_std"]))
 
 
 # ----------------------------------------------------------------------------- cost

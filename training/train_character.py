@@ -16,15 +16,18 @@ branch) and x̂0ᵖ (AdaIN-stylised branch) for a style prompt drawn from the pr
 
 The run directory holds ``config.json``, ``checkpoint.safetensors`` (latest, with the
 optimiser in ``optimizer.pt``), ``model.safetensors`` (EMA weights), ``prompts.npz``
-(the prompt bank) and ``log.jsonl``.
+(the prompt bank) and ``log.jsonl``. Both checkpoints carry the character's
+:class:`~motions_runtime.spec.CharacterSpec` (format ``motions-tsd/2``; the committed
+``motions-tsd/1`` runs are read by ``spec.spec_from_legacy_extra``). The loop's
+machinery (noising, optimiser step, EMA, budget, run writer, torchrun) is
+:mod:`motions_training.loop`.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
-import os
-import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Callable
@@ -38,12 +41,14 @@ from motions_runtime.bodyparts import body_parts
 from motions_runtime.canonical import canonical_skeleton
 from motions_runtime.errors import MotionsError
 from motions_runtime.features import FeatureLayout, NormStats, character_length, motion_to_features
+from motions_runtime.fileio import atomic_path
 from motions_runtime.motion import Motion
 from motions_runtime.skeleton import Skeleton
+from motions_runtime.spec import CANONICAL_FPS, MIN_FRAMES, CharacterSpec, SpecError, spec_from_legacy_extra
 from motions_runtime.style_bank import StyleBank
 
-from motions_training.style_model import StyleModel, load_checkpoint
-from motions_training.train_style import warmup_cosine
+from motions_training import loop as L
+from motions_training.style_model import StyleModel, load_checkpoint, style_norm
 from motions_training.tsd_model import TSDConfig, TSDModel, tsd_config
 
 log = logging.getLogger(__name__)
@@ -67,7 +72,7 @@ class CharacterTrainConfig:
     resize_min: float = 0.75
     resize_max: float = 1.25
     text_prompt_prob: float = 0.5
-    fps: float = 30.0
+    fps: float = CANONICAL_FPS
     seed: int = 0
     use_tet: bool = True
     use_gcl: bool = True
@@ -94,10 +99,20 @@ class CharacterTrainConfig:
         return asdict(self)
 
     @classmethod
-    def from_dict(cls, d: dict) -> "CharacterTrainConfig":
-        # runs saved before L_tr / the body-part style targets existed were trained without them
-        d = {"nu_tr": 0.0, "style_target": "paper", "style_cond": False, "absolute_time": True} | dict(d)
-        return cls(**{k: v for k, v in d.items() if k in cls.__dataclass_fields__})
+    def from_dict(cls, d: dict, where: str = "config.json train") -> "CharacterTrainConfig":
+        """Every field, no other key (``loop.config_from_dict``)."""
+        return L.config_from_dict(cls, d, where)
+
+    def tsd_overrides(self, layout: FeatureLayout) -> dict:
+        """The TSD config fields this run sets over the preset (``tsd_config``): the
+        ablation switches, the style conditioning, the time code and the translated joints
+        of ``layout`` (the one place the training settings reach the model config)."""
+        over = dict(use_tet=self.use_tet, use_gcl=self.use_gcl, clip_style=self.clip_style,
+                    style_cond=self.style_cond and self.style_target == "body_parts",
+                    absolute_time=self.absolute_time, time_code=self.absolute_time, translated=layout.translated)
+        if self.drop_path is not None:
+            over["qna"] = {"drop_path": self.drop_path}
+        return over
 
 
 #: the stylised branch's training objectives (CharacterTrainConfig.style_target)
@@ -123,11 +138,10 @@ class PromptSet:
     bank: StyleBank
 
     def save(self, path: Path) -> None:
-        tmp = path.with_name(path.name + ".tmp.npz")
-        np.savez_compressed(tmp, x=self.x, r6_dev=self.r6_dev, style=self.style, styles=np.array(self.styles),
-                            texts=np.array(self.texts), text_style=self.text_style, text_emb=self.text_emb,
-                            **{f"bank_{k}": v for k, v in self.bank.to_arrays().items()})
-        os.replace(tmp, path)
+        with atomic_path(path, suffix=".tmp.npz") as tmp:
+            np.savez_compressed(tmp, x=self.x, r6_dev=self.r6_dev, style=self.style, styles=np.array(self.styles),
+                                texts=np.array(self.texts), text_style=self.text_style, text_emb=self.text_emb,
+                                **{f"bank_{k}": v for k, v in self.bank.to_arrays().items()})
 
     @classmethod
     def load(cls, path: Path) -> "PromptSet":
@@ -204,7 +218,7 @@ def default_prompt_sources(data_dir: Path) -> list[Motion]:
     for rel in ("humanoid3d_walk.txt", "humanoid3d_run.txt", "walker/0walk_forward.txt"):
         p = dm / rel
         if p.exists():
-            out.append(retarget_to_canonical(read_deepmimic(p)).resample(30.0).replace(name=p.stem))
+            out.append(retarget_to_canonical(read_deepmimic(p)).resample(CANONICAL_FPS).replace(name=p.stem))
     if not out:
         raise CharacterTrainError(f"no prompt source clips under {dm}")
     return out
@@ -270,10 +284,6 @@ def styled_targets(motion: Motion, fps: float, unit: float, styles: list[str]) -
 
 
 # ----------------------------------------------------------------------------- loop
-def _lr(step: int, cfg: CharacterTrainConfig) -> float:
-    return warmup_cosine(step, cfg.steps, cfg.lr, cfg.warmup)
-
-
 def tsd_losses(out, x0: torch.Tensor, target_dev: torch.Tensor, f_p: torch.Tensor, style_model: StyleModel,
                layout: FeatureLayout, mean: torch.Tensor, std: torch.Tensor, parts_matrix: torch.Tensor
                ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -371,7 +381,7 @@ def style_posture_deltas(prompts: PromptSet, style_stats: NormStats) -> np.ndarr
     unit = character_length(can)
     pos = []
     for f in feats:
-        m = features_to_motion(f, can, 30.0, 1.0)
+        m = features_to_motion(f, can, CANONICAL_FPS, 1.0)
         p, _ = fk(can, m.local_rot, np.zeros_like(m.root_pos))
         pos.append(np.einsum("gj,tjd->gd", pm, p) / p.shape[0] / unit)
     pos = np.stack(pos)                                                          # (P, 5, 3)
@@ -381,30 +391,49 @@ def style_posture_deltas(prompts: PromptSet, style_stats: NormStats) -> np.ndarr
     return (mean - mean[prompts.styles.index("neutral")]).astype(np.float32)
 
 
-@torch.no_grad()
-def ema_update(ema: dict[str, torch.Tensor], model: torch.nn.Module, decay: float) -> None:
-    """One EMA step of ``model``'s state into ``ema`` (floating tensors blended with
-    ``decay``, the rest copied)."""
-    for k, v in model.state_dict().items():
-        if v.dtype.is_floating_point:
-            ema[k].mul_(decay).add_(v, alpha=1 - decay)
-        else:
-            ema[k].copy_(v)
+#: the checkpoint format this module writes (the header's ``format``); ``/1`` is read too
+TSD_FORMAT = "motions-tsd/2"
+_TSD_LEGACY_FORMAT = "motions-tsd/1"
 
 
-def _save(path: Path, model: TSDModel, extra: dict, state: dict | None = None) -> None:
-    from safetensors.torch import save_file
+@dataclass(frozen=True)
+class CharacterCheckpoint:
+    """What a character (TSD or SinMDM) checkpoint carries besides its weights: the
+    :class:`~motions_runtime.spec.CharacterSpec`, the optimisation step, the training
+    config (as saved), the style model and the source clip it was trained with."""
 
-    tensors = {k: v.detach().contiguous() for k, v in (state or model.state_dict()).items()
-               if not k.startswith("canonical.")}
-    meta = {"format": "motions-tsd/1", "config": json.dumps(model.config.to_dict()), "extra": json.dumps(extra)}
-    tmp = path.with_name(path.name + ".tmp")
-    save_file(tensors, str(tmp), metadata=meta)
-    os.replace(tmp, path)
+    spec: CharacterSpec
+    step: int
+    train: dict
+    style_model: str | None
+    source: dict
+
+    def to_extra(self, **more) -> dict:
+        """The checkpoint header's ``extra`` object."""
+        return {"spec": self.spec.to_dict(), "step": self.step, "train": self.train,
+                "style_model": self.style_model, "source": self.source, **more}
+
+    @classmethod
+    def from_header(cls, path: Path, fmt: str, extra: dict, legacy_fmt: str) -> "CharacterCheckpoint":
+        """Parse ``extra`` of a checkpoint of format ``fmt`` (the current one, or
+        ``legacy_fmt``: flat keys, ``spec.spec_from_legacy_extra``)."""
+        try:
+            spec = (spec_from_legacy_extra(extra, str(path)) if fmt == legacy_fmt
+                    else CharacterSpec.from_dict(extra.get("spec"), f"{path}: spec"))
+        except SpecError as e:
+            raise CharacterTrainError(str(e)) from None
+        return cls(spec, int(extra.get("step", 0)), dict(extra.get("train") or {}), extra.get("style_model"),
+                   dict(extra.get("source") or {}))
 
 
-def load_character_model(path: Path, style_model: StyleModel) -> tuple[TSDModel, dict]:
-    """A trained TSD model (weights without the frozen D, which comes from ``style_model``)."""
+def _tensors(model: torch.nn.Module, state: dict | None) -> dict[str, torch.Tensor]:
+    """The weights to save: ``state`` (EMA) or the model's, without the frozen D."""
+    return {k: v for k, v in (state or model.state_dict()).items() if not k.startswith("canonical.")}
+
+
+def read_safetensors(path: Path, formats: tuple[str, ...]) -> tuple[str, dict, dict, dict]:
+    """(format, config, extra, tensors) of a checkpoint whose header format is one of
+    ``formats``; :class:`CharacterTrainError` naming the file otherwise."""
     from safetensors import safe_open
 
     path = Path(path)
@@ -412,35 +441,48 @@ def load_character_model(path: Path, style_model: StyleModel) -> tuple[TSDModel,
         raise CharacterTrainError(f"{path}: no such checkpoint")
     with safe_open(str(path), "pt") as f:
         meta = f.metadata() or {}
-        if meta.get("format") != "motions-tsd/1":
-            raise CharacterTrainError(f"{path}: not a motions TSD checkpoint")
+        if meta.get("format") not in formats:
+            raise CharacterTrainError(f"{path}: format {meta.get('format')!r} is none of {list(formats)}")
         state = {k: f.get_tensor(k) for k in f.keys()}
-    cfg = TSDConfig.from_dict(json.loads(meta["config"]))
-    extra = json.loads(meta["extra"])
-    sk = Skeleton.from_dict(extra["skeleton"])
-    model = TSDModel(cfg, sk.adjacency(), style_model.decoder)
+    return meta["format"], json.loads(meta["config"]), json.loads(meta["extra"]), state
+
+
+def load_character_model(path: Path, style_model: StyleModel) -> tuple[TSDModel, CharacterCheckpoint]:
+    """A trained TSD model (weights without the frozen D, which comes from ``style_model``)
+    and its :class:`CharacterCheckpoint`."""
+    fmt, config, extra, state = read_safetensors(path, (TSD_FORMAT, _TSD_LEGACY_FORMAT))
+    ck = CharacterCheckpoint.from_header(path, fmt, extra, _TSD_LEGACY_FORMAT)
+    model = TSDModel(TSDConfig.from_dict(config), ck.spec.skeleton.adjacency(), style_model.decoder)
     missing, unexpected = model.load_state_dict(state, strict=False)
     missing = [k for k in missing if not k.startswith("canonical.")]
     if missing or unexpected:
         raise CharacterTrainError(f"{path}: checkpoint does not fit the model (missing {missing[:3]}, "
                                   f"unexpected {unexpected[:3]})")
-    return model, extra
+    return model, ck
+
+
+def _check_clip(frames: int, fps: float) -> None:
+    if frames < MIN_FRAMES:
+        raise CharacterTrainError(f"the clip has {frames} frames at {fps:g} fps; at least {MIN_FRAMES} are needed")
 
 
 def train_character(run: Path, motion: Motion, style_model_path: Path, cfg: CharacterTrainConfig, *,
                     prompts: PromptSet | None = None, source: dict | None = None, resume: bool = False,
                     progress: Callable[[int, int, dict], None] | None = None) -> Path:
-    """Train (or resume) a character's TSD model in ``run``; returns ``model.safetensors``."""
+    """Train (or resume) a character's TSD model in ``run``; returns ``model.safetensors``.
+
+    Under ``torchrun`` every process trains on its share of the global batch
+    ``cfg.batch`` (:class:`motions_training.loop.Dist`) and rank 0 writes the run."""
+    dist = L.Dist.from_env()
     run.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(cfg.seed)
     style_model, sextra = load_checkpoint(style_model_path)
     style_model.eval()
     for p in style_model.parameters():
         p.requires_grad_(False)
-    style_stats = NormStats(np.asarray(sextra["norm_mean"]), np.asarray(sextra["norm_std"]))
+    style_stats = style_norm(sextra, style_model_path)
     feats, unit = source_features(motion, cfg.fps)
-    if feats.shape[0] < 8:
-        raise CharacterTrainError(f"the clip has {feats.shape[0]} frames at {cfg.fps:g} fps; at least 8 are needed")
+    _check_clip(feats.shape[0], cfg.fps)
     body = cfg.style_target == "body_parts"
     if prompts is None:
         prompts = PromptSet.load(run / "prompts.npz")
@@ -456,28 +498,21 @@ def train_character(run: Path, motion: Motion, style_model_path: Path, cfg: Char
     step = 0
     rng = np.random.default_rng(cfg.seed)
     if resume and ckpt.exists():
-        model, extra = load_character_model(ckpt, style_model)
-        step = int(extra["step"])
+        model, prev = load_character_model(ckpt, style_model)
+        step = prev.step
         rng = np.random.default_rng([cfg.seed, step])
     else:
-        over = dict(use_tet=cfg.use_tet, use_gcl=cfg.use_gcl, clip_style=cfg.clip_style,
-                    style_cond=cfg.style_cond and cfg.style_target == "body_parts",
-                    absolute_time=cfg.absolute_time, time_code=cfg.absolute_time, translated=layout.translated)
-        if cfg.drop_path is not None:
-            over["qna"] = {"drop_path": cfg.drop_path}
-        model = TSDModel(tsd_config(cfg.model, sk.num_joints, **over), sk.adjacency(), style_model.decoder)
+        tsd = tsd_config(cfg.model, sk.num_joints, canonical_dim=style_model.decoder.config.dim,
+                         **cfg.tsd_overrides(layout))
+        model = TSDModel(tsd, sk.adjacency(), style_model.decoder)
         model.set_style_reference(prompts.bank.mu.mean(0), prompts.bank.sigma.mean(0))
-    ema = {k: v.detach().clone() for k, v in model.state_dict().items()}
-    if resume and (run / "model.safetensors").exists():
-        from safetensors.torch import load_file
-
-        ema.update(load_file(str(run / "model.safetensors")))
-    opt = torch.optim.AdamW(model.trainable_parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    if resume and (run / "optimizer.pt").exists():
-        opt.load_state_dict(torch.load(run / "optimizer.pt", weights_only=True))
+    stepper = L.Stepper(model, model.trainable_parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay,
+                        warmup=cfg.warmup, steps=cfg.steps, ema=cfg.ema)
+    if resume:
+        stepper.load(run / "optimizer.pt", run / "model.safetensors")
+    net = dist.wrap(L.Method(model))
     sched = dif.cosine_schedule(1000)
-    sqrt_ab = torch.tensor(np.sqrt(sched.alphas_cumprod), dtype=torch.float32)
-    sqrt_1m = torch.tensor(np.sqrt(1 - sched.alphas_cumprod), dtype=torch.float32)
+    noiser = L.Noiser(sched)
     sampler = ClipSampler(xn, cfg, rng)
     mean_t = torch.tensor(stats.mean, dtype=torch.float32)
     std_t = torch.tensor(stats.std, dtype=torch.float32)
@@ -492,41 +527,31 @@ def train_character(run: Path, motion: Motion, style_model_path: Path, cfg: Char
     pdev = torch.from_numpy(prompts.r6_dev)
     bank = prompts.bank
     by_style = [np.flatnonzero(prompts.style == k) for k in range(len(prompts.styles))]
-    extra_base = {"skeleton": sk.to_dict(), "layout": layout.to_dict(), "length_unit": unit, "fps": cfg.fps,
-                  "norm_mean": stats.mean.tolist(), "norm_std": stats.std.tolist(), "train": cfg.to_dict(),
-                  "schedule": sched.to_dict(), "prediction": dif.Prediction.X0.value,
-                  "style_model": str(style_model_path), "source": source or {}, "body_parts": parts.named(sk),
-                  "source_frames": int(feats.shape[0])}
-    logf = open(run / "log.jsonl", "a", encoding="utf-8")
+    spec = CharacterSpec(sk, layout, stats, sched, cfg.fps, unit, dif.Prediction.X0, int(feats.shape[0]),
+                         parts.named(sk))
+    header = CharacterCheckpoint(spec, step, cfg.to_dict(), str(style_model_path), source or {})
+    writer = L.RunWriter(run, dist)
+    budget = L.TimeBudget(cfg.max_minutes, dist)
+    sl = dist.share(cfg.batch)
     model.train()
-    t0 = time.perf_counter()
-    cpu0 = time.process_time()
-
-    def _after_step(step: int, t0: float, vals: dict) -> None:
-        if step % cfg.log_every == 0 or step == cfg.steps:
-            logf.write(json.dumps({"step": step, "time": round(time.perf_counter() - t0, 2),
-                                   "cpu": round(time.process_time() - cpu0, 2),
-                                   **{k: round(v, 6) for k, v in vals.items()}}) + "\n")
-            logf.flush()
-        if progress:
-            progress(step, cfg.steps, vals)
 
     def _checkpoint(step: int) -> bool:
         """Save when due; True when the time budget is spent (the loop stops)."""
-        out_of_time = cfg.max_minutes is not None and time.perf_counter() - t0 > 60 * cfg.max_minutes
+        out_of_time = budget.spent()
         if step % cfg.checkpoint_every == 0 or step == cfg.steps or out_of_time:
-            _save(ckpt, model, extra_base | {"step": step})
-            _save(run / "model.safetensors", model, extra_base | {"step": step, "ema": cfg.ema}, state=ema)
-            tmp = run / "optimizer.pt.tmp"
-            torch.save(opt.state_dict(), tmp)
-            os.replace(tmp, run / "optimizer.pt")
+            ck = dataclasses.replace(header, step=step)
+            writer.save_tensors(ckpt.name, _tensors(model, None),
+                                L.checkpoint_meta(TSD_FORMAT, model.config.to_dict(), ck.to_extra()))
+            writer.save_tensors("model.safetensors", _tensors(model, stepper.ema),
+                                L.checkpoint_meta(TSD_FORMAT, model.config.to_dict(), ck.to_extra(ema=cfg.ema)))
+            writer.save_optimizer(stepper.opt)
         if out_of_time:
             log.warning("stopping at step %d of %d: the %.1f-minute budget is spent", step, cfg.steps,
                         cfg.max_minutes)
         return out_of_time
     try:
         while step < cfg.steps:
-            b = cfg.batch
+            b = cfg.batch                                                            # the global batch
             # style prompts: a motion window, or a text turned into (f_p, μ, σ) by the bank
             pi = rng.choice(usable, size=b)
             with torch.no_grad():
@@ -540,9 +565,7 @@ def train_character(run: Path, motion: Motion, style_model_path: Path, cfg: Char
                 pi[i] = rng.choice(by_style[k])
                 fp_i, mu_i, sg_i = bank.lookup(prompts.text_emb[li])
                 f_p[i], mu[i], sigma[i] = torch.from_numpy(fp_i), torch.from_numpy(mu_i), torch.from_numpy(sg_i)
-            for g in opt.param_groups:
-                g["lr"] = _lr(step, cfg)
-            t = torch.from_numpy(rng.integers(0, sched.num_steps, size=b))
+            t = noiser.timesteps(rng, b)
             if body:
                 # the prompt's style target (or, for style dropout, the source on the content branch)
                 uncond = rng.random(b) < cfg.p_uncond
@@ -552,56 +575,54 @@ def train_character(run: Path, motion: Motion, style_model_path: Path, cfg: Char
                 x_t = torch.from_numpy(dif.q_sample(sched, x0.numpy(), t.numpy(), rng.standard_normal(x0.shape)
                                                     .astype(np.float32)))
                 alpha = torch.from_numpy((~uncond).astype(np.float32))
-                pred = model.denoise(x_t, t.float(), f_p, mu, sigma, alpha)
-                loss = F.mse_loss(pred, x0)                                          # Eq. 8 on both branches
+                pred = net("denoise", x_t[sl], t[sl].float(), f_p[sl], mu[sl], sigma[sl], alpha[sl])
+                loss = F.mse_loss(pred, x0[sl])                                      # Eq. 8 on both branches
                 terms = {"con": loss}
             else:
                 x0 = torch.from_numpy(sampler.batch(b))                             # (B, T, D)
-                noise = torch.randn_like(x0)
-                x_t = sqrt_ab[t][:, None, None] * x0 + sqrt_1m[t][:, None, None] * noise
-                out = model(x_t, t.float(), f_p, mu, sigma)
+                x_t = noiser(x0, t, torch.randn_like(x0))
+                out = net("forward", x_t[sl], t[sl].float(), f_p[sl], mu[sl], sigma[sl])
                 target = F.interpolate(pdev[pi].flatten(2).transpose(1, 2), size=x0.shape[1], mode="linear",
                                        align_corners=True).transpose(1, 2).unflatten(2, (5, 6))
-                l_con, l_eng, l_sty = tsd_losses(out, x0, target, f_p, style_model, layout, mean_t, std_t, pm)
+                l_con, l_eng, l_sty = tsd_losses(out, x0[sl], target[sl], f_p[sl], style_model, layout, mean_t,
+                                                 std_t, pm)
                 loss = l_con + cfg.nu_eng * l_eng + cfg.nu_sty * l_sty               # Eq. 11
-                l_tr = (transfer(out, mean_t, std_t, deltas[torch.from_numpy(prompts.style[pi])])
+                l_tr = (transfer(out, mean_t, std_t, deltas[torch.from_numpy(prompts.style[pi])][sl])
                         if transfer is not None else torch.zeros(()))
                 loss = loss + cfg.nu_tr * l_tr                                       # ours (TransferLoss)
                 terms = {"con": l_con, "eng": l_eng, "sty": l_sty, "tr": l_tr}
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(model.trainable_parameters(), 1.0)
-            opt.step()
+            stepper.update(loss, step)
             step += 1
-            ema_update(ema, model, cfg.ema)
-            vals = {"loss": loss.item(), "con": 0.0, "eng": 0.0, "sty": 0.0, "tr": 0.0} | {
-                k: v.item() for k, v in terms.items()}
-            _after_step(step, t0, vals)
+            vals = dist.mean({"loss": loss.item(), "con": 0.0, "eng": 0.0, "sty": 0.0, "tr": 0.0} | {
+                k: v.item() for k, v in terms.items()})
+            if step % cfg.log_every == 0 or step == cfg.steps:
+                writer.log(step, vals)
+            if progress:
+                progress(step, cfg.steps, vals)
             if _checkpoint(step):
                 break
     finally:
-        logf.close()
+        writer.close()
     return run / "model.safetensors"
 
 
 # ----------------------------------------------------------------------------- sampling
-def sample_character(model: TSDModel, extra: dict, f_p: np.ndarray, mu: np.ndarray, sigma: np.ndarray, *,
-                     frames: int, variations: int = 1, seed: int = 0, alpha: float = 1.0, steps: int = 50,
-                     sampler: dif.Sampler = dif.Sampler.DDIM, guidance: float = 1.0, progress=None
-                     ) -> list[Motion]:
+def sample_character(model: TSDModel, ck: CharacterCheckpoint, f_p: np.ndarray, mu: np.ndarray, sigma: np.ndarray,
+                     *, frames: int, variations: int = 1, seed: int = 0, alpha: float = 1.0,
+                     steps: int = dif.DEFAULT_DDIM_STEPS, sampler: dif.Sampler = dif.Sampler.DDIM,
+                     guidance: float = 1.0, progress=None) -> list[Motion]:
     """Generate ``variations`` clips of ``frames`` frames (torch eager denoiser, the
-    runtime's numpy sampler). Returns Motions on the character's skeleton."""
+    runtime's numpy sampler) with the model of checkpoint ``ck``
+    (:func:`load_character_model`). Returns Motions on the character's skeleton."""
     from motions_runtime.features import features_to_motion
 
-    if frames < 8:
-        raise CharacterTrainError(f"frames must be >= 8, got {frames}")
+    if frames < MIN_FRAMES:
+        raise CharacterTrainError(f"frames must be >= {MIN_FRAMES}, got {frames}")
     if not 0.0 <= alpha <= 1.0:
         raise CharacterTrainError(f"alpha must be in [0, 1], got {alpha}")
     model.eval()
-    sched = dif.Schedule.from_dict(extra["schedule"])
-    sk = Skeleton.from_dict(extra["skeleton"])
-    stats = NormStats(np.asarray(extra["norm_mean"]), np.asarray(extra["norm_std"]))
-    layout = FeatureLayout.from_dict(extra["layout"])
+    spec = ck.spec
+    sched, sk, stats, layout = spec.schedule, spec.skeleton, spec.norm, spec.layout
     d = layout.dim
     b = variations
     fp = torch.from_numpy(np.repeat(np.asarray(f_p, np.float32)[None], b, 0))
@@ -619,4 +640,4 @@ def sample_character(model: TSDModel, extra: dict, f_p: np.ndarray, mu: np.ndarr
     x = dif.sample(denoise, sched, (b, frames, d), sampler=sampler, steps=steps, rng=np.random.default_rng(seed),
                    progress=progress)
     feats = stats.denormalize(x)
-    return [features_to_motion(feats[i], sk, extra["fps"], extra["length_unit"], layout=layout) for i in range(b)]
+    return [features_to_motion(feats[i], sk, spec.fps, spec.length_unit, layout=layout) for i in range(b)]

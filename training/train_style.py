@@ -10,16 +10,15 @@ Eq. 4-6) on the style library, with the text alignment of Eq. 5.
 A run directory holds ``config.json``, ``dataset.npz`` (the windows' features, labels and
 text embeddings, so that resuming and evaluation do not rebuild the library),
 ``checkpoint.safetensors`` (latest), ``model.safetensors`` (final) and ``log.jsonl``.
+The loop's machinery (optimiser step, LR schedule, clipping, run writer, torchrun) is
+:mod:`motions_training.loop`.
 """
 
 from __future__ import annotations
 
 import json
 import logging
-import math
-import os
-import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Callable, Sequence
 
@@ -30,7 +29,11 @@ import torch.nn.functional as F
 from motions_runtime.canonical import canonical_skeleton
 from motions_runtime.errors import MotionsError
 from motions_runtime.features import FeatureLayout, NormStats, motion_to_features
+from motions_runtime.fileio import atomic_path
+from motions_runtime.spec import CANONICAL_FPS
 
+from motions_training import loop as L
+from motions_training.loop import warmup_cosine  # noqa: F401  (its home before loop.py)
 from motions_training.style_model import CONFIGS, StyleModel, StyleModelConfig, load_checkpoint, save_checkpoint
 from motions_training.torch_fk import SkeletonFK
 
@@ -54,7 +57,7 @@ class StyleTrainConfig:
     w_vel: float = 1.0
     window: int = 60              # frames (2 s at 30 fps)
     stride: int = 30
-    fps: float = 30.0
+    fps: float = CANONICAL_FPS
     held_out: float = 0.15
     max_clips_per_action: int | None = 30  # of the 0 A.D. library (it has ~170 idles)
     seed: int = 0
@@ -65,9 +68,9 @@ class StyleTrainConfig:
         return asdict(self)
 
     @classmethod
-    def from_dict(cls, d: dict) -> "StyleTrainConfig":
-        known = {f for f in cls.__dataclass_fields__}
-        return cls(**{k: v for k, v in d.items() if k in known})
+    def from_dict(cls, d: dict, where: str = "config.json train") -> "StyleTrainConfig":
+        """Every field, no other key (``loop.config_from_dict``)."""
+        return L.config_from_dict(cls, d, where)
 
 
 class TrainError(MotionsError):
@@ -98,7 +101,10 @@ class StyleDataset:
     source: list[str]
 
     def save(self, path: Path) -> None:
-        tmp = path.with_name(path.name + ".tmp.npz")
+        with atomic_path(path, suffix=".tmp.npz") as tmp:
+            self._savez(tmp)
+
+    def _savez(self, tmp: Path) -> None:
         np.savez_compressed(
             tmp, x=self.x.astype(np.float32), style=self.style, split=self.split,
             label_emb=self.label_emb.astype(np.float32),
@@ -108,7 +114,6 @@ class StyleDataset:
             })),
             **{f"held_out_emb/{k}": v.astype(np.float32) for k, v in self.held_out_emb.items()},
         )
-        os.replace(tmp, path)
 
     @classmethod
     def load(cls, path: Path) -> "StyleDataset":
@@ -174,26 +179,35 @@ class StyleLoss(torch.nn.Module):
 
 def sim_loss(model: StyleModel, f_p: torch.Tensor, text: torch.Tensor) -> torch.Tensor:
     """Eq. 5, text term: 1 − cos(proj(f_p), f_text), averaged over the batch."""
-    return (1.0 - F.cosine_similarity(model.encoder.project_text(f_p), text, dim=-1)).mean()
+    return sim_of_projection(model.encoder.project_text(f_p), text)
+
+
+def sim_of_projection(proj: torch.Tensor, text: torch.Tensor) -> torch.Tensor:
+    """Eq. 5 from the projected style features proj(f_p) (B, 384)."""
+    return (1.0 - F.cosine_similarity(proj, text, dim=-1)).mean()
+
+
+class _WithProjection(torch.nn.Module):
+    """forward(x) → (StyleModelOutput, proj(f_p)): the whole loss graph, the text projection
+    included, runs through ``forward`` (what DistributedDataParallel synchronises)."""
+
+    def __init__(self, model: StyleModel):
+        super().__init__()
+        self.model = model
+
+    def forward(self, x: torch.Tensor):
+        out = self.model(x)
+        return out, self.model.encoder.project_text(out.f_p)
 
 
 # ----------------------------------------------------------------------------- loop
-def warmup_cosine(step: int, steps: int, lr: float, warmup: int) -> float:
-    """Learning rate at ``step``: linear warm-up over ``warmup`` steps, then a cosine decay
-    to 10 % of ``lr`` at ``steps`` (both training stages use it)."""
-    if step < warmup:
-        return lr * (step + 1) / warmup
-    t = (step - warmup) / max(1, steps - warmup)
-    return lr * (0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * min(1.0, t))))
-
-
-def _lr(step: int, cfg: StyleTrainConfig) -> float:
-    return warmup_cosine(step, cfg.steps, cfg.lr, cfg.warmup)
-
-
 def train_style(run: Path, data: StyleDataset, cfg: StyleTrainConfig, *, model_config: StyleModelConfig | None = None,
                 resume: bool = False, progress: Callable[[int, int, dict], None] | None = None) -> Path:
-    """Train (or resume) stage 1 in ``run``; returns the final ``model.safetensors`` path."""
+    """Train (or resume) stage 1 in ``run``; returns the final ``model.safetensors`` path.
+
+    Under ``torchrun`` every process trains on its share of the global batch
+    ``cfg.batch`` (:class:`motions_training.loop.Dist`) and rank 0 writes the run."""
+    dist = L.Dist.from_env()
     run.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
@@ -207,60 +221,51 @@ def train_style(run: Path, data: StyleDataset, cfg: StyleTrainConfig, *, model_c
         model, extra = load_checkpoint(ckpt)
         step = int(extra["step"])
         rng = np.random.default_rng([cfg.seed, step])
-        opt_state = run / "optimizer.pt"
     else:
         mc = model_config or CONFIGS[cfg.model]
         if mc.encoder.in_dim != CANONICAL_LAYOUT.dim:
             raise TrainError(f"model config expects {mc.encoder.in_dim} input channels, canonical features have "
                              f"{CANONICAL_LAYOUT.dim}")
         model = StyleModel(mc)
-        opt_state = None
     loss_fn = StyleLoss(stats, cfg)
-    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    if opt_state is not None and opt_state.exists():
-        opt.load_state_dict(torch.load(opt_state, weights_only=True))
+    stepper = L.Stepper(model, model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay, warmup=cfg.warmup,
+                        steps=cfg.steps)
+    if resume and ckpt.exists():
+        stepper.load(run / "optimizer.pt")
+    net = dist.wrap(_WithProjection(model))
     xn = torch.from_numpy(stats.normalize(data.x).astype(np.float32))
     label_emb = torch.from_numpy(data.label_emb)
     extra_base = {"norm_mean": stats.mean.astype(np.float32), "norm_std": stats.std.astype(np.float32),
                   "layout": CANONICAL_LAYOUT.to_dict(), "train": cfg.to_dict(), "styles": data.styles}
-    logf = open(run / "log.jsonl", "a", encoding="utf-8")
+    writer = L.RunWriter(run, dist)
     model.train()
-    t0 = time.perf_counter()
+    b = min(cfg.batch, len(train_idx))
+    sl = dist.share(b)
     try:
         while step < cfg.steps:
-            idx = rng.choice(train_idx, size=min(cfg.batch, len(train_idx)), replace=len(train_idx) < cfg.batch)
+            idx = rng.choice(train_idx, size=b, replace=len(train_idx) < cfg.batch)       # the global batch
             x = xn[idx]
             lab = torch.tensor([data.sample_labels[i][rng.integers(len(data.sample_labels[i]))] for i in idx])
             text = label_emb[lab]
-            for g in opt.param_groups:
-                g["lr"] = _lr(step, cfg)
-            out = model(x)
+            x, text = x[sl], text[sl]
+            out, proj = net(x)
             parts = loss_fn(x, out, text)
-            parts["sim"] = sim_loss(model, out.f_p, text)
+            parts["sim"] = sim_of_projection(proj, text)
             loss = parts["rec"] + cfg.w_pos * parts["pos"] + cfg.w_vel * parts["vel"] + cfg.nu_sim * parts["sim"]
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
-            opt.step()
+            stepper.update(loss, step)
             step += 1
-            vals = {k: v.item() for k, v in parts.items()} | {"loss": loss.item()}
+            vals = dist.mean({k: v.item() for k, v in parts.items()} | {"loss": loss.item()})
             if step % cfg.log_every == 0 or step == cfg.steps:
-                logf.write(json.dumps({"step": step, "time": round(time.perf_counter() - t0, 2),
-                                       "lr": _lr(step - 1, cfg), **{k: round(v, 6) for k, v in vals.items()}}) + "\n")
-                logf.flush()
+                writer.log(step, vals, lr=stepper.lr_at(step - 1))
             if progress:
                 progress(step, cfg.steps, vals)
             if step % cfg.checkpoint_every == 0 or step == cfg.steps:
-                save_checkpoint(ckpt, model, extra_base | {"step": step})
-                _save_optimizer(opt, run / "optimizer.pt")
+                if dist.main:
+                    save_checkpoint(ckpt, model, extra_base | {"step": step})
+                writer.save_optimizer(stepper.opt)
     finally:
-        logf.close()
+        writer.close()
     final = run / "model.safetensors"
-    save_checkpoint(final, model, extra_base | {"step": step})
+    if dist.main:
+        save_checkpoint(final, model, extra_base | {"step": step})
     return final
-
-
-def _save_optimizer(opt: torch.optim.Optimizer, path: Path) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(opt.state_dict(), tmp)
-    os.replace(tmp, path)

@@ -97,7 +97,8 @@ class TSDConfig:
     Attributes:
         char_dim: feature channels per frame, N·6 + 3 (checked).
         num_joints: N, joints of the character's skeleton.
-        dim: C, the width of the canonical space; must equal the style model's C.
+        dim: C, the width of the canonical space: the style model's C
+            (``tsd_config(canonical_dim=...)``; ``TSDModel`` checks it).
         qna: the diffusion encoder (``qna.in_dim == char_dim``, ``qna.c_out == dim``).
         dec_layers, heads, ffn, dropout: the diffusion decoder (mirror of D).
         use_tet, use_gcl, clip_style: ablation switches (module docstring).
@@ -199,7 +200,8 @@ class TSDConfig:
             raise MotionsError(f"TSDConfig: {e}") from None
 
 
-#: per-preset sizes; C matches ``style_model.CONFIGS[name].decoder.dim``
+#: per-preset sizes; ``dim`` (C) is the fallback when no style model gives it
+#: (``tsd_config(canonical_dim=...)``) and equals ``style_model.CONFIGS[name].decoder.dim``
 TSD_PRESETS: dict[str, dict[str, Any]] = {
     # As published: C = 512; SinMDM's QnA with 8 blocks, 4 heads, 3-frame windows.
     "paper": dict(dim=512, qna=dict(dim=512, blocks=8, heads=4, window=3, ffn=1024, drop_path=0.5, time_dim=512),
@@ -217,11 +219,14 @@ TSD_PRESETS: dict[str, dict[str, Any]] = {
 }
 
 
-def tsd_config(preset: str, num_joints: int, **overrides: Any) -> TSDConfig:
+def tsd_config(preset: str, num_joints: int, *, canonical_dim: int | None = None, **overrides: Any) -> TSDConfig:
     """The ``preset`` ("paper", "cpu", "tiny") TSD config for an N-joint character.
 
-    ``overrides`` replace top-level fields (e.g. ``use_tet=False``); a ``qna`` override is
-    a dict merged into the preset's QnA sizes.
+    ``canonical_dim``: C, the width of the canonical space, taken from the style model
+    the TSD model is built on (``StyleModel.config.dim``; the decoder D is shared, so the
+    widths must be equal); None keeps the preset's ``dim`` (which matches the style model
+    preset of the same name). ``overrides`` replace top-level fields (e.g.
+    ``use_tet=False``); a ``qna`` override is a dict merged into the preset's QnA sizes.
     """
     if preset not in TSD_PRESETS:
         raise MotionsError(f"unknown TSD preset {preset!r}; presets are {sorted(TSD_PRESETS)}")
@@ -229,6 +234,8 @@ def tsd_config(preset: str, num_joints: int, **overrides: Any) -> TSDConfig:
     q = dict(kw.pop("qna"))
     q.update(overrides.pop("qna", {}) or {})
     kw.update(overrides)
+    if canonical_dim is not None:
+        kw["dim"] = int(canonical_dim)
     char_dim = FeatureLayout(num_joints, translated=kw.get("translated", ())).dim
     qna = QnAConfig(in_dim=char_dim, out_dim=kw["dim"], **q)
     return TSDConfig(char_dim=char_dim, num_joints=num_joints, qna=qna, **kw)
