@@ -125,7 +125,7 @@ class CharacterSpec:
                        d["length_unit"], Prediction(d["prediction"]), d["source_frames"], d["body_parts"])
         except SpecError:
             raise
-        except (MotionsError, ValueError, TypeError) as e:
+        except (MotionsError, ValueError, TypeError, KeyError, IndexError) as e:
             raise SpecError(f"{where}: {e}") from None
 
     # ------------------------------------------------------------------ manifests
