@@ -38,6 +38,7 @@ import logging
 import numpy as np
 
 from motions_runtime.errors import MotionsError
+from motions_runtime.spec import CANONICAL_FPS
 from motions_runtime.features import NormStats, character_length, features_to_motion, motion_to_features
 from motions_runtime.motion import Motion
 
@@ -185,7 +186,7 @@ def nearest_patch_distance(generated: np.ndarray, source: np.ndarray, patch_size
 
 
 def genmm_clips(example: Motion, frames: int, variations: int, seed: int, *, guide: Motion | None = None,
-                fps: float = 30.0, **kw) -> list[Motion]:
+                fps: float = CANONICAL_FPS, **kw) -> list[Motion]:
     """``variations`` GenMM clips of ``frames`` frames at ``fps`` on the example's skeleton.
 
     Features: ``motion_to_features`` in character lengths, normalised by

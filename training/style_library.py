@@ -35,6 +35,7 @@ from motions_runtime import rotations as rot
 from motions_runtime.canonical import CANONICAL_JOINTS
 from motions_runtime.errors import FormatError, MotionsError
 from motions_runtime.motion import Motion
+from motions_runtime.spec import CANONICAL_FPS
 from motions_training.style_ops import STYLES, StyleOp, get_style, heading_yaw
 
 log = logging.getLogger(__name__)
@@ -306,7 +307,7 @@ def _prepare(motion: Motion, fps: float, want: int, window: int, name: str) -> M
     return m
 
 
-def build_style_library(sources: Iterable, *, window: int = 60, stride: int = 30, fps: float = 30.0,
+def build_style_library(sources: Iterable, *, window: int = 60, stride: int = 30, fps: float = CANONICAL_FPS,
                         styles: Sequence[str] | None = None, intensities: Sequence[float] = (0.5, 1.0),
                         seed: int = 0) -> list[StyleSample]:
     """Style every source clip with every operator and cut the results into windows.
@@ -356,7 +357,7 @@ def build_style_library(sources: Iterable, *, window: int = 60, stride: int = 30
 
 
 def zeroad_style_samples(clips: Iterable[Motion], *, window: int = 60, stride: int = 30,
-                         fps: float = 30.0) -> list[StyleSample]:
+                         fps: float = CANONICAL_FPS) -> list[StyleSample]:
     """Windows of canonical 0 A.D. clips labelled by their names (``zeroad_labels``); each
     clip's ``name`` must be its 0 A.D. path (``citizen/walk_relax_f``)."""
     out: list[StyleSample] = []
@@ -427,7 +428,7 @@ _DEEPMIMIC_ACTIONS = {
 SOURCE_FAMILIES = ("cmu", "boxing", "deepmimic", "zeroad")
 
 
-def load_default_sources(shared_data: Path, *, fps: float = 30.0, include: Sequence[str] = SOURCE_FAMILIES,
+def load_default_sources(shared_data: Path, *, fps: float = CANONICAL_FPS, include: Sequence[str] = SOURCE_FAMILIES,
                          zeroad_actions: Sequence[str] | None = ("walk", "jog", "run", "idle"),
                          ) -> list[tuple[Motion, str, str]]:
     """The real human clips of ``shared/data``, retargeted to canonical and resampled.
@@ -545,7 +546,7 @@ def read_frame_cuts(path: Path) -> dict[tuple[str, str], tuple[int, int]]:
     return cuts
 
 
-def load_bvh_style_folder(root: Path, *, fps: float = 30.0, window: int | None = 60, stride: int = 30,
+def load_bvh_style_folder(root: Path, *, fps: float = CANONICAL_FPS, window: int | None = 60, stride: int = 30,
                           reader: Callable[[Path], Motion] | None = None,
                           retarget: Callable[[Motion], Motion] | None = None) -> list[StyleSample]:
     """Real style data: BVH files labelled by the sub-folder they are in.
