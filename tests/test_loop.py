@@ -98,10 +98,18 @@ def _train_sinmdm(run: str) -> None:
     from motions_training.sinmdm import train_sinmdm
     from motions_training.train_character import CharacterTrainConfig
 
+    from motions_training.tsd_model import TSD_PRESETS
+
     motion = load_motion(REPO / "data" / "characters" / "wuson" / "Testwuson.glb", "Wuson_Walk")
-    # drop_path 0: the model's own randomness would differ between one and two processes
     cfg = CharacterTrainConfig(model="tiny", steps=4, batch=4, crop=24, log_every=1, drop_path=0.0, warmup=2)
-    train_sinmdm(Path(run), motion, cfg)
+    # stochastic depth off (SinMDM takes it from the preset): the model's own randomness
+    # differs between one and two processes
+    qna = TSD_PRESETS["tiny"]["qna"]
+    old, qna["drop_path"] = qna["drop_path"], 0.0
+    try:
+        train_sinmdm(Path(run), motion, cfg)
+    finally:
+        qna["drop_path"] = old
 
 
 def _rank(rank: int, job: _Job) -> None:
