@@ -7,7 +7,9 @@ from motions_runtime.canonical import canonical_skeleton
 from motions_runtime.motion import Motion
 from motions_runtime import rotations as rot
 
-from motions_training.train_character import BASE_FPS, CYCLE_FRAMES, CharacterTrainError, model_fps
+from motions_runtime.spec import CANONICAL_FPS
+
+from motions_training.train_character import CYCLE_FRAMES, CharacterTrainError, model_fps
 
 
 def _swing(period: float, frames: int, fps: float = 30.0) -> Motion:
@@ -21,7 +23,7 @@ def _swing(period: float, frames: int, fps: float = 30.0) -> Motion:
 
 
 def test_a_cycle_inside_the_range_keeps_30_fps():
-    assert model_fps(_swing(40, 120)) == BASE_FPS
+    assert model_fps(_swing(40, 120)) == CANONICAL_FPS
 
 
 def test_a_long_cycle_is_trained_at_a_lower_rate_that_brings_it_inside():

@@ -9,7 +9,7 @@ import numpy as np
 
 from motions_runtime import paths
 from motions_runtime.canonical import canonical_skeleton
-from motions_runtime.features import NormStats, features_to_motion, motion_to_features
+from motions_runtime.features import features_to_motion, motion_to_features
 from motions_runtime.fileio import atomic_path
 from motions_runtime.motion import Motion
 from motions_runtime.skeleton import Skeleton
@@ -77,12 +77,13 @@ def prepare(cfg: EvalConfig, out: Path, style_model: Path) -> dict:
 
     from motions_training.encoders import MiniLMEfficientNetEncoder
     from motions_training.style_model import load_checkpoint
+    from motions_training.style_model import style_norm
     from motions_training.train_character import PromptSet, build_prompt_set, default_prompt_sources
 
     out.mkdir(parents=True, exist_ok=True)
     sm, sextra = load_checkpoint(style_model)
     sm.eval()
-    stats = NormStats(np.asarray(sextra["norm_mean"]), np.asarray(sextra["norm_std"]))
+    stats = style_norm(sextra, style_model)
     enc = MiniLMEfficientNetEncoder()
     if not (out / "prompts.npz").exists():
         build_prompt_set(sm, stats, default_prompt_sources(paths.data_dir()), enc, seed=cfg.seed).save(out / "prompts.npz")

@@ -12,7 +12,7 @@ from typing import Callable
 import numpy as np
 
 from motions_runtime.errors import MotionsError
-from motions_runtime.features import NormStats, character_length, motion_to_features
+from motions_runtime.features import character_length, motion_to_features
 from motions_runtime.motion import Motion
 
 from motions_training.evaluation.classifier import Classifiers, window_descriptors
@@ -27,11 +27,11 @@ class StyleFeatures:
     canonical motion, the content feature (time mean of f_m) and the style feature f_p."""
 
     def __init__(self, style_model: Path, window: int = 60):
-        from motions_training.style_model import load_checkpoint
+        from motions_training.style_model import load_checkpoint, style_norm
 
         self.model, extra = load_checkpoint(style_model)
         self.model.eval()
-        self.stats = NormStats(np.asarray(extra["norm_mean"]), np.asarray(extra["norm_std"]))
+        self.stats = style_norm(extra, style_model)
         self.window = window
 
     def windows(self, canon: Motion, stride: int) -> np.ndarray:

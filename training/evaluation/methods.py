@@ -72,7 +72,7 @@ def at_protocol_rate(ms: list[Motion], frames: int) -> list[Motion]:
     return out
 
 
-def sample_tsd(model, extra: dict, cond: tuple[np.ndarray, np.ndarray, np.ndarray], frames: int,
+def sample_tsd(model, ck, cond: tuple[np.ndarray, np.ndarray, np.ndarray], frames: int,
                cfg: EvalConfig) -> list[Motion]:
     """The evaluation's one call into the TSD model's sampling: ``cfg.samples`` clips of
     ``frames`` frames (at 30 fps; sampled at the model's own rate) for the conditioning
@@ -80,7 +80,7 @@ def sample_tsd(model, extra: dict, cond: tuple[np.ndarray, np.ndarray, np.ndarra
     from motions_training.train_character import sample_character
 
     f_p, mu, sigma = cond
-    ms = sample_character(model, extra, f_p, mu, sigma, frames=model_frames(frames, extra["fps"]),
+    ms = sample_character(model, ck, f_p, mu, sigma, frames=model_frames(frames, ck.spec.fps),
                           variations=cfg.samples, seed=cfg.seed, alpha=cfg.alpha, steps=cfg.sample_steps)
     return at_protocol_rate(ms, frames)
 
@@ -181,7 +181,7 @@ def run_sinmdm(c: JobContext) -> float:
                      source={"file": c.src.file, "animation": c.src.animation})
     model, extra = load_sinmdm(c.run / "model.safetensors")
     t1 = time.perf_counter()
-    ms = sample_sinmdm(model, extra, frames=model_frames(c.frames, extra["fps"]), variations=c.cfg.samples,
+    ms = sample_sinmdm(model, extra, frames=model_frames(c.frames, extra.spec.fps), variations=c.cfg.samples,
                        seed=c.cfg.seed, steps=c.cfg.sample_steps, reference=c.motion if styled else None,
                        ilvr_factor=c.cfg.ilvr_factor)
     ms = at_protocol_rate(ms, c.frames)
