@@ -180,7 +180,7 @@ def test_bundle_verifies_with_every_contract_key(bundle, encoders, run):
     layout = m.build_layout()
     assert layout.dim == sk.num_joints * 6 + 3 == m.build_norm().dim
     assert m.build_style_norm().dim == 147 and m.build_schedule().num_steps == 1000
-    assert m.prediction == "x0" and m.fps == 30.0 and m.length_unit > 0
+    assert m.prediction == "x0" and m.fps == 17.0 and m.length_unit > 0   # model_fps: the 109-frame walk
     assert m.sampler_defaults == {"sampler": "dpmpp_2m", "steps": D.DEFAULT_DPM_STEPS, "eta": 0.0, "alpha": 1.0,
                                   "guidance": 1.0}
     phrases = m.style_bank["phrases"]
