@@ -23,14 +23,17 @@ def _run_and_log(cfg: EvalConfig, out: Path, style_model: Path, jobs) -> list[di
     return every entry of the work folder."""
     from tqdm import tqdm
 
-    bar = tqdm(total=len(jobs), desc="train + sample", unit="model", dynamic_ncols=True, disable=None)
-    job_log = run_jobs(jobs, cfg, out, style_model, progress=lambda i, n, d: bar.update(1))
-    bar.close()
-    if job_log:
-        with open(out / "jobs.jsonl", "a", encoding="utf-8") as f:
-            for d in job_log:
-                f.write(json.dumps(d) + "\n")
     path = out / "jobs.jsonl"
+    bar = tqdm(total=len(jobs), desc="train + sample", unit="model", dynamic_ncols=True, disable=None)
+
+    def done(i: int, n: int, d: dict) -> None:
+        # one line per finished job, so an interrupted run keeps the entries of its jobs
+        with open(path, "a", encoding="utf-8") as f:
+            f.write(json.dumps(d) + "\n")
+        bar.update(1)
+
+    run_jobs(jobs, cfg, out, style_model, progress=done)
+    bar.close()
     return [json.loads(line) for line in path.read_text().splitlines()] if path.exists() else []
 
 
