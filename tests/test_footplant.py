@@ -78,17 +78,24 @@ def test_in_place_then_bake_recovers_the_travel(walk):
     assert metrics.foot_skating(baked) < 0.5 * metrics.foot_skating(still)
 
 
-def test_plant_feet_removes_added_sliding(walk):
-    """Jitter the legs of a clean walk so the stance feet slide; planting takes the sliding
-    out again and leaves the upper body and the root alone."""
-    rng = np.random.default_rng(1)
+
+def _wobbled_legs(walk, seed: int, amplitude: float, rate: float):
+    """The walk with its hips and knees wobbling (a sine of ``amplitude`` rad, random
+    phases), so that its stance feet slide."""
+    rng = np.random.default_rng(seed)
     sk = walk.skeleton
     legs = [sk.index(n) for n in ("l_hip", "r_hip", "l_knee", "r_knee")]
     q = np.array(walk.local_rot)
-    wobble = rot.a_to_q(0.04 * np.sin(np.arange(walk.num_frames)[:, None, None] * 0.2 + rng.random((1, 4, 1)) * 6)
-                        * np.array([1.0, 0.0, 0.3]))
+    wobble = rot.a_to_q(amplitude * np.sin(np.arange(walk.num_frames)[:, None, None] * rate
+                                           + rng.random((1, 4, 1)) * 6) * np.array([1.0, 0.0, 0.3]))
     q[:, legs] = rot.q_mul(wobble, q[:, legs])
-    noisy = walk.replace(local_rot=q)
+    return walk.replace(local_rot=q)
+
+
+def test_plant_feet_removes_added_sliding(walk):
+    """Jitter the legs of a clean walk so the stance feet slide; planting takes the sliding
+    out again and leaves the upper body and the root alone."""
+    noisy = _wobbled_legs(walk, seed=1, amplitude=0.04, rate=0.2)
     r = plant_feet(noisy, root_motion=RootMotion.BAKE)
     assert r.planted and r.contacts.any()
     baked = with_root_motion(noisy, RootMotion.BAKE)
@@ -96,7 +103,7 @@ def test_plant_feet_removes_added_sliding(walk):
     # as in contact too (the clean walk scores 0.29 there)
     for kw in ({"height_tol": 0.01}, {"speed_tol": 0.2}):
         assert metrics.foot_skating(r.motion, **kw) < 0.5 * metrics.foot_skating(baked, **kw)
-    spine = [sk.index(n) for n in ("spine1", "spine2", "neck", "head", "l_shoulder")]
+    spine = [walk.skeleton.index(n) for n in ("spine1", "spine2", "neck", "head", "l_shoulder")]
     np.testing.assert_allclose(r.motion.local_rot[:, spine], noisy.local_rot[:, spine], atol=1e-12)
 
 
@@ -173,14 +180,7 @@ def test_foot_that_never_lifts_is_always_in_contact():
 def test_planted_steps_do_not_slide(walk):
     """Known answer on the two-bone legs of the walk with wobbling legs: wherever a foot is
     locked and fully weighted its world x, z stay at the lock (zero slide)."""
-    rng = np.random.default_rng(2)
-    sk = walk.skeleton
-    legs = [sk.index(n) for n in ("l_hip", "r_hip", "l_knee", "r_knee")]
-    q = np.array(walk.local_rot)
-    wobble = rot.a_to_q(0.05 * np.sin(np.arange(walk.num_frames)[:, None, None] * 0.3 + rng.random((1, 4, 1)) * 6)
-                        * np.array([1.0, 0.0, 0.3]))
-    q[:, legs] = rot.q_mul(wobble, q[:, legs])
-    noisy = walk.replace(local_rot=q)
+    noisy = _wobbled_legs(walk, seed=2, amplitude=0.05, rate=0.3)
     r = plant_feet(noisy, root_motion=RootMotion.BAKE)
     xz = r.motion.positions()[:, list(r.feet)][..., [0, 2]]
     runs = 0

@@ -24,7 +24,7 @@ from motions_runtime.errors import MotionsError
 log = logging.getLogger("motions_training")
 
 REPO = paths.project_root()
-DEFAULT_SHARED = REPO.parent / "shared" / "data"
+DEFAULT_SHARED = paths.shared_data_dir()
 DEFAULT_STYLE_MODEL = REPO / "models" / "style" / "model.safetensors"
 
 
@@ -35,12 +35,6 @@ def _portable(p: Path | str) -> str:
         return str(p.relative_to(REPO))
     except ValueError:
         return str(p)
-
-
-def _resolve(p: str) -> Path:
-    """The inverse of ``_portable``: relative paths are taken from the repository root."""
-    q = Path(p)
-    return q if q.is_absolute() else REPO / q
 
 
 def _style_model_path(arg: Path | None) -> Path:
@@ -279,7 +273,7 @@ def _cmd_character(args, argv) -> int:
                 over[k] = getattr(args, k)
         cfg = CharacterTrainConfig.from_dict(CharacterTrainConfig().to_dict() | over)
         src = {"file": _portable(args.source), "animation": args.animation}
-    motion = load_motion(_resolve(src["file"]), src["animation"])
+    motion = load_motion(paths.project_path(src["file"]), src["animation"])
     dist = Dist.from_env()                     # under torchrun: rank 0 writes, every rank trains
     run.mkdir(parents=True, exist_ok=True)
     if dist.main and not (run / "prompts.npz").exists():
@@ -342,11 +336,11 @@ def _cmd_sample(args, argv) -> int:
     info = json.loads((run / "config.json").read_text()) if (run / "config.json").exists() else None
     if info is None or not (run / "model.safetensors").exists():
         raise MotionsError(f"{run}: not a trained character run (needs config.json and model.safetensors)")
-    src_file = _resolve(info["source"]["file"])
+    src_file = paths.project_path(info["source"]["file"])
     out: Path = args.out
     if out.resolve() == src_file.resolve():
         raise MotionsError(f"{out}: refusing to overwrite the input character")
-    sm, sextra = load_checkpoint(_resolve(info["style_model"]))
+    sm, sextra = load_checkpoint(paths.project_path(info["style_model"]))
     model, ck = load_character_model(run / "model.safetensors", sm)
     prompts = PromptSet.load(run / "prompts.npz")
     if args.style is not None:
