@@ -291,6 +291,10 @@ def check_model(
 ) -> GraphReport:
     """Check a model against the ONNX rules (module docstring, DESIGN §8).
 
+    Long on purpose: one pass over the graph that applies the rules in the order the
+    module docstring lists them, each a few lines that add to one report; the arguments'
+    documentation is a third of it.
+
     Args:
         model: a ModelProto or the path of a ``.onnx`` file (never modified).
         max_opset: the highest default-domain opset allowed.

@@ -169,7 +169,11 @@ def check_manifest_values(path: Path, d: Mapping[str, Any]) -> None:
     manifest with ``fps: "abc"``, ``schedule.num_steps: "many"``, ``sampler_defaults: {}``
     or ``configs: {}`` is one :class:`BundleError` naming the field, before any of it is
     used. Dimensions are bounded by ``limits.MAX_BUNDLE_DIM`` / ``MAX_JOINTS``. Keys the
-    runtime does not read are not checked (newer exporters may add some)."""
+    runtime does not read are not checked (newer exporters may add some).
+
+    Long on purpose: it is the manifest's value schema written out once, field by field in
+    the manifest's order, with three local helpers; split into sections it would be the
+    same lines spread over functions that each need all three helpers."""
     from motions_runtime import limits
 
     dim = limits.MAX_BUNDLE_DIM
