@@ -495,13 +495,96 @@ def _check_clip(frames: int, fps: float) -> None:
         raise CharacterTrainError(f"the clip has {frames} frames at {fps:g} fps; at least {MIN_FRAMES} are needed")
 
 
+def _training_clips(motion: Motion, cfg: CharacterTrainConfig, styles: list[str] | None):
+    """The normalised clips stage 2 learns: the source at the training rate
+    (:func:`model_fps`) and, for ``styles`` (the body-part objective; None for the paper's),
+    its restyled targets. Returns (fps, length unit, source frames, NormStats, source
+    (F, D), {style: (F_s, D)}); the stats are fitted on all of them (the targets share the
+    source's channels)."""
+    fps = model_fps(motion, cfg.fps)
+    if cfg.fps is None and fps != CANONICAL_FPS:
+        log.info("training at %g fps: the clip's main cycle is outside %g-%g frames at %g fps (model_fps)", fps,
+                 *CYCLE_FRAMES, CANONICAL_FPS)
+    feats, unit = source_features(motion, fps)
+    _check_clip(feats.shape[0], fps)
+    styled_raw = styled_targets(motion, fps, unit, styles) if styles is not None else {}
+    stats = NormStats.fit([feats, *styled_raw.values()])
+    xn = stats.normalize(feats).astype(np.float32)
+    styled = {k: stats.normalize(v).astype(np.float32) for k, v in styled_raw.items()}
+    return fps, unit, int(feats.shape[0]), stats, xn, styled
+
+
+class _PromptDraw:
+    """The style prompts of one batch: a motion window of the prompt set per sample, or,
+    with probability ``text_prompt_prob``, a training phrase turned into (f_p, μ, σ) by the
+    bank (the window index then follows the phrase's style, so a body-part target exists).
+    ``__call__(rng, b)`` → (window indices (b,), f_p, μ, σ (b, C) tensors); the random
+    draws are made in a fixed order (the run is reproducible from its seed)."""
+
+    def __init__(self, prompts: PromptSet, usable: np.ndarray, body: bool, styled: dict, style_model: StyleModel,
+                 text_prompt_prob: float):
+        self.prompts, self.usable, self.body, self.styled = prompts, usable, body, styled
+        self.encoder, self.text_prompt_prob = style_model.encoder, text_prompt_prob
+        self.px = torch.from_numpy(prompts.x)
+        self.by_style = [np.flatnonzero(prompts.style == k) for k in range(len(prompts.styles))]
+
+    def __call__(self, rng: np.random.Generator, b: int):
+        ps = self.prompts
+        pi = rng.choice(self.usable, size=b)
+        with torch.no_grad():
+            f_p, _, mu, sigma = self.encoder(self.px[pi])
+        use_text = rng.random(b) < self.text_prompt_prob
+        for i in np.flatnonzero(use_text):
+            li = rng.integers(len(ps.texts))
+            k = ps.text_style[li]
+            if self.body and ps.styles[k] not in self.styled:
+                continue
+            pi[i] = rng.choice(self.by_style[k])
+            fp_i, mu_i, sg_i = ps.bank.lookup(ps.text_emb[li])
+            f_p[i], mu[i], sigma[i] = torch.from_numpy(fp_i), torch.from_numpy(mu_i), torch.from_numpy(sg_i)
+        return pi, f_p, mu, sigma
+
+
+def _paper_objective(cfg: CharacterTrainConfig, prompts: PromptSet, style_model: StyleModel, style_stats: NormStats,
+                     layout: FeatureLayout, stats: NormStats, pm: torch.Tensor, sk: Skeleton, unit: float,
+                     noiser: "L.Noiser"):
+    """The paper's stage-2 objective (``style_target="paper"``): Eq. 11 (L_con + ν_eng L_eng
+    + ν_sty L_sty against the prompt window) plus our L_tr. Returns
+    ``loss(net, x0 (B, T, D) array, t, pi, f_p, μ, σ, sl) → (loss, terms)``."""
+    transfer = TransferLoss(sk, unit) if cfg.nu_tr > 0 else None
+    deltas = torch.from_numpy(style_posture_deltas(prompts, style_stats)) if transfer is not None else None
+    pdev = torch.from_numpy(prompts.r6_dev)
+    mean_t = torch.tensor(stats.mean, dtype=torch.float32)
+    std_t = torch.tensor(stats.std, dtype=torch.float32)
+
+    def loss(net, x0_np: np.ndarray, t, pi, f_p, mu, sigma, sl):
+        x0 = torch.from_numpy(x0_np)                                                # (B, T, D)
+        x_t = noiser(x0, t, torch.randn_like(x0))
+        out = net("forward", x_t[sl], t[sl].float(), f_p[sl], mu[sl], sigma[sl])
+        target = F.interpolate(pdev[pi].flatten(2).transpose(1, 2), size=x0.shape[1], mode="linear",
+                               align_corners=True).transpose(1, 2).unflatten(2, (5, 6))
+        l_con, l_eng, l_sty = tsd_losses(out, x0[sl], target[sl], f_p[sl], style_model, layout, mean_t, std_t, pm)
+        total = l_con + cfg.nu_eng * l_eng + cfg.nu_sty * l_sty                       # Eq. 11
+        l_tr = (transfer(out, mean_t, std_t, deltas[torch.from_numpy(prompts.style[pi])][sl])
+                if transfer is not None else torch.zeros(()))
+        total = total + cfg.nu_tr * l_tr                                              # ours (TransferLoss)
+        return total, {"con": l_con, "eng": l_eng, "sty": l_sty, "tr": l_tr}
+
+    return loss
+
+
 def train_character(run: Path, motion: Motion, style_model_path: Path, cfg: CharacterTrainConfig, *,
                     prompts: PromptSet | None = None, source: dict | None = None, resume: bool = False,
                     progress: Callable[[int, int, dict], None] | None = None) -> Path:
     """Train (or resume) a character's TSD model in ``run``; returns ``model.safetensors``.
 
     Under ``torchrun`` every process trains on its share of the global batch
-    ``cfg.batch`` (:class:`motions_training.loop.Dist`) and rank 0 writes the run."""
+    ``cfg.batch`` (:class:`motions_training.loop.Dist`) and rank 0 writes the run.
+
+    The clips (:func:`_training_clips`), the prompt draw (:class:`_PromptDraw`) and the
+    paper's objective (:func:`_paper_objective`) are steps of their own; what stays here
+    (about 95 lines) is the model set-up, the step and the checkpoint closure that shares
+    its state, kept together so one reads what a step does in one place."""
     dist = L.Dist.from_env()
     run.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(cfg.seed)
@@ -510,19 +593,10 @@ def train_character(run: Path, motion: Motion, style_model_path: Path, cfg: Char
     for p in style_model.parameters():
         p.requires_grad_(False)
     style_stats = style_norm(sextra, style_model_path)
-    fps = model_fps(motion, cfg.fps)
-    if cfg.fps is None and fps != CANONICAL_FPS:
-        log.info("training at %g fps: the clip's main cycle is outside %g-%g frames at %g fps (model_fps)", fps,
-                 *CYCLE_FRAMES, CANONICAL_FPS)
-    feats, unit = source_features(motion, fps)
-    _check_clip(feats.shape[0], fps)
     body = cfg.style_target == "body_parts"
     if prompts is None:
         prompts = PromptSet.load(run / "prompts.npz")
-    styled_raw = styled_targets(motion, fps, unit, prompts.styles) if body else {}
-    stats = NormStats.fit([feats, *styled_raw.values()])      # the targets share the source's channels
-    xn = stats.normalize(feats).astype(np.float32)
-    styled = {k: stats.normalize(v).astype(np.float32) for k, v in styled_raw.items()}
+    fps, unit, n_frames, stats, xn, styled = _training_clips(motion, cfg, prompts.styles if body else None)
     sk = motion.skeleton
     layout = FeatureLayout.for_motion(motion)
     parts = body_parts(sk)
@@ -547,21 +621,14 @@ def train_character(run: Path, motion: Motion, style_model_path: Path, cfg: Char
     sched = dif.cosine_schedule(1000)
     noiser = L.Noiser(sched)
     sampler = ClipSampler(xn, cfg, rng)
-    mean_t = torch.tensor(stats.mean, dtype=torch.float32)
-    std_t = torch.tensor(stats.std, dtype=torch.float32)
     crop_t = min([sampler.crop_length()] + [int(v.shape[0] * cfg.resize_min) for v in styled.values()])
     usable = (np.flatnonzero(np.isin(prompts.style, [prompts.styles.index(k) for k in styled])) if body
               else np.arange(len(prompts.x)))
     if body and usable.size == 0:
         raise CharacterTrainError("no prompt of the bank has a character style profile (char_styles.PROFILES)")
-    transfer = TransferLoss(sk, unit) if cfg.nu_tr > 0 and not body else None
-    deltas = torch.from_numpy(style_posture_deltas(prompts, style_stats)) if transfer is not None else None
-    px = torch.from_numpy(prompts.x)
-    pdev = torch.from_numpy(prompts.r6_dev)
-    bank = prompts.bank
-    by_style = [np.flatnonzero(prompts.style == k) for k in range(len(prompts.styles))]
-    spec = CharacterSpec(sk, layout, stats, sched, fps, unit, dif.Prediction.X0, int(feats.shape[0]),
-                         parts.named(sk))
+    paper_loss = None if body else _paper_objective(cfg, prompts, style_model, style_stats, layout, stats, pm, sk,
+                                                    unit, noiser)
+    spec = CharacterSpec(sk, layout, stats, sched, fps, unit, dif.Prediction.X0, n_frames, parts.named(sk))
     header = CharacterCheckpoint(spec, step, cfg.to_dict(), str(style_model_path), source or {})
     writer = L.RunWriter(run, dist)
     budget = L.TimeBudget(cfg.max_minutes, dist)
@@ -582,22 +649,11 @@ def train_character(run: Path, motion: Motion, style_model_path: Path, cfg: Char
             log.warning("stopping at step %d of %d: the %.1f-minute budget is spent", step, cfg.steps,
                         cfg.max_minutes)
         return out_of_time
+    draw = _PromptDraw(prompts, usable, body, styled, style_model, cfg.text_prompt_prob)
     try:
         while step < cfg.steps:
             b = cfg.batch                                                            # the global batch
-            # style prompts: a motion window, or a text turned into (f_p, μ, σ) by the bank
-            pi = rng.choice(usable, size=b)
-            with torch.no_grad():
-                f_p, _, mu, sigma = style_model.encoder(px[pi])
-            use_text = rng.random(b) < cfg.text_prompt_prob
-            for i in np.flatnonzero(use_text):
-                li = rng.integers(len(prompts.texts))
-                k = prompts.text_style[li]
-                if body and prompts.styles[k] not in styled:
-                    continue
-                pi[i] = rng.choice(by_style[k])
-                fp_i, mu_i, sg_i = bank.lookup(prompts.text_emb[li])
-                f_p[i], mu[i], sigma[i] = torch.from_numpy(fp_i), torch.from_numpy(mu_i), torch.from_numpy(sg_i)
+            pi, f_p, mu, sigma = draw(rng, b)
             t = noiser.timesteps(rng, b)
             if body:
                 # the prompt's style target (or, for style dropout, the source on the content branch)
@@ -612,18 +668,7 @@ def train_character(run: Path, motion: Motion, style_model_path: Path, cfg: Char
                 loss = F.mse_loss(pred, x0[sl])                                      # Eq. 8 on both branches
                 terms = {"con": loss}
             else:
-                x0 = torch.from_numpy(sampler.batch(b))                             # (B, T, D)
-                x_t = noiser(x0, t, torch.randn_like(x0))
-                out = net("forward", x_t[sl], t[sl].float(), f_p[sl], mu[sl], sigma[sl])
-                target = F.interpolate(pdev[pi].flatten(2).transpose(1, 2), size=x0.shape[1], mode="linear",
-                                       align_corners=True).transpose(1, 2).unflatten(2, (5, 6))
-                l_con, l_eng, l_sty = tsd_losses(out, x0[sl], target[sl], f_p[sl], style_model, layout, mean_t,
-                                                 std_t, pm)
-                loss = l_con + cfg.nu_eng * l_eng + cfg.nu_sty * l_sty               # Eq. 11
-                l_tr = (transfer(out, mean_t, std_t, deltas[torch.from_numpy(prompts.style[pi])][sl])
-                        if transfer is not None else torch.zeros(()))
-                loss = loss + cfg.nu_tr * l_tr                                       # ours (TransferLoss)
-                terms = {"con": l_con, "eng": l_eng, "sty": l_sty, "tr": l_tr}
+                loss, terms = paper_loss(net, sampler.batch(b), t, pi, f_p, mu, sigma, sl)
             stepper.update(loss, step)
             step += 1
             vals = dist.mean({"loss": loss.item(), "con": 0.0, "eng": 0.0, "sty": 0.0, "tr": 0.0} | {
