@@ -292,6 +292,98 @@ def _default_name(info: dict) -> str:
     return re.sub(r"[^a-z0-9]+", "-", "-".join(parts).lower()).strip("-") or "character"
 
 
+def _export_graphs(sm, model, say: Progress) -> tuple[dict[str, nn.Module], dict]:
+    """Export the style encoder, the canonical decoder and the character's denoiser
+    (``export_graph``: traced at batch ``PARITY_BATCH``, ``EXPORT_FRAMES`` frames, with
+    dynamic batch and frames). Returns the torch modules and the exported graphs by name."""
+    from motions_training.tsd_model import DENOISER_INPUTS, DENOISER_OUTPUTS, DenoiseGraph
+
+    in_dim, char_dim = sm.config.encoder.in_dim, model.config.char_dim
+    batch, frames = _dims()
+    g = torch.Generator().manual_seed(0)
+    bx, fx = PARITY_BATCH, EXPORT_FRAMES
+    say("exporting style_encoder.onnx")
+    enc_graph = StyleEncoderGraph(sm.encoder).eval()
+    ex_enc = export_graph(enc_graph, (torch.randn(bx, fx, in_dim, generator=g),), ["motion"],
+                          ["f_p", "mu", "sigma", "proj"], {"motion": {0: batch, 1: frames}}, name="style_encoder")
+    say("exporting canonical_decoder.onnx")
+    dec_graph = CanonicalDecoderGraph(sm.decoder).eval()
+    with torch.no_grad():
+        f_p0, f_m0, mu0, sg0 = sm.encoder(torch.randn(bx, fx, in_dim, generator=g))
+    ex_dec = export_graph(dec_graph, (f_p0, f_m0, mu0, sg0), ["f_p", "f_m", "mu", "sigma"], ["canonical"],
+                          {"f_p": {0: batch}, "f_m": {0: batch, 1: frames}, "mu": {0: batch}, "sigma": {0: batch}},
+                          name="canonical_decoder")
+    say("exporting denoiser.onnx")
+    den_graph = DenoiseGraph(model).eval()
+    den_args = (torch.randn(bx, fx, char_dim, generator=g), torch.tensor([10.0, 900.0]), f_p0, mu0, sg0,
+                torch.tensor([1.0, 0.5]))
+    ex_den = export_graph(den_graph, den_args, list(DENOISER_INPUTS), list(DENOISER_OUTPUTS),
+                          {"x_s": {0: batch, 1: frames}, "s": {0: batch}, "f_p": {0: batch}, "mu": {0: batch},
+                           "sigma": {0: batch}, "alpha": {0: batch}}, name="denoiser")
+    modules = {"style_encoder": enc_graph, "canonical_decoder": dec_graph, "denoiser": den_graph}
+    return modules, {"style_encoder": ex_enc, "canonical_decoder": ex_dec, "denoiser": ex_den}
+
+
+def _torch_call(module: nn.Module, in_names: Sequence[str], names: Sequence[str]):
+    """``inputs (name → array) → outputs (name → array)`` of a torch module, for the checks."""
+    def call(inputs: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+        with torch.no_grad():
+            res = module(*(torch.from_numpy(np.asarray(inputs[k])) for k in in_names))
+        res = res if isinstance(res, tuple) else (res,)
+        return {n: r.numpy() for n, r in zip(names, res)}
+    return call
+
+
+def _parity(sm, modules: dict[str, nn.Module], blobs: dict[str, bytes], bank, schedule, char_dim: int,
+            parity_frames: Sequence[int], trajectory_steps: int, threads: int | None, say: Progress) -> dict:
+    """torch against ONNX Runtime: each graph at ``parity_frames`` (random inputs, bank
+    styles as the condition, seed 0), then a ``trajectory_steps`` DDIM trajectory of the
+    denoiser with the same noise. Returns the manifest's ``parity`` section; raises
+    ``ParityError`` beyond the tolerance."""
+    from motions_training.tsd_model import DENOISER_INPUTS, DENOISER_OUTPUTS
+
+    in_dim, bx = sm.config.encoder.in_dim, PARITY_BATCH
+    enc_graph, dec_graph, den_graph = modules["style_encoder"], modules["canonical_decoder"], modules["denoiser"]
+    rng = np.random.default_rng(0)
+    pick = rng.choice(len(bank.styles), size=bx, replace=len(bank.styles) < bx)
+    cond = {"f_p": bank.f_p[pick], "mu": bank.mu[pick], "sigma": bank.sigma[pick],
+            "alpha": np.array([1.0, 0.5][:bx] + [1.0] * max(0, bx - 2), np.float32)}
+    enc_cases, dec_cases, den_cases = {}, {}, {}
+    for f in parity_frames:
+        x = rng.standard_normal((bx, f, in_dim)).astype(np.float32)
+        enc_cases[f"frames_{f}"] = {"motion": x}
+        with torch.no_grad():
+            fp_, fm_, mu_, sg_ = (t.numpy() for t in sm.encoder(torch.from_numpy(x)))
+        dec_cases[f"frames_{f}"] = {"f_p": fp_, "f_m": fm_, "mu": mu_, "sigma": sg_}
+        den_cases[f"frames_{f}"] = {"x_s": rng.standard_normal((bx, f, char_dim)).astype(np.float32),
+                                    "s": np.array([10.0, 900.0][:bx] + [500.0] * max(0, bx - 2), np.float32), **cond}
+    parity: dict = {}
+    say(f"parity: style_encoder at frames {list(parity_frames)}")
+    parity["style_encoder"] = P.check_graph("style_encoder", blobs["style_encoder"],
+                                            _torch_call(enc_graph, ["motion"], ["f_p", "mu", "sigma", "proj"]),
+                                            enc_cases, threads=threads)
+    say("parity: canonical_decoder")
+    parity["canonical_decoder"] = P.check_graph("canonical_decoder", blobs["canonical_decoder"],
+                                                _torch_call(dec_graph, ["f_p", "f_m", "mu", "sigma"], ["canonical"]),
+                                                dec_cases, threads=threads)
+    say("parity: denoiser")
+    parity["denoiser"] = P.check_graph("denoiser", blobs["denoiser"],
+                                       _torch_call(den_graph, list(DENOISER_INPUTS), list(DENOISER_OUTPUTS)),
+                                       den_cases, threads=threads)
+    say(f"parity: {trajectory_steps}-step DDIM trajectory")
+    cond_t = {k: torch.from_numpy(np.asarray(v, np.float32)) for k, v in cond.items()}
+
+    def torch_denoise(x: np.ndarray, s: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            return den_graph(torch.from_numpy(x), torch.from_numpy(s), cond_t["f_p"], cond_t["mu"],
+                             cond_t["sigma"], cond_t["alpha"]).numpy()
+
+    parity["ddim_trajectory"] = P.trajectory_parity(torch_denoise, blobs["denoiser"], cond, schedule,
+                                                    (bx, max(parity_frames), char_dim), steps=trajectory_steps,
+                                                    seed=0, threads=threads)
+    return parity
+
+
 def export_bundle(
     run: str | os.PathLike,
     out: str | os.PathLike,
@@ -327,8 +419,6 @@ def export_bundle(
         UnsafeGraphError: a graph breaks the ONNX rules.
         ParityError: ORT and torch disagree beyond the tolerance.
     """
-    from motions_training.tsd_model import DENOISER_INPUTS, DENOISER_OUTPUTS, DenoiseGraph
-
     say = progress or (lambda msg: None)
     run, out = Path(run), Path(out)
     if (out.exists() or out.is_symlink()) and not force:
@@ -338,7 +428,6 @@ def export_bundle(
     cr = load_run(run)
     sm, model, spec = cr.style_model, cr.model, cr.checkpoint.spec
     c = sm.config.encoder.dim
-    in_dim = sm.config.encoder.in_dim
     char_dim = model.config.char_dim
     text_dim = int(sm.config.encoder.text_dim)
     if cr.bank.proj.shape[1] != text_dim or cr.bank.f_p.shape[1] != c:
@@ -347,78 +436,10 @@ def export_bundle(
     if char_dim != spec.dim:
         raise FormatError(run / "model.safetensors", f"the TSD config has {char_dim} channels, its spec {spec.dim}")
     schedule = spec.schedule
-    batch, frames = _dims()
-    g = torch.Generator().manual_seed(0)
-    bx, fx = PARITY_BATCH, EXPORT_FRAMES
-
-    # ---- export and check the three graphs
-    say("exporting style_encoder.onnx")
-    enc_graph = StyleEncoderGraph(sm.encoder).eval()
-    ex_enc = export_graph(enc_graph, (torch.randn(bx, fx, in_dim, generator=g),), ["motion"],
-                          ["f_p", "mu", "sigma", "proj"], {"motion": {0: batch, 1: frames}}, name="style_encoder")
-    say("exporting canonical_decoder.onnx")
-    dec_graph = CanonicalDecoderGraph(sm.decoder).eval()
-    with torch.no_grad():
-        f_p0, f_m0, mu0, sg0 = sm.encoder(torch.randn(bx, fx, in_dim, generator=g))
-    ex_dec = export_graph(dec_graph, (f_p0, f_m0, mu0, sg0), ["f_p", "f_m", "mu", "sigma"], ["canonical"],
-                          {"f_p": {0: batch}, "f_m": {0: batch, 1: frames}, "mu": {0: batch}, "sigma": {0: batch}},
-                          name="canonical_decoder")
-    say("exporting denoiser.onnx")
-    den_graph = DenoiseGraph(model).eval()
-    den_args = (torch.randn(bx, fx, char_dim, generator=g), torch.tensor([10.0, 900.0]), f_p0, mu0, sg0,
-                torch.tensor([1.0, 0.5]))
-    ex_den = export_graph(den_graph, den_args, list(DENOISER_INPUTS), list(DENOISER_OUTPUTS),
-                          {"x_s": {0: batch, 1: frames}, "s": {0: batch}, "f_p": {0: batch}, "mu": {0: batch},
-                           "sigma": {0: batch}, "alpha": {0: batch}}, name="denoiser")
-    graphs = {"style_encoder": ex_enc, "canonical_decoder": ex_dec, "denoiser": ex_den}
+    modules, graphs = _export_graphs(sm, model, say)
     blobs = {k: v.model.SerializeToString() for k, v in graphs.items()}
-
-    # ---- parity: torch vs ORT
-    rng = np.random.default_rng(0)
+    parity = _parity(sm, modules, blobs, cr.bank, schedule, char_dim, parity_frames, trajectory_steps, threads, say)
     bank = cr.bank
-    pick = rng.choice(len(bank.styles), size=bx, replace=len(bank.styles) < bx)
-    cond = {"f_p": bank.f_p[pick], "mu": bank.mu[pick], "sigma": bank.sigma[pick],
-            "alpha": np.array([1.0, 0.5][:bx] + [1.0] * max(0, bx - 2), np.float32)}
-
-    def torch_call(module: nn.Module, in_names: Sequence[str], names: Sequence[str]):
-        def call(inputs: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
-            with torch.no_grad():
-                res = module(*(torch.from_numpy(np.asarray(inputs[k])) for k in in_names))
-            res = res if isinstance(res, tuple) else (res,)
-            return {n: r.numpy() for n, r in zip(names, res)}
-        return call
-
-    enc_cases, dec_cases, den_cases = {}, {}, {}
-    for f in parity_frames:
-        x = rng.standard_normal((bx, f, in_dim)).astype(np.float32)
-        enc_cases[f"frames_{f}"] = {"motion": x}
-        with torch.no_grad():
-            fp_, fm_, mu_, sg_ = (t.numpy() for t in sm.encoder(torch.from_numpy(x)))
-        dec_cases[f"frames_{f}"] = {"f_p": fp_, "f_m": fm_, "mu": mu_, "sigma": sg_}
-        den_cases[f"frames_{f}"] = {"x_s": rng.standard_normal((bx, f, char_dim)).astype(np.float32),
-                                    "s": np.array([10.0, 900.0][:bx] + [500.0] * max(0, bx - 2), np.float32), **cond}
-    parity: dict = {}
-    say(f"parity: style_encoder at frames {list(parity_frames)}")
-    parity["style_encoder"] = P.check_graph("style_encoder", blobs["style_encoder"],
-                                            torch_call(enc_graph, ["motion"], ["f_p", "mu", "sigma", "proj"]), enc_cases,
-                                            threads=threads)
-    say("parity: canonical_decoder")
-    parity["canonical_decoder"] = P.check_graph("canonical_decoder", blobs["canonical_decoder"],
-                                                torch_call(dec_graph, ["f_p", "f_m", "mu", "sigma"], ["canonical"]), dec_cases, threads=threads)
-    say("parity: denoiser")
-    parity["denoiser"] = P.check_graph("denoiser", blobs["denoiser"], torch_call(den_graph, list(DENOISER_INPUTS), list(DENOISER_OUTPUTS)), den_cases,
-                                       threads=threads)
-    say(f"parity: {trajectory_steps}-step DDIM trajectory")
-    cond_t = {k: torch.from_numpy(np.asarray(v, np.float32)) for k, v in cond.items()}
-
-    def torch_denoise(x: np.ndarray, s: np.ndarray) -> np.ndarray:
-        with torch.no_grad():
-            return den_graph(torch.from_numpy(x), torch.from_numpy(s), cond_t["f_p"], cond_t["mu"],
-                             cond_t["sigma"], cond_t["alpha"]).numpy()
-
-    parity["ddim_trajectory"] = P.trajectory_parity(torch_denoise, blobs["denoiser"], cond, schedule,
-                                                    (bx, max(parity_frames), char_dim), steps=trajectory_steps,
-                                                    seed=0, threads=threads)
 
     # ---- the bank's phrase vectors from the very text graph the runtime runs
     from motions_export.rebank import bank_with_labels, save_bank
