@@ -162,12 +162,7 @@ def test_ddim_oracle_recovers_x0_and_stays_on_the_trajectory(steps):
     # eta = 0 keeps the implied noise fixed: every x_t the model sees is
     # sqrt(ab_t) x0 + sqrt(1 - ab_t) eps with the eps of x_T (DDIM Eq. 12) -- this checks
     # that each step reads the noise level of the pair it names.
-    pairs = D.timestep_pairs(SCHED, steps, Sampler.DDIM)
-    assert [t for _, t in oracle.calls] == [t for t, _ in pairs]
-    eps = D.eps_from_x0(SCHED, noise, 999, x0.astype(np.float64))
-    for x_t, t in oracle.calls:
-        ab = SCHED.alpha_bar(t)
-        np.testing.assert_allclose(x_t, np.sqrt(ab) * x0 + np.sqrt(1 - ab) * eps, atol=2e-5)
+    _assert_steps_see_the_noise_of_x_T(oracle, noise, x0, steps, Sampler.DDIM)
 
 
 @pytest.mark.parametrize("steps", [3, 40])
@@ -216,12 +211,7 @@ def test_dpmpp_oracle_recovers_x0_and_stays_on_the_trajectory(steps):
                    rng=np.random.default_rng(0), noise=noise)
     assert out.dtype == np.float32
     np.testing.assert_array_equal(out, x0)
-    pairs = D.timestep_pairs(SCHED, steps, Sampler.DPMPP_2M)
-    assert [t for _, t in oracle.calls] == [t for t, _ in pairs]
-    eps = D.eps_from_x0(SCHED, noise, 999, x0.astype(np.float64))
-    for x_t, t in oracle.calls:
-        ab = SCHED.alpha_bar(t)
-        np.testing.assert_allclose(x_t, np.sqrt(ab) * x0 + np.sqrt(1 - ab) * eps, atol=2e-5)
+    _assert_steps_see_the_noise_of_x_T(oracle, noise, x0, steps, Sampler.DPMPP_2M)
 
 
 def test_dpmpp_first_order_step_is_ddim():
@@ -332,3 +322,15 @@ def test_guided_denoiser_known_answers():
     assert np.allclose(zero, 1.0)
     with pytest.raises(MotionsError):
         D.guided_denoiser(denoise_at, 1.0, -1.0)
+
+
+def _assert_steps_see_the_noise_of_x_T(oracle, noise, x0, steps, sampler):
+    """The oracle was called at the sampler's timesteps, in order, and every x_t it saw is
+    sqrt(ab_t) x0 + sqrt(1 - ab_t) eps with the eps of x_T (a deterministic sampler keeps
+    the implied noise fixed)."""
+    pairs = D.timestep_pairs(SCHED, steps, sampler)
+    assert [t for _, t in oracle.calls] == [t for t, _ in pairs]
+    eps = D.eps_from_x0(SCHED, noise, 999, x0.astype(np.float64))
+    for x_t, t in oracle.calls:
+        ab = SCHED.alpha_bar(t)
+        np.testing.assert_allclose(x_t, np.sqrt(ab) * x0 + np.sqrt(1 - ab) * eps, atol=2e-5)

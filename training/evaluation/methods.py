@@ -123,8 +123,8 @@ def committed_run(src: Source, style_model: Path) -> Path | None:
     want = {k: v for k, v in asdict(CharacterTrainConfig()).items() if k not in _BOOKKEEPING}
     got = {k: v for k, v in (d.get("train") or {}).items() if k not in _BOOKKEEPING}
     # the default's fps (None) is resolved from the clip; a run records what it was given
-    want["fps"] = model_fps(load_source(src))
-    got["fps"] = model_fps(load_source(src), got.get("fps"))
+    clip = load_source(src)
+    want["fps"], got["fps"] = model_fps(clip), model_fps(clip, got.get("fps"))
     same_clip = d.get("source") == {"file": src.file, "animation": src.animation}
     same_stage1 = (REPO / str(d.get("style_model", ""))).resolve() == Path(style_model).resolve()
     if got != want or not same_clip or not same_stage1:
