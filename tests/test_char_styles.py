@@ -18,6 +18,16 @@ def wuson():
 
 
 @pytest.fixture(scope="module")
+def horse():
+    return load_motion(DATA / "characters/zeroad/horse.glb", animation="walk").resample(30.0)
+
+
+@pytest.fixture(scope="module")
+def chicken():
+    return load_motion(DATA / "characters/zeroad/chicken.glb", animation="walk").resample(38.0)
+
+
+@pytest.fixture(scope="module")
 def spearman():
     return load_motion(DATA / "characters/zeroad/human_male_spearman.glb", animation="walk").resample(30.0)
 
@@ -41,15 +51,20 @@ def test_neutral_and_zero_intensity_are_the_identity(wuson):
 def test_tempo_changes_the_length(wuson):
     old = cs.stylize_character(wuson, "old")
     fast = cs.stylize_character(wuson, "energetic")
-    assert old.num_frames == pytest.approx(wuson.num_frames * 1.25, abs=2)
-    assert fast.num_frames == pytest.approx(wuson.num_frames / 1.3, abs=2)
+    assert old.num_frames == pytest.approx(wuson.num_frames * cs.PROFILES["old"].tempo, abs=2)
+    assert fast.num_frames == pytest.approx(wuson.num_frames * cs.PROFILES["energetic"].tempo, abs=2)
+    assert old.num_frames > wuson.num_frames + 10 > fast.num_frames + 20
 
 
-def test_every_style_still_moves(wuson):
+@pytest.mark.parametrize("which", ["wuson", "spearman", "horse", "chicken"])
+def test_every_style_still_moves(which, request):
+    # the promise of the module docstring: within 0.7-1.4x the source's speed and spread
+    src = request.getfixturevalue(which)
+    frame = cs.character_frame(src.skeleton)
     for name in cs.PROFILES:
-        m = cs.stylize_character(wuson, name)
-        assert pr.angular_speed(m) / pr.angular_speed(wuson) > 0.6, name
-        assert pr.pose_spread(m) / pr.pose_spread(wuson) > 0.6, name
+        m = cs.stylize_character(src, name, 1.0, frame)
+        assert 0.7 <= pr.angular_speed(m) / pr.angular_speed(src) <= 1.4, name
+        assert 0.7 <= pr.pose_spread(m) / pr.pose_spread(src) <= 1.4, name
 
 
 @pytest.mark.parametrize("which", ["wuson", "spearman"])

@@ -3,6 +3,7 @@ bundle against the committed torch weights at two lengths (ORT optimisation off 
 and a whole DDIM trajectory with the same noise (DESIGN §11)."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -36,19 +37,33 @@ def test_bundle_matches_the_committed_run(trained):
     assert np.allclose(info["norm"]["mean"], spec.norm.mean)
 
 
-def test_committed_runs_read_through_the_legacy_spec_reader_as_their_bundles_say():
-    """The committed runs (checkpoint format motions-tsd/1, flat metadata) give the same
-    CharacterSpec as the manifests of the bundles exported from them (bundle format 1)."""
+def test_committed_runs_give_the_spec_their_bundles_say():
+    """The committed runs (checkpoint format motions-tsd/2) give the same CharacterSpec as
+    the manifests of the bundles exported from them."""
     from motions_runtime.bundle import load_bundle_manifest
-    from motions_runtime.spec import CharacterSpec, spec_from_legacy_extra
+    from motions_runtime.spec import CharacterSpec
     from motions_training.train_character import read_safetensors
 
     for bundle in sorted((REPO / "models" / "bundles").iterdir()):
         fmt, _, extra, _ = read_safetensors(REPO / "models" / "characters" / bundle.name / "model.safetensors",
-                                            ("motions-tsd/1",))
-        spec = spec_from_legacy_extra(extra)
+                                            ("motions-tsd/2",))
+        spec = CharacterSpec.from_dict(extra["spec"])
         m = load_bundle_manifest(bundle)
-        assert spec.to_dict() == m.spec.to_dict() == CharacterSpec.from_dict(spec.to_dict()).to_dict()
+        assert spec.to_dict() == m.spec.to_dict()
+
+
+def test_a_legacy_checkpoint_reads_as_the_spec_of_its_bundle():
+    """A motions-tsd/1 checkpoint's flat metadata (the horse of session 4, kept in
+    tests/data/legacy with its bundle's manifest) reads through the legacy reader as the
+    spec the bundle's manifest holds."""
+    from motions_runtime.spec import CharacterSpec, spec_from_legacy_extra
+
+    legacy = Path(__file__).parent / "data" / "legacy"
+    extra = json.loads((legacy / "horse-walk-tsd1-extra.json").read_text())
+    manifest = json.loads((legacy / "horse-walk-manifest.json").read_text())
+    spec = spec_from_legacy_extra(extra)
+    assert spec.to_dict() == CharacterSpec.from_manifest(manifest, "horse-walk-manifest.json").to_dict()
+    assert CharacterSpec.from_dict(spec.to_dict()).to_dict() == spec.to_dict()
 
 
 def _cases(rng, frames, shapes):

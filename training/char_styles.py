@@ -7,9 +7,11 @@ bird's wings are arms), a tempo, a root that travels and bobs. A :class:`StylePr
 says what each style does in those terms, with the parameters of the canonical operator
 it mirrors (``style_ops.old`` hunches the spine by 28°, shrinks the leg swing by 45 % and
 plays 1.5× slower; ``old``'s profile does the same to any skeleton, milder in tempo and
-amplitude — 1.25× slower, legs at 0.8 — and stronger in posture, so that a style shows
-mostly in how the character holds itself and a stylised clip still moves: every profile
-keeps the clip's angular speed and pose spread at ≥ 0.6 of the source's):
+amplitude — 1.15× slower, legs at 0.9 — and stronger in posture, so that a style shows
+mostly in how the character holds itself and a stylised clip still moves: on every sample
+character every profile keeps the clip's angular speed and pose spread within 0.7–1.4× the
+source's (``benchmarks/style_targets.py``; a model that learns a target at the edge of the
+wanted 0.6–1.5 would fall out of it by its own small undershoot):
 
 - ``tempo``: playback ×tempo slower (``Motion.time_scaled``);
 - ``amplitude``: per part, the joints' rotation deviations from their clip mean are scaled
@@ -79,21 +81,21 @@ class StyleProfile:
 #: One profile per style of ``style_ops.STYLES``, with the canonical operators' parameters.
 PROFILES: dict[str, StyleProfile] = {
     "neutral": StyleProfile(),
-    "old": StyleProfile(tempo=1.25, amplitude={"legs": 0.8, "arms": 0.7, "torso": 0.85}, torso_pitch=32,
-                        head_pitch=-10, stride=0.6),
-    "proud": StyleProfile(amplitude={"arms": 1.6, "legs": 1.1}, torso_pitch=-14, head_pitch=-10, stride=1.1),
-    "sad": StyleProfile(tempo=1.2, amplitude={"all": 0.8}, torso_pitch=16, head_pitch=32, stride=0.7),
-    "bouncy": StyleProfile(tempo=1 / 1.25, amplitude={"arms": 1.3}, bounce=0.03),
-    "zombie": StyleProfile(tempo=1.25, amplitude={"arms": 0.5, "legs": 0.85}, torso_pitch=6, head_pitch=10,
-                           arm_raise=75, stride=0.65),
-    "sneaky": StyleProfile(tempo=1.3, amplitude={"legs": 0.85, "arms": 0.75}, torso_pitch=20, head_pitch=-10,
+    "old": StyleProfile(tempo=1.15, amplitude={"legs": 0.9, "arms": 0.8, "torso": 0.9}, torso_pitch=32,
+                        head_pitch=-10, stride=0.65),
+    "proud": StyleProfile(amplitude={"arms": 1.45, "legs": 1.1}, torso_pitch=-14, head_pitch=-10, stride=1.1),
+    "sad": StyleProfile(tempo=1.12, amplitude={"all": 0.85}, torso_pitch=16, head_pitch=32, stride=0.7),
+    "bouncy": StyleProfile(tempo=1 / 1.15, amplitude={"arms": 1.25}, bounce=0.03),
+    "zombie": StyleProfile(tempo=1.15, amplitude={"arms": 0.7, "legs": 0.9}, torso_pitch=6, head_pitch=10,
+                           arm_raise=75, stride=0.7),
+    "sneaky": StyleProfile(tempo=1.2, amplitude={"legs": 0.9, "arms": 0.85}, torso_pitch=20, head_pitch=-10,
                            arm_raise=20, stride=0.7),
-    "robotic": StyleProfile(amplitude={"torso": 0.3, "arms": 0.6}, hold=4),
+    "robotic": StyleProfile(amplitude={"torso": 0.6, "arms": 0.7}, hold=3),
     "drunk": StyleProfile(tempo=1.1, amplitude={"arms": 1.2}, sway=0.06, roll=6),
-    "arms_behind_back": StyleProfile(amplitude={"arms": 0.3}, arm_raise=-35),
-    "hands_on_hips": StyleProfile(amplitude={"arms": 0.3}, arm_out=35),
+    "arms_behind_back": StyleProfile(amplitude={"arms": 0.5}, arm_raise=-35),
+    "hands_on_hips": StyleProfile(amplitude={"arms": 0.5}, arm_out=35),
     "limping": StyleProfile(tempo=1.1, limp=0.6, roll=8),
-    "energetic": StyleProfile(tempo=1 / 1.3, amplitude={"legs": 1.25, "arms": 1.4}, torso_pitch=5, stride=1.3),
+    "energetic": StyleProfile(tempo=1 / 1.15, amplitude={"legs": 1.15, "arms": 1.25}, torso_pitch=5, stride=1.3),
     "heavy": StyleProfile(tempo=1.2, amplitude={"legs": 0.9}, arm_out=18, roll=5, stride=0.8),
     "tiptoe": StyleProfile(tempo=1.1, amplitude={"legs": 0.85, "arms": 0.8}, bounce=0.01, stride=0.8),
 }

@@ -82,6 +82,9 @@ class CharacterTrainConfig:
     # style dropout for classifier-free guidance; "paper" = Eq. 8-11 (+ L_tr).
     style_target: str = "body_parts"
     p_uncond: float = 0.2            # body_parts: share of content-branch (α = 0) samples
+    nu_amp: float = 3.0              # body_parts: weight of the swing-amplitude term (amplitude_loss; 0 = none)
+    nu_vel: float = 0.0              # body_parts: weight of the frame-to-frame velocity term (MDM's L_vel)
+    cyclic: bool | None = None       # crops wrap across the clip's seam (ClipSampler); None: when it loops
     style_cond: bool = True          # body_parts: the style also conditions the encoder and root net
     drop_path: float | None = 0.1    # QnA stochastic depth for CPU budgets (None = the preset's 0.5, SinMDM's)
     absolute_time: bool = False      # ours: no absolute frame position in D or the decoder (True = paper)
@@ -226,12 +229,21 @@ def default_prompt_sources(data_dir: Path) -> list[Motion]:
 
 # ----------------------------------------------------------------------------- data
 class ClipSampler:
-    """Random temporally-resized crops of the (normalised) source clip."""
+    """Random temporally-resized crops of the (normalised) source clip.
 
-    def __init__(self, x: np.ndarray, cfg: CharacterTrainConfig, rng: np.random.Generator):
-        self.x, self.cfg, self.rng = x, cfg, rng
+    ``cyclic``: the clip is a loop (:func:`clip_loops`), so a crop may start at any frame and
+    run across the seam (last frame -> first) into the next cycle, as a game plays it. Without
+    it a crop lies inside the clip: every crop starts within the first frames of a short clip
+    and none holds the seam, so the model memorises how a clip starts and never learns how a
+    cycle flows into the next (docs/training.md, "Crops that wrap")."""
+
+    def __init__(self, x: np.ndarray, cfg, rng: np.random.Generator, cyclic: bool = False):
+        self.x, self.cfg, self.rng, self.cyclic = x, cfg, rng, cyclic
 
     def crop_length(self) -> int:
+        """Frames per crop: ``cfg.crop``, at most what the clip holds at the largest resize
+        (the same for a cyclic clip, so wrapping costs nothing per step; crops longer than a
+        cycle did no better, docs/training.md)."""
         return min(self.cfg.crop, int(self.x.shape[0] * self.cfg.resize_min))
 
     def batch(self, b: int) -> np.ndarray:
@@ -241,13 +253,37 @@ class ClipSampler:
         """One random crop of ``t`` frames of clip ``x`` (F, D), resized ×resize_min..max."""
         n = x.shape[0]
         scale = self.rng.uniform(self.cfg.resize_min, self.cfg.resize_max)
-        span = min(n - 1, (t - 1) / scale)
-        start = self.rng.uniform(0, n - 1 - span)
-        pos = start + np.arange(t) * (span / max(t - 1, 1))
-        i0 = np.floor(pos).astype(int)
-        i1 = np.minimum(i0 + 1, n - 1)
-        w = (pos - i0)[:, None]
+        if self.cyclic:                       # frames n-1 -> 0 is a step like any other
+            pos = self.rng.uniform(0, n) + np.arange(t) / scale
+            i0 = np.floor(pos).astype(int)
+            w = (pos - i0)[:, None]
+            i0, i1 = i0 % n, (i0 + 1) % n
+        else:
+            span = min(n - 1, (t - 1) / scale)
+            start = self.rng.uniform(0, n - 1 - span)
+            pos = start + np.arange(t) * (span / max(t - 1, 1))
+            i0 = np.floor(pos).astype(int)
+            i1 = np.minimum(i0 + 1, n - 1)
+            w = (pos - i0)[:, None]
         return (x[i0] * (1 - w) + x[i1] * w).astype(np.float32)
+
+
+#: a clip loops when its seam (last frame -> first) jumps at most this many times its mean
+#: frame-to-frame change (``metrics.loop_seam``'s pose ratio). The sample walks measure
+#: 0.2-3.2 (0 A.D.'s cycles end a step or two short of their first key), a clip whose ends
+#: are different poses measures tens.
+LOOP_SEAM_RATIO = 4.0
+
+
+def clip_loops(motion: Motion) -> bool:
+    """Whether ``motion`` can be played as a cycle: its seam pose ratio is at most
+    :data:`LOOP_SEAM_RATIO` (a last frame that repeats the first counts as a loop; the
+    wrapped crops then hold that pose for one frame)."""
+    from motions_training.metrics import loop_seam
+
+    if motion.num_frames < 4:
+        return False
+    return bool(loop_seam(motion)["pose_ratio"] <= LOOP_SEAM_RATIO)
 
 
 #: the range of cycle lengths (frames) the denoiser is fitted for. The QnA's receptive field
@@ -313,6 +349,21 @@ def styled_targets(motion: Motion, fps: float, unit: float, styles: list[str]) -
 
 
 # ----------------------------------------------------------------------------- loop
+def amplitude_loss(pred: torch.Tensor, x0: torch.Tensor) -> torch.Tensor:
+    """The swing's size and speed against the target's: per channel, the standard deviation
+    over the crop's frames (B, T, D) of the x0-prediction and of its frame-to-frame change,
+    each compared with the target's (mean squared difference). The x0-MSE alone lets an
+    uncertain prediction shrink towards the crop's mean; the size term asks for the target's
+    swing, and the speed term keeps the prediction from reaching it by swinging faster. The
+    speed term is scaled by the target's size/speed ratio (no gradient), so both weigh
+    relative errors alike."""
+    size = F.mse_loss(pred.std(dim=1), x0.std(dim=1))
+    dp, dx = pred[:, 1:] - pred[:, :-1], x0[:, 1:] - x0[:, :-1]
+    sd = dx.std(dim=1)
+    r = (x0.std(dim=1).mean() / sd.mean().clamp_min(1e-6)).detach()
+    return size + F.mse_loss(r * dp.std(dim=1), r * sd)
+
+
 def tsd_losses(out, x0: torch.Tensor, target_dev: torch.Tensor, f_p: torch.Tensor, style_model: StyleModel,
                layout: FeatureLayout, mean: torch.Tensor, std: torch.Tensor, parts_matrix: torch.Tensor
                ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -620,8 +671,12 @@ def train_character(run: Path, motion: Motion, style_model_path: Path, cfg: Char
     net = dist.wrap(L.Method(model))
     sched = dif.cosine_schedule(1000)
     noiser = L.Noiser(sched)
-    sampler = ClipSampler(xn, cfg, rng)
-    crop_t = min([sampler.crop_length()] + [int(v.shape[0] * cfg.resize_min) for v in styled.values()])
+    cyclic = clip_loops(motion.resample(fps)) if cfg.cyclic is None else cfg.cyclic
+    log.info("training crops %s the clip's seam", "wrap across" if cyclic else "stay inside")
+    sampler = ClipSampler(xn, cfg, rng, cyclic)
+    crop_t = sampler.crop_length()
+    if not cyclic:
+        crop_t = min([crop_t] + [int(v.shape[0] * cfg.resize_min) for v in styled.values()])
     usable = (np.flatnonzero(np.isin(prompts.style, [prompts.styles.index(k) for k in styled])) if body
               else np.arange(len(prompts.x)))
     if body and usable.size == 0:
@@ -665,8 +720,15 @@ def train_character(run: Path, motion: Motion, style_model_path: Path, cfg: Char
                                                     .astype(np.float32)))
                 alpha = torch.from_numpy((~uncond).astype(np.float32))
                 pred = net("denoise", x_t[sl], t[sl].float(), f_p[sl], mu[sl], sigma[sl], alpha[sl])
-                loss = F.mse_loss(pred, x0[sl])                                      # Eq. 8 on both branches
-                terms = {"con": loss}
+                con = F.mse_loss(pred, x0[sl])                                       # Eq. 8 on both branches
+                terms = {"con": con}
+                loss = con
+                if cfg.nu_amp:
+                    terms["amp"] = amplitude_loss(pred, x0[sl])
+                    loss = loss + cfg.nu_amp * terms["amp"]
+                if cfg.nu_vel:
+                    terms["vel"] = F.mse_loss(pred[:, 1:] - pred[:, :-1], x0[sl][:, 1:] - x0[sl][:, :-1])
+                    loss = loss + cfg.nu_vel * terms["vel"]
             else:
                 loss, terms = paper_loss(net, sampler.batch(b), t, pi, f_p, mu, sigma, sl)
             stepper.update(loss, step)

@@ -20,7 +20,8 @@ from motions_training.evaluation.runner import plan_jobs, run_jobs
 
 def _run_and_log(cfg: EvalConfig, out: Path, style_model: Path, jobs) -> list[dict]:
     """Run the pending jobs with a progress bar, append their entries to ``jobs.jsonl`` and
-    return every entry of the work folder."""
+    return the work folder's entries, the latest one per (source, method, model): a job run
+    again (its samples removed) replaces its old entry."""
     from tqdm import tqdm
 
     path = out / "jobs.jsonl"
@@ -34,7 +35,13 @@ def _run_and_log(cfg: EvalConfig, out: Path, style_model: Path, jobs) -> list[di
 
     run_jobs(jobs, cfg, out, style_model, progress=done)
     bar.close()
-    return [json.loads(line) for line in path.read_text().splitlines()] if path.exists() else []
+    if not path.exists():
+        return []
+    latest = {}
+    for line in path.read_text().splitlines():
+        d = json.loads(line)
+        latest[(d.get("source"), d.get("method"), d.get("model"))] = d
+    return list(latest.values())
 
 
 def evaluate(cfg: EvalConfig, out: Path, docs: Path, style_model: Path, command: str, stem: str = "results",
