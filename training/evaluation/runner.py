@@ -44,9 +44,31 @@ def pending(jobs: list[Job], out: Path) -> list[Job]:
     return [j for j in jobs if not all(sample_path(out, j.source, j.method, p).exists() for p in j.prompts)]
 
 
-def _worker_init(threads: int) -> None:
+#: seconds between a worker's checks that the evaluation that started it is still alive
+PARENT_POLL_SECONDS = 1.0
+
+
+def _exit_with_parent(parent: int) -> None:
+    """Stop this worker process when ``parent`` is gone. A killed evaluation (SIGTERM,
+    SIGKILL) does not stop its spawned workers; left alone they would finish their jobs and
+    write samples into the work folder of a run nobody is running any more. Every sample
+    file is written atomically, so exiting at any moment leaves no half-written file."""
+    import threading
+    import time
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(PARENT_POLL_SECONDS)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
+
+
+def _worker_init(threads: int, parent: int | None = None) -> None:
     os.environ["OMP_NUM_THREADS"] = str(threads)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    if parent is not None:
+        _exit_with_parent(parent)
 
 
 def run_jobs(jobs: list[Job], cfg: EvalConfig, out: Path, style_model: Path,
@@ -66,7 +88,7 @@ def run_jobs(jobs: list[Job], cfg: EvalConfig, out: Path, style_model: Path,
     import multiprocessing as mp
 
     with ProcessPoolExecutor(cfg.workers, mp_context=mp.get_context("spawn"), initializer=_worker_init,
-                             initargs=(cfg.threads,)) as ex:
+                             initargs=(cfg.threads, os.getpid())) as ex:
         futs = [ex.submit(run_job, j, cfg, out, style_model) for j in todo]
         for f in as_completed(futs):
             done.append(f.result())
