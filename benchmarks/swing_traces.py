@@ -24,15 +24,20 @@ from pathlib import Path
 import numpy as np
 
 
-def swing(q: np.ndarray, axis: np.ndarray) -> np.ndarray:
-    """(F, 4) local rotations of one joint → (F,) angle (rad) about ``axis`` relative to the
-    clip's mean rotation."""
+def relative_aa(q: np.ndarray) -> np.ndarray:
+    """(F, 4) local rotations of one joint → (F, 3) axis-angle relative to the clip's mean
+    rotation of that joint."""
     from motions_runtime import rotations as rot
     from motions_training.probe import mean_pose
 
     m = mean_pose(q[:, None])[0]
-    rel = rot.q_mul(rot.q_conj(np.broadcast_to(m, q.shape)), q)
-    return rot.q_to_a(rel) @ axis
+    return rot.q_to_a(rot.q_mul(rot.q_conj(np.broadcast_to(m, q.shape)), q))
+
+
+def swing(q: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """(F, 4) local rotations of one joint → (F,) angle (rad) about ``axis`` relative to the
+    clip's mean rotation."""
+    return relative_aa(q) @ axis
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -42,7 +47,6 @@ def main(argv: list[str] | None = None) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from motions_runtime import rotations as rot
     from motions_runtime.formats import load_motion
     from motions_training import char_styles as cs
     from motions_training.probe import mean_pose
@@ -90,7 +94,7 @@ def main(argv: list[str] | None = None) -> int:
     for ax, name in zip(axs[:, 0], args.joints):
         j = names.index(name)
         q = src.local_rot[:, j]
-        aa = rot.q_to_a(rot.q_mul(rot.q_conj(np.broadcast_to(mean_pose(q[:, None])[0], q.shape)), q))
+        aa = relative_aa(q)
         axis = np.linalg.svd(aa - aa.mean(0))[2][0]               # the axis it swings about most
         ax.plot(np.tile(swing(q, axis), 2)[:frames], "k", lw=2.2, label="source, played twice")
         ax.plot(np.tile(swing(target.local_rot[:, j], axis), 2)[:frames], color="0.55", ls="--", lw=2,

@@ -255,16 +255,12 @@ class ClipSampler:
         scale = self.rng.uniform(self.cfg.resize_min, self.cfg.resize_max)
         if self.cyclic:                       # frames n-1 -> 0 is a step like any other
             pos = self.rng.uniform(0, n) + np.arange(t) / scale
-            i0 = np.floor(pos).astype(int)
-            w = (pos - i0)[:, None]
-            i0, i1 = i0 % n, (i0 + 1) % n
         else:
             span = min(n - 1, (t - 1) / scale)
-            start = self.rng.uniform(0, n - 1 - span)
-            pos = start + np.arange(t) * (span / max(t - 1, 1))
-            i0 = np.floor(pos).astype(int)
-            i1 = np.minimum(i0 + 1, n - 1)
-            w = (pos - i0)[:, None]
+            pos = self.rng.uniform(0, n - 1 - span) + np.arange(t) * (span / max(t - 1, 1))
+        i0 = np.floor(pos).astype(int)
+        w = (pos - i0)[:, None]
+        i0, i1 = (i0 % n, (i0 + 1) % n) if self.cyclic else (i0, np.minimum(i0 + 1, n - 1))
         return (x[i0] * (1 - w) + x[i1] * w).astype(np.float32)
 
 
