@@ -14,7 +14,10 @@ sampled and after ``footplant.finish_clip``, next to the source clip itself:
   low swinging feet), all with the travel baked (the clips are animated in place);
 - the style: the probe's speed and spread ratios (``training/probe.py``) of the planted
   clips over the unplanted ones, and their mean joint-rotation change;
-- with ``--loop``: the worst loop-seam pose ratio (``metrics.loop_seam``) after planting.
+- with ``--loop``: the worst loop-seam pose and velocity ratios (``metrics.loop_seam``)
+  after planting, at the cut ``finish_clip`` chose; and how even the loop is wherever it
+  were cut (``cut_costs``: median and 90th percentile of max(pose, velocity ratio) over
+  every cut of the clips), next to the source clip's own seam and the same figures.
 
 Usage (repository root; about 1.5 min a batch on 2 loaded cores)::
 
@@ -88,6 +91,19 @@ def measure(src, clips, *, loop: bool = False) -> dict:
     }
 
 
+def cut_costs(m, *, closed: bool = True, every: bool = True) -> np.ndarray:
+    """The seam figure max(pose ratio, velocity ratio) (``looping.seam_ratios``) of the loop
+    ``m`` (closed: its last frame repeats the first) cut at each of its frames (``every``),
+    or at its own cut only: how even the loop is, wherever it were cut."""
+    from motions_runtime.looping import loop_poses, seam_ratios
+
+    n = m.num_frames - 1 if closed else m.num_frames
+    pos = loop_poses(m.slice(0, n))
+    pos = np.concatenate([pos, pos])  # (2n, J, 3): the loop played twice
+    cuts = range(n) if every else range(1)
+    return np.array([max(r["pose_ratio"], r["velocity_ratio"]) for r in (seam_ratios(pos[c: c + n]) for c in cuts)])
+
+
 def foot_skating_old(m) -> float:
     """The figure before the contact rule's fix: the 5 % height bound alone."""
     from motions_training.metrics import foot_skating
@@ -127,12 +143,23 @@ def main(argv: list[str] | None = None) -> int:
 
                         done = [finish_clip(m, root_motion="bake", ground=source_ground(src), loop=True) for m in clips]
                         row["seam_pose_ratio_planted"] = max(loop_seam(m, closed=True)["pose_ratio"] for m in done)
+                        row["seam_velocity_ratio_planted"] = max(loop_seam(m, closed=True)["velocity_ratio"] for m in done)
+                        every = np.concatenate([cut_costs(m) for m in done])
+                        row["seam_every_cut_median"], row["seam_every_cut_p90"] = np.percentile(every, [50, 90])
+
                     rows[f"{key} seed {seed}{' --loop' if loop else ''}"] = row
-        results["characters"][name] = {"rows": rows, "seconds": time.perf_counter() - t0}
+        src_cuts = cut_costs(src, closed=False)
+        results["characters"][name] = {"rows": rows, "seconds": time.perf_counter() - t0,
+                                       "source_seam": float(cut_costs(src, closed=False, every=False)[0]),
+                                       "source_every_cut_median": float(np.median(src_cuts)),
+                                       "source_every_cut_p90": float(np.percentile(src_cuts, 90))}
         print(f"{name}: done in {time.perf_counter() - t0:.0f} s", file=sys.stderr)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(results, indent=1, default=float) + "\n")
     print(table(results))
+    if args.loop:
+        print()
+        print(seam_table(results))
     return 0
 
 
@@ -147,6 +174,19 @@ def table(results: dict) -> str:
                        f"| {r['planted_keep']:.3f} | {r['source_baked_old']:.3f} / {r['sampled_baked_old']:.3f} / "
                        f"{r['planted_bake_old']:.3f} | {r['speed_ratio']:.3f} | {r['spread_ratio']:.3f} "
                        f"| {r['rotation_change_deg']:.2f} | {r['jitter_sampled']:.2f} -> {r['jitter_planted']:.2f} |")
+    return "\n".join(out)
+
+
+def seam_table(results: dict) -> str:
+    """The loop-seam table of ``docs/game-ready.md``: the ``--loop`` rows of ``main``'s results."""
+    out = ["| character | clips | seam pose / velocity ratio (cut chosen) | any cut: median / p90 "
+           "| source: own seam / any cut median / p90 |", "|---|---|---|---|---|"]
+    for name, ch in results["characters"].items():
+        for label, r in ch["rows"].items():
+            if "seam_pose_ratio_planted" in r:
+                out.append(f"| {name} | {label} | {r['seam_pose_ratio_planted']:.2f} / {r['seam_velocity_ratio_planted']:.2f} "
+                           f"| {r['seam_every_cut_median']:.2f} / {r['seam_every_cut_p90']:.2f} "
+                           f"| {ch['source_seam']:.2f} / {ch['source_every_cut_median']:.2f} / {ch['source_every_cut_p90']:.2f} |")
     return "\n".join(out)
 
 

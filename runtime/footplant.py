@@ -45,6 +45,7 @@ from motions_runtime.contacts import HEIGHT_TOL, clean_contacts, contact_travel,
 from motions_runtime.errors import MotionsError
 from motions_runtime.features import character_length
 from motions_runtime.kinematics import two_bone_ik
+from motions_runtime.looping import loop_poses, smoothest_start
 from motions_runtime.motion import Motion
 
 log = logging.getLogger(__name__)
@@ -282,15 +283,19 @@ def finish_clip(motion: Motion, *, plant: bool = True, root_motion: RootMotion |
     has feet) and the root motion mode applied (``with_root_motion``).
 
     ``loop``: ``motion`` is a closed loop (``looping.close_loop``: its last frame is its
-    first). It is cleaned played three times in a row and the middle copy is kept, so a
-    step across the seam is locked as one step and the result still closes."""
+    first). It is cleaned played three times in a row, so a step across the seam is locked
+    as one step, and a loop of the same length is cut out of the middle copy where its seam
+    is smoothest (``looping.smoothest_start``; the clip then starts at another phase of the
+    cycle, moved back to the original start in x, z), closed exactly again."""
     if loop and motion.num_frames >= 3:
         n = motion.num_frames - 1
         done = finish_clip(_tile_loop(motion, 3), plant=plant, root_motion=root_motion, ground=ground)
-        mid = done.slice(n, 2 * n + 1)
+        c = smoothest_start(loop_poses(done.slice(n, 3 * n)), n) if n >= 4 else 0
+        mid = done.slice(n + c, 2 * n + c + 1)
         q = np.array(mid.local_rot)
         q[-1] = q[0]  # exactly closed
-        p = mid.root_pos - (done.root_pos[n] - motion.root_pos[0])
+        p = np.array(mid.root_pos)
+        p[:, [0, 2]] -= p[0, [0, 2]] - motion.root_pos[0, [0, 2]]
         jp = None if mid.joint_pos is None else np.concatenate([mid.joint_pos[:-1], mid.joint_pos[:1]])
         return mid.replace(local_rot=q, root_pos=p, joint_pos=jp)
     if plant:

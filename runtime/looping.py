@@ -20,6 +20,14 @@ the displacement from the last frame back to the first. ``close_loop`` appends f
 again at the end so that engines, which play a clip from its first to its last key, get
 the seam step as an ordinary step (with root motion, the closing frame is displaced by
 that step).
+
+Where to cut the circle. A circle has no first frame: the sampler's clip starts wherever
+the last roll left it, and foot planting (``footplant.finish_clip``) works on the loop
+played three times, so any n consecutive frames of its middle make the loop. The seam
+should not be the one step of the clip where the motion jerks: ``smoothest_start`` picks
+the window whose seam (``seam_ratios``: the pose step and the velocity change there, each
+over the window's own mean) is smallest. The figures are the loop-seam metric's
+(``motions_training.metrics.loop_seam``), computed by the same function.
 """
 
 from __future__ import annotations
@@ -29,8 +37,10 @@ from typing import Callable
 import numpy as np
 
 from motions_runtime.errors import MotionsError
+from motions_runtime.features import character_length
+from motions_runtime.motion import Motion
 
-__all__ = ["GOLDEN", "loop_shift", "circular", "close_loop"]
+__all__ = ["GOLDEN", "loop_shift", "circular", "close_loop", "loop_poses", "seam_ratios", "smoothest_start"]
 
 GOLDEN = (np.sqrt(5.0) - 1.0) / 2.0
 
@@ -69,3 +79,61 @@ def close_loop(feats: np.ndarray) -> np.ndarray:
     seam's root displacement."""
     feats = np.asarray(feats)
     return np.concatenate([feats, feats[..., :1, :]], axis=-2)
+
+
+def loop_poses(motion: Motion) -> np.ndarray:
+    """The poses a loop seam is measured on: (F, J', 3) world positions of joint 0 and the
+    joints below it (other roots, such as the detached IK targets of the 0 A.D. rigs, do not
+    move with the character), in character lengths, with joint 0's horizontal position
+    taken out (so a clip with root motion can loop)."""
+    parents = motion.skeleton.parents
+    tree = [0]
+    for j in range(1, len(parents)):
+        if parents[j] >= 0 and parents[j] in tree:
+            tree.append(j)
+    pos = motion.positions()[:, tree] / character_length(motion.skeleton)
+    pos[..., 0] -= pos[:, :1, 0]
+    pos[..., 2] -= pos[:, :1, 2]
+    return pos
+
+
+def _ratio(a: float, b: float) -> float:
+    return float(a / b) if b > 1e-12 else (0.0 if a <= 1e-12 else float("inf"))
+
+
+def seam_ratios(pos: np.ndarray) -> dict[str, float]:
+    """The seam of ``pos`` (F, J, 3) played as a loop (frame F-1 -> frame 0), F >= 4.
+
+    With the steps ``u_f = p_{f+1} - p_f`` (``u_{F-1} = p_0 - p_{F-1}`` the seam):
+    ``pose_jump`` = mean over joints of ``|u_{F-1}|``, ``mean_step`` the same over the F - 1
+    steps inside, ``pose_ratio`` their ratio; ``velocity_jump`` = mean over joints of the
+    two velocity changes at the seam (``|u_{F-1} - u_{F-2}|``, ``|u_0 - u_{F-1}|``),
+    averaged, ``mean_velocity_change`` the mean ``|u_{f+1} - u_f|`` inside (f = 0 .. F-3),
+    ``velocity_ratio`` their ratio. Ratios are inf when nothing moves but the seam jumps."""
+    pos = np.asarray(pos, np.float64)
+    if pos.ndim != 3 or pos.shape[0] < 4:
+        raise MotionsError(f"a loop needs (F >= 4, J, 3) poses, got {pos.shape}")
+    u = np.roll(pos, -1, axis=0) - pos  # (F, J, 3)
+    step = np.linalg.norm(u, axis=-1).mean(axis=1)  # (F,)
+    acc = np.linalg.norm(np.roll(u, -1, axis=0) - u, axis=-1).mean(axis=1)  # acc[f] = |u[f+1] - u[f]|
+    pose_jump, mean_step = float(step[-1]), float(step[:-1].mean())
+    vel_jump, mean_vel = float(0.5 * (acc[-2] + acc[-1])), float(acc[:-2].mean())
+    return {"pose_jump": pose_jump, "mean_step": mean_step, "pose_ratio": _ratio(pose_jump, mean_step),
+            "velocity_jump": vel_jump, "mean_velocity_change": mean_vel, "velocity_ratio": _ratio(vel_jump, mean_vel)}
+
+
+def smoothest_start(pos: np.ndarray, n: int) -> int:
+    """Where to cut a loop of ``n`` frames out of ``pos`` (>= 2n - 1 frames, J, 3): poses of
+    the loop played repeatedly (``loop_poses`` of a tiled clip). Returns the offset ``c`` in
+    [0, n) whose window ``pos[c : c + n]``, played as a loop, has the smallest seam:
+    max(pose ratio, velocity ratio) of ``seam_ratios``. Ties (to rounding) go to the
+    smallest offset."""
+    pos = np.asarray(pos, np.float64)
+    if n < 4 or pos.ndim != 3 or pos.shape[0] < 2 * n - 1:
+        raise MotionsError(f"need (>= {2 * n - 1}, J, 3) poses to cut a loop of {max(n, 4)} frames, got {pos.shape}")
+    costs = []
+    for c in range(n):
+        r = seam_ratios(pos[c: c + n])
+        costs.append(max(r["pose_ratio"], r["velocity_ratio"]))
+    best = min(costs)
+    return next(c for c, v in enumerate(costs) if v <= best * (1 + 1e-9) + 1e-12)  # ties: the first

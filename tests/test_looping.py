@@ -7,7 +7,8 @@ import pytest
 
 from motions_runtime import diffusion as dif
 from motions_runtime import rotations as rot
-from motions_runtime.looping import circular, close_loop, loop_shift
+from motions_runtime.footplant import finish_clip
+from motions_runtime.looping import circular, close_loop, loop_poses, loop_shift, seam_ratios, smoothest_start
 from motions_runtime.motion import Motion
 from motions_runtime.skeleton import Skeleton
 from motions_training.metrics import loop_seam
@@ -91,3 +92,42 @@ def test_close_loop_appends_the_first_frame():
     y = close_loop(x)
     assert y.shape == (2, 6, 3)
     np.testing.assert_array_equal(y[:, -1], x[:, 0])
+
+
+def _jerky_turn(f: int, jerk_at: int) -> np.ndarray:
+    """Angles (F,) of one full turn in F steps, even except around ``jerk_at``: there the
+    turn stops for three frames and makes up for it in the next three."""
+    step = np.ones(f)
+    step[jerk_at: jerk_at + 3] = 0.1
+    step[jerk_at + 3: jerk_at + 6] = 1.9
+    return 2 * np.pi * np.concatenate([[0.0], np.cumsum(step)[:-1]]) / step.sum()
+
+
+def test_smoothest_start_avoids_the_jerk_and_keeps_an_even_circle():
+    f = 40
+    even = loop_poses(_spinner(2 * np.pi * np.arange(2 * f) / f))
+    assert smoothest_start(even, f) == 0  # every cut is as good: the first
+    pos = loop_poses(_spinner(np.tile(_jerky_turn(f, 0), 2)))  # the jerk right after the cut
+    c = smoothest_start(pos, f)
+    at_jerk = seam_ratios(pos[:f])
+    best = seam_ratios(pos[c: c + f])
+    assert max(at_jerk["pose_ratio"], at_jerk["velocity_ratio"]) > 2
+    assert max(best["pose_ratio"], best["velocity_ratio"]) < 0.5  # no jump, no change of speed there
+    costs = [max(r["pose_ratio"], r["velocity_ratio"]) for r in (seam_ratios(pos[k: k + f]) for k in range(f))]
+    assert costs[c] == min(costs)
+
+
+def test_finish_clip_cuts_a_loop_where_it_is_smooth():
+    f = 40
+    angles = _jerky_turn(f, f - 4)  # the sampler left the seam inside the jerk
+    m = _spinner(np.concatenate([angles, [2 * np.pi]]))  # closed: the last frame is the first
+    m = m.replace(root_pos=np.linspace([0.0, 0.0, 0.0], [2.0, 0.0, 0.0], f + 1))  # travels 2 units a loop
+    before = loop_seam(m, closed=True)
+    out = finish_clip(m, plant=False, root_motion="keep", loop=True)
+    after = loop_seam(out, closed=True)
+    assert out.num_frames == m.num_frames
+    np.testing.assert_allclose(out.local_rot[-1], out.local_rot[0])  # closed
+    np.testing.assert_allclose(out.root_pos[0], m.root_pos[0])  # starts where the clip started
+    np.testing.assert_allclose(out.root_pos[-1] - out.root_pos[0], [2.0, 0.0, 0.0], atol=1e-9)  # one loop's travel
+    assert max(before["pose_ratio"], before["velocity_ratio"]) > 3
+    assert max(after["pose_ratio"], after["velocity_ratio"]) < 1.5

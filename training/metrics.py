@@ -26,6 +26,7 @@ from motions_runtime.contacts import HEIGHT_TOL, LIFT_FRAC, foot_indices
 from motions_runtime.contacts import foot_contacts as runtime_foot_contacts
 from motions_runtime.errors import MotionsError
 from motions_runtime.features import character_length
+from motions_runtime.looping import loop_poses, seam_ratios
 from motions_runtime.motion import Motion
 
 log = logging.getLogger(__name__)
@@ -310,10 +311,11 @@ def loop_seam(motion: Motion, closed: bool = False) -> dict[str, float]:
     """How well a clip loops: the jump at the seam (last frame -> first frame) against the
     clip's own frame-to-frame change.
 
-    Poses are the world positions of joint 0 and the joints below it (other roots, such as
-    the detached IK targets of the 0 A.D. rigs, do not move with the character) with joint
-    0's horizontal position taken out (so a clip with root motion can loop), in character
-    lengths. With ``p_f`` the pose of
+    Poses are ``runtime.looping.loop_poses``: the world positions of joint 0 and the joints
+    below it (other roots, such as the detached IK targets of the 0 A.D. rigs, do not move
+    with the character) with joint 0's horizontal position taken out (so a clip with root
+    motion can loop), in character lengths; the pose and velocity figures are
+    ``looping.seam_ratios``, the ones the runtime cuts loops by. With ``p_f`` the pose of
     frame f and the steps ``u_f = p_{f+1} - p_f`` (``u_{F-1} = p_0 - p_{F-1}`` the seam):
 
     - ``pose_jump``: mean over joints of ``|u_{F-1}|``; ``mean_step``: the same averaged
@@ -340,30 +342,10 @@ def loop_seam(motion: Motion, closed: bool = False) -> dict[str, float]:
     f = motion.num_frames
     if f < 4:
         raise MotionsError(f"a loop needs at least 4 frames, got {f}")
-    unit = character_length(motion.skeleton)
-    parents = motion.skeleton.parents
-    tree = [0]
-    for j in range(1, len(parents)):
-        if parents[j] >= 0 and (parents[j] in tree):
-            tree.append(j)
-    pos = motion.positions()[:, tree] / unit  # (F, J', 3)
-    root = pos[:, 0, [0, 2]].copy()
-    pos[..., 0] -= root[:, None, 0]
-    pos[..., 2] -= root[:, None, 1]
-    u = np.roll(pos, -1, axis=0) - pos  # (F, J, 3): u[f] = p[f+1] - p[f], u[F-1] the seam
-    step = np.linalg.norm(u, axis=-1).mean(axis=1)  # (F,)
-    acc = np.linalg.norm(np.roll(u, -1, axis=0) - u, axis=-1).mean(axis=1)  # acc[f] = |u[f+1] - u[f]|
+    pos = loop_poses(motion)  # (F, J', 3)
+    root = motion.positions()[:, 0, [0, 2]] / character_length(motion.skeleton)  # (F, 2)
     w = np.diff(root, axis=0)  # (F-1, 2)
     dw = np.linalg.norm(w[2:] - w[:-2], axis=-1)
-
-    def ratio(a: float, b: float) -> float:
-        return float(a / b) if b > 1e-12 else (0.0 if a <= 1e-12 else float("inf"))
-
-    pose_jump, mean_step = float(step[-1]), float(step[:-1].mean())
-    vel_jump, mean_vel = float(0.5 * (acc[-2] + acc[-1])), float(acc[:-2].mean())
-    root_jump = float(np.linalg.norm(w[0] - w[-1]))
-    return {
-        "pose_jump": pose_jump, "mean_step": mean_step, "pose_ratio": ratio(pose_jump, mean_step),
-        "velocity_jump": vel_jump, "mean_velocity_change": mean_vel, "velocity_ratio": ratio(vel_jump, mean_vel),
-        "root_velocity_jump": root_jump, "root_velocity_ratio": ratio(root_jump, float(dw.mean()) if dw.size else 0.0),
-    }
+    root_jump, mean_dw = float(np.linalg.norm(w[0] - w[-1])), float(dw.mean()) if dw.size else 0.0
+    root_ratio = root_jump / mean_dw if mean_dw > 1e-12 else (0.0 if root_jump <= 1e-12 else float("inf"))
+    return {**seam_ratios(pos), "root_velocity_jump": root_jump, "root_velocity_ratio": root_ratio}
