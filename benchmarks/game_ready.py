@@ -67,11 +67,11 @@ def measure(src, clips, *, loop: bool = False) -> dict:
     height bound alone, ``lift_frac=None``) of the source and the clips with the travel
     baked and after ``finish_clip`` (bake and keep); what planting does to the style: the
     probe's speed and spread ratios (``training/probe.py``) of the planted clips over the
-    unplanted ones, and the mean joint-rotation change (``probe.clip_distance``, degrees);
+    unplanted ones, and the mean joint-rotation change (``_change``, degrees);
     jitter before and after."""
     from motions_runtime.footplant import finish_clip, source_ground, with_root_motion
     from motions_training.metrics import jitter
-    from motions_training.probe import angular_speed, clip_distance, pose_spread
+    from motions_training.probe import angular_speed, pose_spread
 
     ground = source_ground(src)
     baked = [with_root_motion(m, "bake") for m in clips]
@@ -86,7 +86,7 @@ def measure(src, clips, *, loop: bool = False) -> dict:
         "planted_keep": mean([_skate(m) for m in kept]),
         "speed_ratio": mean([angular_speed(p) / angular_speed(m) for p, m in zip(planted, clips)]),
         "spread_ratio": mean([pose_spread(p) / pose_spread(m) for p, m in zip(planted, clips)]),
-        "rotation_change_deg": mean([np.degrees(clip_distance(p, m)) for p, m in zip(planted, clips)]),
+        "rotation_change_deg": mean([np.degrees(_change(p, m, loop)) for p, m in zip(planted, clips)]),
         "jitter_sampled": mean([jitter(m) for m in baked]), "jitter_planted": mean([jitter(m) for m in planted]),
     }
 
@@ -102,6 +102,19 @@ def cut_costs(m, *, closed: bool = True, every: bool = True) -> np.ndarray:
     pos = np.concatenate([pos, pos])  # (2n, J, 3): the loop played twice
     cuts = range(n) if every else range(1)
     return np.array([max(r["pose_ratio"], r["velocity_ratio"]) for r in (seam_ratios(pos[c: c + n]) for c in cuts)])
+
+
+def _change(planted, sampled, loop: bool) -> float:
+    """Mean joint-rotation angle (rad, ``probe.clip_distance``) between a planted clip and
+    the clip it was made from; for loops, which ``finish_clip`` may cut at another phase,
+    the smallest over the sampled loop's n cyclic shifts."""
+    from motions_training.probe import clip_distance
+
+    if not loop:
+        return clip_distance(planted, sampled)
+    q = np.asarray(sampled.local_rot)[:-1]  # (n, J, 4): the closing frame dropped
+    p = np.asarray(planted.local_rot)[:-1]
+    return min(clip_distance(p, np.roll(q, -k, axis=0)) for k in range(len(q)))
 
 
 def foot_skating_old(m) -> float:
