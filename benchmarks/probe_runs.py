@@ -6,7 +6,8 @@ sheet per run to look at.
 
 Text prompts are the training phrases' MiniLM embeddings stored in the run's prompt set
 (``PromptSet.text_emb``), looked up in the prompt bank like the runtime does, so no encoder
-is loaded. Per run and guidance scale: speed / spread ratios and the seed distance of
+is loaded. Per run and guidance scale: speed / spread ratios, the seed distance and the unevenness
+(``probe.unevenness`` of the clips over the source's) of
 ``--seeds`` clips of 2x the source length per prompt at alpha 1, and the style separation
 over the prompts (training/probe.py). CPU seconds per run are printed.
 """
@@ -47,11 +48,13 @@ def probe_run(run: Path, style_model: Path, guidance: float, seeds: int, steps: 
         clips[text] = sample_character(model, extra, f_p, mu, sg, frames=frames, variations=seeds, seed=0,
                                        alpha=alpha, steps=steps, guidance=guidance, sampler=sampler)
         rows[text] = pr.probe(source, clips[text]).to_dict()
+        rows[text]["unevenness_ratio"] = float(np.mean([pr.unevenness(m) for m in clips[text]]) / pr.unevenness(source))
     summary = {"run": str(run), "step": extra.step, "guidance": guidance, "alpha": alpha,
                "sampler": sampler, "steps": steps,
                "speed_ratio": float(np.mean([r["speed_ratio"] for r in rows.values()])),
                "spread_ratio": float(np.mean([r["spread_ratio"] for r in rows.values()])),
                "seed_distance": float(np.mean([r["seed_distance"] for r in rows.values()])),
+               "unevenness_ratio": float(np.mean([r["unevenness_ratio"] for r in rows.values()])),
                "style_separation": pr.style_separation(clips),
                "style_separation_posture": pr.style_separation(clips, "posture"), "prompts": rows}
     return summary, {"source": source, **clips}
@@ -85,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
             s["cpu_seconds"] = round(time.process_time() - c0, 1)
             out.append(s)
             print(f"{run.name:14s} step {s['step']} ({s['train_cpu_minutes']} cpu min) g={g:g}: speed x{s['speed_ratio']:.2f} spread "
-                  f"x{s['spread_ratio']:.2f} seeds {s['seed_distance']:.2f} style sep {s['style_separation']:.2f} (posture "
+                  f"x{s['spread_ratio']:.2f} seeds {s['seed_distance']:.2f} uneven x{s['unevenness_ratio']:.2f} style sep {s['style_separation']:.2f} (posture "
                   f"{s['style_separation_posture']:.2f})"
                   f"  ({s['cpu_seconds']} cpu s)", flush=True)
             for text, r in s["prompts"].items():

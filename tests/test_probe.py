@@ -78,3 +78,21 @@ def test_posture_separation_ignores_phase():
     assert pr.style_separation({"a": a, "b": b}, distance="posture") > 10
     with pytest.raises(Exception):
         pr.style_separation({"a": a, "b": b}, distance="euclid")
+
+
+def _turning(steps: np.ndarray) -> Motion:
+    """A root turning about +Y by the per-frame angles ``steps`` (F-1,), one child 1 unit away."""
+    sk = Skeleton(("root", "arm"), (-1, 0), np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]))
+    ang = np.concatenate([[0.0], np.cumsum(steps)])
+    q = np.tile(rot.q_identity((1, 2)), (len(ang), 1, 1))
+    q[:, 0] = rot.axis_angle_q(np.array([0.0, 1.0, 0.0]), ang)
+    return Motion(sk, q, np.zeros((len(ang), 3)), 30.0)
+
+
+def test_unevenness_known_answers():
+    assert pr.unevenness(_turning(np.full(40, 0.05))) == pytest.approx(0.0, abs=1e-9)  # one pace
+    still = _turning(np.zeros(40))
+    assert pr.unevenness(still) == 0.0
+    d1, d2 = 0.02, 0.06  # alternating paces: the chords 2 sin(d / 2), half of the steps each
+    c1, c2 = 2 * np.sin(d1 / 2), 2 * np.sin(d2 / 2)
+    assert pr.unevenness(_turning(np.tile([d1, d2], 20))) == pytest.approx(abs(c1 - c2) / (c1 + c2), rel=1e-9)

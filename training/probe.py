@@ -71,6 +71,21 @@ def angular_speed(motion: Motion) -> float:
     return float(quat_angle(q[1:], q[:-1]).mean() * motion.fps)
 
 
+def unevenness(motion: Motion) -> float:
+    """How uneven a clip is in time: the coefficient of variation (std / mean over the F - 1
+    frame steps) of the pose step, the mean joint displacement from one frame to the next of
+    ``runtime.looping.loop_poses`` (joint 0's subtree, horizontal root position taken out,
+    character lengths). A clip at one pace scores 0; one that stops and bursts, about 1.
+    0.0 for a clip that does not move."""
+    from motions_runtime.looping import loop_poses
+
+    if motion.num_frames < 3:
+        raise MotionsError(f"probe: unevenness needs at least 3 frames, got {motion.num_frames}")
+    step = np.linalg.norm(np.diff(loop_poses(motion), axis=0), axis=-1).mean(axis=1)  # (F-1,)
+    mean = float(step.mean())
+    return float(step.std() / mean) if mean > 1e-12 else 0.0
+
+
 def mean_pose(q: np.ndarray) -> np.ndarray:
     """Per-joint chordal mean rotation (J, 4) of (F, J, 4) quaternions: each frame is
     flipped into the hemisphere of the first frame, averaged and renormalised."""
