@@ -126,14 +126,26 @@ def smoothest_start(pos: np.ndarray, n: int) -> int:
     """Where to cut a loop of ``n`` frames out of ``pos`` (>= 2n - 1 frames, J, 3): poses of
     the loop played repeatedly (``loop_poses`` of a tiled clip). Returns the offset ``c`` in
     [0, n) whose window ``pos[c : c + n]``, played as a loop, has the smallest seam:
-    max(pose ratio, velocity ratio) of ``seam_ratios``. Ties (to rounding) go to the
-    smallest offset."""
+    max(pose ratio, velocity ratio) of ``seam_ratios`` (computed here for all windows at
+    once, O(n J)). Ties (to rounding) go to the smallest offset."""
     pos = np.asarray(pos, np.float64)
     if n < 4 or pos.ndim != 3 or pos.shape[0] < 2 * n - 1:
-        raise MotionsError(f"need (>= {2 * n - 1}, J, 3) poses to cut a loop of {max(n, 4)} frames, got {pos.shape}")
-    costs = []
-    for c in range(n):
-        r = seam_ratios(pos[c: c + n])
-        costs.append(max(r["pose_ratio"], r["velocity_ratio"]))
-    best = min(costs)
-    return next(c for c, v in enumerate(costs) if v <= best * (1 + 1e-9) + 1e-12)  # ties: the first
+        raise MotionsError(f"need (>= {2 * n - 1}, J, 3) poses to cut a loop of n >= 4 frames, got n = {n}, "
+                           f"poses {pos.shape}")
+    pos = pos[: 2 * n - 1]
+    u = np.diff(pos, axis=0)  # (2n-2, J, 3): u[f] = p[f+1] - p[f]
+    step = np.linalg.norm(u, axis=-1).mean(axis=1)  # (2n-2,)
+    acc = np.linalg.norm(np.diff(u, axis=0), axis=-1).mean(axis=1)  # (2n-3,): |u[f+1] - u[f]|
+    c = np.arange(n)
+    seam = pos[c] - pos[c + n - 1]  # (n, J, 3): the closing step of each window
+    cs = np.concatenate([[0.0], np.cumsum(step)])
+    ca = np.concatenate([[0.0], np.cumsum(acc)])
+    mean_step = (cs[c + n - 1] - cs[c]) / (n - 1)  # steps c .. c+n-2 inside the window
+    mean_vel = (ca[c + n - 2] - ca[c]) / (n - 2)  # velocity changes c .. c+n-3 inside it
+    before = np.linalg.norm(seam - u[c + n - 2], axis=-1).mean(axis=1)  # |u_{F-1} - u_{F-2}|
+    after = np.linalg.norm(u[c] - seam, axis=-1).mean(axis=1)  # |u_0 - u_{F-1}|
+    ratio = np.vectorize(_ratio)
+    costs = np.maximum(ratio(np.linalg.norm(seam, axis=-1).mean(axis=1), mean_step),
+                       ratio(0.5 * (before + after), mean_vel))
+    best = float(costs.min())
+    return int(np.flatnonzero(costs <= best * (1 + 1e-9) + 1e-12)[0])  # ties: the first

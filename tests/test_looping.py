@@ -131,3 +131,12 @@ def test_finish_clip_cuts_a_loop_where_it_is_smooth():
     np.testing.assert_allclose(out.root_pos[-1] - out.root_pos[0], [2.0, 0.0, 0.0], atol=1e-9)  # one loop's travel
     assert max(before["pose_ratio"], before["velocity_ratio"]) > 3
     assert max(after["pose_ratio"], after["velocity_ratio"]) < 1.5
+
+
+def test_smoothest_start_costs_are_the_seam_ratios_of_each_window():
+    """The vectorised search picks the same cut as trying every window with ``seam_ratios``."""
+    rng = np.random.default_rng(0)
+    for n in (4, 9, 30):
+        pos = np.cumsum(rng.normal(size=(2 * n + 3, 5, 3)), axis=0)
+        costs = [max(r["pose_ratio"], r["velocity_ratio"]) for r in (seam_ratios(pos[c: c + n]) for c in range(n))]
+        assert smoothest_start(pos, n) == int(np.argmin(costs))
