@@ -19,10 +19,11 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-SOURCES = ("human_walk", "human_run", "human_jump", "human_idle", "wuson_walk", "horse_walk", "chicken_walk")
+SOURCES = json.loads((REPO / "docs" / "results.json").read_text())["config"]["sources"]  # the committed results'
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -31,7 +32,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--out", type=Path, required=True, help="a copy of the evaluation's work folder")
     ap.add_argument("--docs", type=Path, required=True, help="where results.md/json go")
-    ap.add_argument("--sources", nargs="+", default=list(SOURCES))
+    ap.add_argument("--sources", nargs="+", default=list(SOURCES), help="default: those of docs/results.json")
     args = ap.parse_args(argv)
 
     import torch

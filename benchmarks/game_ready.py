@@ -92,16 +92,15 @@ def measure(src, clips, *, loop: bool = False) -> dict:
 
 
 def cut_costs(m, *, closed: bool = True, every: bool = True) -> np.ndarray:
-    """The seam figure max(pose ratio, velocity ratio) (``looping.seam_ratios``) of the loop
+    """The seam figure max(pose ratio, velocity ratio) (``looping.seam_costs``) of the loop
     ``m`` (closed: its last frame repeats the first) cut at each of its frames (``every``),
     or at its own cut only: how even the loop is, wherever it were cut."""
-    from motions_runtime.looping import loop_poses, seam_ratios
+    from motions_runtime.looping import loop_poses, seam_costs
 
     n = m.num_frames - 1 if closed else m.num_frames
     pos = loop_poses(m.slice(0, n))
-    pos = np.concatenate([pos, pos])  # (2n, J, 3): the loop played twice
-    cuts = range(n) if every else range(1)
-    return np.array([max(r["pose_ratio"], r["velocity_ratio"]) for r in (seam_ratios(pos[c: c + n]) for c in cuts)])
+    costs = seam_costs(np.concatenate([pos, pos]), n)  # the loop played twice
+    return costs if every else costs[:1]
 
 
 def _change(planted, sampled, loop: bool) -> float:

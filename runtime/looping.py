@@ -40,7 +40,7 @@ from motions_runtime.errors import MotionsError
 from motions_runtime.features import character_length
 from motions_runtime.motion import Motion
 
-__all__ = ["GOLDEN", "loop_shift", "circular", "close_loop", "loop_poses", "seam_ratios", "smoothest_start"]
+__all__ = ["GOLDEN", "loop_shift", "circular", "close_loop", "loop_poses", "seam_ratios", "seam_costs", "smoothest_start"]
 
 GOLDEN = (np.sqrt(5.0) - 1.0) / 2.0
 
@@ -122,12 +122,11 @@ def seam_ratios(pos: np.ndarray) -> dict[str, float]:
             "velocity_jump": vel_jump, "mean_velocity_change": mean_vel, "velocity_ratio": _ratio(vel_jump, mean_vel)}
 
 
-def smoothest_start(pos: np.ndarray, n: int) -> int:
-    """Where to cut a loop of ``n`` frames out of ``pos`` (>= 2n - 1 frames, J, 3): poses of
-    the loop played repeatedly (``loop_poses`` of a tiled clip). Returns the offset ``c`` in
-    [0, n) whose window ``pos[c : c + n]``, played as a loop, has the smallest seam:
-    max(pose ratio, velocity ratio) of ``seam_ratios`` (computed here for all windows at
-    once, O(n J)). Ties (to rounding) go to the smallest offset."""
+def seam_costs(pos: np.ndarray, n: int) -> np.ndarray:
+    """The seam of every loop of ``n`` frames in ``pos`` (>= 2n - 1 frames, J, 3): poses of
+    the loop played repeatedly (``loop_poses`` of a tiled clip). Entry ``c`` (n,) is
+    max(pose ratio, velocity ratio) of ``seam_ratios(pos[c : c + n])``, computed for all
+    windows at once (O(n J))."""
     pos = np.asarray(pos, np.float64)
     if n < 4 or pos.ndim != 3 or pos.shape[0] < 2 * n - 1:
         raise MotionsError(f"need (>= {2 * n - 1}, J, 3) poses to cut a loop of n >= 4 frames, got n = {n}, "
@@ -145,7 +144,14 @@ def smoothest_start(pos: np.ndarray, n: int) -> int:
     before = np.linalg.norm(seam - u[c + n - 2], axis=-1).mean(axis=1)  # |u_{F-1} - u_{F-2}|
     after = np.linalg.norm(u[c] - seam, axis=-1).mean(axis=1)  # |u_0 - u_{F-1}|
     ratio = np.vectorize(_ratio)
-    costs = np.maximum(ratio(np.linalg.norm(seam, axis=-1).mean(axis=1), mean_step),
-                       ratio(0.5 * (before + after), mean_vel))
+    return np.maximum(ratio(np.linalg.norm(seam, axis=-1).mean(axis=1), mean_step),
+                      ratio(0.5 * (before + after), mean_vel))
+
+
+def smoothest_start(pos: np.ndarray, n: int) -> int:
+    """Where to cut a loop of ``n`` frames out of ``pos`` (``seam_costs``' input): the offset
+    ``c`` in [0, n) whose window ``pos[c : c + n]``, played as a loop, has the smallest seam
+    (``seam_costs``). Ties (to rounding) go to the smallest offset."""
+    costs = seam_costs(pos, n)
     best = float(costs.min())
     return int(np.flatnonzero(costs <= best * (1 + 1e-9) + 1e-12)[0])  # ties: the first

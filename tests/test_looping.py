@@ -8,7 +8,8 @@ import pytest
 from motions_runtime import diffusion as dif
 from motions_runtime import rotations as rot
 from motions_runtime.footplant import finish_clip
-from motions_runtime.looping import circular, close_loop, loop_poses, loop_shift, seam_ratios, smoothest_start
+from motions_runtime.looping import (circular, close_loop, loop_poses, loop_shift, seam_costs, seam_ratios,
+                                    smoothest_start)
 from motions_runtime.motion import Motion
 from motions_runtime.skeleton import Skeleton
 from motions_training.metrics import loop_seam
@@ -140,3 +141,4 @@ def test_smoothest_start_costs_are_the_seam_ratios_of_each_window():
         pos = np.cumsum(rng.normal(size=(2 * n + 3, 5, 3)), axis=0)
         costs = [max(r["pose_ratio"], r["velocity_ratio"]) for r in (seam_ratios(pos[c: c + n]) for c in range(n))]
         assert smoothest_start(pos, n) == int(np.argmin(costs))
+        np.testing.assert_allclose(seam_costs(pos, n), costs, rtol=1e-12)

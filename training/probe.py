@@ -35,6 +35,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from motions_runtime.errors import MotionsError
+from motions_runtime.looping import loop_poses
 from motions_runtime.motion import Motion
 
 __all__ = [
@@ -77,8 +78,6 @@ def unevenness(motion: Motion) -> float:
     ``runtime.looping.loop_poses`` (joint 0's subtree, horizontal root position taken out,
     character lengths). A clip at one pace scores 0; one that stops and bursts, about 1.
     0.0 for a clip that does not move."""
-    from motions_runtime.looping import loop_poses
-
     if motion.num_frames < 3:
         raise MotionsError(f"probe: unevenness needs at least 3 frames, got {motion.num_frames}")
     step = np.linalg.norm(np.diff(loop_poses(motion), axis=0), axis=-1).mean(axis=1)  # (F-1,)
