@@ -69,14 +69,13 @@ def measure(src, clips, *, loop: bool = False) -> dict:
     probe's speed and spread ratios (``training/probe.py``) of the planted clips over the
     unplanted ones, and the mean joint-rotation change (``_change``, degrees);
     jitter before and after."""
-    from motions_runtime.footplant import finish_clip, source_ground, with_root_motion
+    from motions_runtime.footplant import finish_clip, with_root_motion
     from motions_training.metrics import jitter
     from motions_training.probe import angular_speed, pose_spread
 
-    ground = source_ground(src)
     baked = [with_root_motion(m, "bake") for m in clips]
-    planted = [finish_clip(m, plant=True, root_motion="bake", ground=ground, loop=loop) for m in clips]
-    kept = [finish_clip(m, plant=True, root_motion="keep", ground=ground, loop=loop) for m in clips]
+    planted = [finish_clip(m, plant=True, root_motion="bake", loop=loop) for m in clips]
+    kept = [finish_clip(m, plant=True, root_motion="keep", loop=loop) for m in clips]
     sb = with_root_motion(src, "bake")
     mean = lambda xs: float(np.mean(xs))  # noqa: E731
     return {
@@ -150,10 +149,10 @@ def main(argv: list[str] | None = None) -> int:
                                     plant_feet=False, loop=loop)
                     row = measure(src, clips, loop=loop)
                     if loop:
-                        from motions_runtime.footplant import finish_clip, source_ground
+                        from motions_runtime.footplant import finish_clip
                         from motions_training.metrics import loop_seam
 
-                        done = [finish_clip(m, root_motion="bake", ground=source_ground(src), loop=True) for m in clips]
+                        done = [finish_clip(m, root_motion="bake", loop=True) for m in clips]
                         row["seam_pose_ratio_planted"] = max(loop_seam(m, closed=True)["pose_ratio"] for m in done)
                         row["seam_velocity_ratio_planted"] = max(loop_seam(m, closed=True)["velocity_ratio"] for m in done)
                         every = np.concatenate([cut_costs(m) for m in done])

@@ -165,7 +165,7 @@ def _runs(col: np.ndarray) -> list[tuple[int, int, bool]]:
 
 
 def contact_travel(motion: Motion, feet: Sequence[int], contact: np.ndarray, *,
-                   smooth_s: float = 0.15, positions: np.ndarray | None = None,
+                   smooth_s: float = 0.05, positions: np.ndarray | None = None,
                    ground: np.ndarray | None = None) -> np.ndarray:
     """Horizontal root displacement per frame (F, 2) (world x, z, file units per frame) that
     would keep the planted foot still.
@@ -174,7 +174,9 @@ def contact_travel(motion: Motion, feet: Sequence[int], contact: np.ndarray, *,
     both frames, by height above its ground (``ground`` (K,), default its lowest height in
     the clip): in a walk animated in place the stance foot slides back while the swinging
     one moves forward, and the stance foot is the lower one. The displacement is minus that
-    foot's, Gaussian-smoothed (``smooth_s`` seconds), linearly interpolated across frames
+    foot's, Gaussian-smoothed (``smooth_s`` seconds: enough to take out a frame's jitter,
+    little enough that the root follows an uneven stride; 0.15 s left the stance foot
+    sliding by the stride's unevenness), linearly interpolated across frames
     without contact; 0 on frame 0, and everywhere when no foot is ever in contact."""
     idx = np.asarray(list(feet), np.int64)
     f = motion.num_frames

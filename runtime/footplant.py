@@ -15,14 +15,18 @@
    (an explicit ``speed_tol`` still leaves fast contacts free);
 4. per step, the foot's horizontal position is locked at the mean x, z of its frames
    for the whole run (a foot near the ground never slides; its height stays the clip's),
-   but a foot is moved at most ``MAX_SHIFT`` off its own path (a foot that shuffles along
-   the ground through a long contact has its sliding reduced, not its leg yanked);
+   but a foot is moved at most ``MAX_SHIFT`` of its leg's length off its own path (a foot
+   that shuffles along the ground through a long contact has its sliding reduced, not its
+   leg yanked);
    within ``blend_frames`` before and after a run, while the foot is in the air, the
    target eases (smoothstep) between the clip's own foot path and the lock, so lifting and
    landing do not pop;
-5. two-bone IK (``kinematics.two_bone_ik``, bending in the leg's current plane) on the top of the limb and its knee (``_chains``) moves
-   the foot onto its target; the foot keeps its world orientation (a flat hoof stays flat), every other
-   joint and the root are untouched, so the style of the clip is kept;
+5. damped least-squares IK over the whole limb (``kinematics.chain_ik``: every joint of the
+   foot's body part from the top of the limb down, ``_chains``) moves the foot onto its
+   target; the foot keeps its world orientation (a flat hoof stays flat), every other joint
+   and the root are untouched, so the style of the clip is kept. (The two-bone solution of
+   before moved only the top joint and the knee of the Wuson's four- and five-joint legs,
+   which stand at 0.98-1.0 of that reach, and turned the knee about twice as far.)
 6. root motion (``RootMotion``): ``bake`` keeps the travel found in 2 (feet planted in the
    world), ``keep`` gives the root back its own path (for an in-place clip the feet then
    slide back uniformly at the travel speed, as an engine that moves the character
@@ -44,14 +48,15 @@ from motions_runtime import rotations as rot
 from motions_runtime.contacts import HEIGHT_TOL, clean_contacts, contact_travel, foot_contacts, ground_joints
 from motions_runtime.errors import MotionsError
 from motions_runtime.features import character_length
-from motions_runtime.kinematics import two_bone_ik
+from motions_runtime.kinematics import chain_ik
 from motions_runtime.looping import loop_poses, smoothest_start
 from motions_runtime.motion import Motion
 
 log = logging.getLogger(__name__)
 
-#: The most the clean-up moves a foot off its sampled path, in character lengths.
-MAX_SHIFT = 0.04
+#: The most the clean-up moves a foot off its sampled path, as a fraction of the leg's
+#: length (its chain's bones in the rest pose). docs/game-ready.md has the trade-off.
+MAX_SHIFT = 0.25
 
 __all__ = ["RootMotion", "PlantResult", "plant_feet", "with_root_motion", "add_travel",
            "source_ground", "finish_clip"]
@@ -114,15 +119,13 @@ def with_root_motion(motion: Motion, mode: RootMotion | str, travel: np.ndarray 
     return add_travel(motion, travel)
 
 
-def _chains(motion: Motion, feet: tuple[int, ...]) -> list[tuple[int, int, int]]:
-    """(a, b, c) per foot: c the foot, a the top of its limb (the first joint of its body
-    part below the torso), b the limb joint farthest from the line a-c in the rest pose
-    (the knee / hock). Joints between them move rigidly with a or b."""
+def _chains(motion: Motion, feet: tuple[int, ...]) -> list[tuple[int, ...]]:
+    """Per foot, its limb from the top (the first joint of the foot's body part below the
+    torso) down to the foot: joint indices, each the parent of the next."""
     from motions_runtime.bodyparts import body_parts
 
     sk = motion.skeleton
     labels = body_parts(sk).labels()
-    rest, _ = sk.rest_global()
     out = []
     for c in feet:
         path = [c]
@@ -131,13 +134,7 @@ def _chains(motion: Motion, feet: tuple[int, ...]) -> list[tuple[int, int, int]]
         if len(path) < 3:
             log.info("foot %r: limb chain shorter than three joints; not planted", sk.names[c])
             continue
-        a = path[-1]
-        line = rest[c] - rest[a]
-        line = line / max(np.linalg.norm(line), 1e-12)
-        inner = path[1:-1]
-        off = [np.linalg.norm((rest[i] - rest[a]) - np.dot(rest[i] - rest[a], line) * line) for i in inner]
-        b = inner[int(np.argmax(off))] if max(off) > 1e-9 else inner[len(inner) // 2]
-        out.append((a, b, c))
+        out.append(tuple(reversed(path)))
     return out
 
 
@@ -194,13 +191,17 @@ def plant_feet(motion: Motion, *, root_motion: RootMotion | str = RootMotion.KEE
             lengths and lengths per second; ``speed_tol`` None (default): no speed test,
             every contact is locked.
         ground: ground height per ground joint, ``{joint index: world Y}`` (e.g. the
-            source clip's lowest foot heights, ``source_ground``); joints it lacks use
-            their lowest height in the clip.
+            source clip's lowest foot heights, ``source_ground``); a foot that goes lower
+            in the clip, and joints it lacks, use their lowest height in the clip. The
+            default (None), every foot's own lowest height, is the evaluation's rule: with
+            the source's floor a clip that crouches (the Wuson's "old" lowers its forefeet
+            below the source's) had feet "in contact" through their swing.
         blend_frames: frames over which a foot eases into and out of its lock.
         min_frames: shortest contact that is locked.
-        max_shift: the most a foot is moved from its own path, character lengths: a foot
-            that shuffles along the ground through a long contact is held back by at most
-            this (its sliding is reduced, not removed) instead of yanking the leg.
+        max_shift: the most a foot is moved from its own path, as a fraction of its leg's
+            length: a foot that shuffles along the ground through a long contact is held
+            back by at most this (its sliding is reduced, not removed) instead of yanking
+            the leg.
 
     Returns:
         a ``PlantResult``.
@@ -215,40 +216,33 @@ def plant_feet(motion: Motion, *, root_motion: RootMotion | str = RootMotion.KEE
                            np.zeros((f, 2)), False)
     if not np.allclose(sk.rest_scale[[i for ch in chains for i in ch]], 1.0, atol=1e-4):
         raise MotionsError("plant_feet needs unscaled leg joints (glTF node scale 1)")
-    feet = tuple(c for _, _, c in chains)
+    feet = tuple(ch[-1] for ch in chains)
     pos0 = motion.positions()
     if ground is not None:
         low = pos0[:, list(feet), 1].min(axis=0)
-        ground = np.array([ground.get(c, low[k]) for k, c in enumerate(feet)])
+        ground = np.minimum([ground.get(c, low[k]) for k, c in enumerate(feet)], low)
     c0 = foot_contacts(motion, feet, height_tol, ground=ground, positions=pos0)
     travel = contact_travel(motion, feet, c0, positions=pos0, ground=ground)
     moving = add_travel(motion, travel)
-    unit = character_length(sk)
     pos, qg = moving.fk()
     steps = clean_contacts(foot_contacts(moving, feet, height_tol, speed_tol, ground=ground, positions=pos),
                            min_frames=min_frames)  # (F, K)
     contact = np.zeros_like(steps)
     local = moving.local_rot.copy()
-    for k, (a, b, c) in enumerate(chains):
+    lp = moving.local_translations() if moving.translated else None
+    rest, _ = sk.rest_global()
+    for k, chain in enumerate(chains):
+        c = chain[-1]
         target, w, contact[:, k] = _targets(pos[:, c], steps[:, k], blend_frames)
         on = w > 0
         if not on.any():
             continue
         shift = w[on, None] * (target[on] - pos[on, c])  # (n, 3)
         n = np.linalg.norm(shift, axis=1, keepdims=True)
-        tgt = pos[on, c] + shift * np.minimum(1.0, max_shift * unit / np.maximum(n, 1e-12))
-        d1, d2 = two_bone_ik(pos[on, a], pos[on, b], pos[on, c], tgt, pos[on, b] - pos[on, a])  # keep the bend plane
-        qa2 = rot.q_mul(d1, qg[on, a])
-        qb2 = rot.q_mul(d2, rot.q_mul(d1, qg[on, b]))
-        pa = sk.parents[a]
-        parent_q = qg[on, pa] if pa >= 0 else np.broadcast_to(rot.r_to_q(_rot_part(sk.base)), qa2.shape)
-        local[on, a] = rot.q_mul(rot.q_conj(parent_q), qa2)
-        # b's parent turned with a: the rigid joints between a and b keep their local rotations
-        pb_q = rot.q_mul(rot.q_mul(qa2, rot.q_conj(qg[on, a])), qg[on, sk.parents[b]])
-        local[on, b] = rot.q_mul(rot.q_conj(pb_q), qb2)
-        pc_q = rot.q_mul(rot.q_mul(qb2, rot.q_conj(qg[on, b])), qg[on, sk.parents[c]])
-        local[on, c] = rot.q_mul(rot.q_conj(pc_q), qg[on, c])  # the foot keeps its world rotation
-        # legs share no joints, so the world rotations of the other legs stay valid
+        leg = float(np.linalg.norm(np.diff(rest[list(chain)], axis=0), axis=-1).sum())
+        tgt = pos[on, c] + shift * np.minimum(1.0, max_shift * leg / np.maximum(n, 1e-12))
+        local[on] = chain_ik(sk, local[on], moving.root_pos[on], chain, tgt,
+                             local_pos=None if lp is None else lp[on])  # legs share no joints
     planted = moving.replace(local_rot=local)
     if mode is RootMotion.KEEP:
         planted = add_travel(planted, -travel)
@@ -304,12 +298,3 @@ def finish_clip(motion: Motion, *, plant: bool = True, root_motion: RootMotion |
             log.info("%s: planted %d feet on %.0f%% of the frames", motion.name, len(r.feet), 100 * r.contacts.mean())
         return r.motion
     return with_root_motion(motion, root_motion)
-
-
-def _rot_part(m: np.ndarray) -> np.ndarray:
-    u, _, vt = np.linalg.svd(m[:3, :3])
-    r = u @ vt
-    if np.linalg.det(r) < 0:
-        u[:, -1] *= -1
-        r = u @ vt
-    return r

@@ -136,3 +136,72 @@ def two_bone_ik(pa: np.ndarray, pb: np.ndarray, pc: np.ndarray, target: np.ndarr
     c_rot = b_new + rot.q_rotate(d1, c - b)
     d2 = rot.q_between(c_rot - b_new, a + dist[..., None] * u - b_new)
     return d1, d2
+
+
+def chain_ik(skeleton, local_rot: np.ndarray, root_pos: np.ndarray, chain, target: np.ndarray, *,
+             local_pos: np.ndarray | None = None, iters: int = 16, damping: float = 0.1,
+             tol: float = 1e-6) -> np.ndarray:
+    """Damped least-squares IK over a limb: local rotations with the end of ``chain`` moved
+    onto ``target``, batched over frames.
+
+    Every joint of the chain but the end turns (three degrees of freedom each); a step
+    solves ``min |J w - r|^2 + (damping * L)^2 |w|^2`` for the joints' world rotation vectors
+    ``w`` (J the (3, 3n) Jacobian of the end's position, r its offset from the target, L
+    the chain's length) and repeats from the new pose. Unlike ``two_bone_ik`` it needs no
+    knee and uses every joint of a long limb: a move is spread over the joints (on the
+    Wuson's four-joint legs, each turns about half as far as the two-bone knee does), the
+    damping bounds the step where the limb is straight, and no twist is added (the
+    least-norm step has no part along the end's lever arm). Out-of-reach targets are
+    approached as near as the limb goes. The end joint keeps its world rotation (a flat
+    foot stays flat); joints off the chain keep their locals.
+
+    Args:
+        skeleton: a ``Skeleton``.
+        local_rot: (F, J, 4) local rotations; root_pos: (F, 3); local_pos: (F, J, 3) or None
+            (as ``fk``).
+        chain: joint indices from the top of the limb to its end, each the parent of the next.
+        target: (F, 3) world positions for the end.
+        iters: most steps; stops earlier when every frame is within ``tol * L``.
+        damping: the step's damping, as a fraction of the chain's length.
+
+    Returns:
+        (F, J, 4) local rotations.
+    """
+    chain = [int(i) for i in chain]
+    if len(chain) < 2 or any(skeleton.parents[c] != p for p, c in zip(chain[:-1], chain[1:])):
+        raise SkeletonError(f"chain_ik needs a parent-to-child chain of at least two joints, got {chain}")
+    q = np.array(local_rot, dtype=np.float64)
+    target = np.asarray(target, np.float64)
+    movers, end = chain[:-1], chain[-1]
+    pos, qg = fk(skeleton, q, root_pos, local_pos=local_pos)
+    g_end = qg[:, end].copy()
+    length = float(np.mean(np.sum(np.linalg.norm(np.diff(pos[:, chain], axis=1), axis=-1), axis=1)))
+    lam2 = (damping * max(length, 1e-9)) ** 2
+    base_q = rot.r_to_q(_orthonormal(np.asarray(skeleton.base, np.float64)[:3, :3]))
+    for _ in range(iters):
+        r = target - pos[:, end]  # (F, 3)
+        if np.max(np.linalg.norm(r, axis=-1), initial=0.0) <= tol * length:
+            break
+        arm = pos[:, end, None] - pos[:, movers]  # (F, n, 3)
+        jac = -_skew(arm)  # (F, n, 3, 3): w_i x arm_i = -[arm_i]x w_i
+        jf = jac.transpose(0, 2, 1, 3).reshape(len(q), 3, -1)  # (F, 3, 3n)
+        a = jf @ jf.transpose(0, 2, 1) + lam2 * np.eye(3)
+        w = (jf.transpose(0, 2, 1) @ np.linalg.solve(a, r[..., None]))[..., 0].reshape(len(q), len(movers), 3)
+        for k, i in enumerate(movers):
+            p = skeleton.parents[i]
+            gp = qg[:, p] if p >= 0 else np.broadcast_to(base_q, (len(q), 4))
+            # turn i by w in world axes: local' = gp^-1 exp(w) gp local
+            q[:, i] = rot.q_mul(rot.q_conj(gp), rot.q_mul(rot.a_to_q(w[:, k]), rot.q_mul(gp, q[:, i])))
+        pos, qg = fk(skeleton, q, root_pos, local_pos=local_pos)
+    q[:, end] = rot.q_mul(rot.q_conj(qg[:, skeleton.parents[end]]), g_end)
+    q[:, chain] = rot.q_normalize(q[:, chain])
+    return q
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    """(..., 3) -> (..., 3, 3) cross-product matrices: ``_skew(a) @ b == a x b``."""
+    out = np.zeros(v.shape + (3,))
+    out[..., 0, 1], out[..., 0, 2] = -v[..., 2], v[..., 1]
+    out[..., 1, 0], out[..., 1, 2] = v[..., 2], -v[..., 0]
+    out[..., 2, 0], out[..., 2, 1] = -v[..., 1], v[..., 0]
+    return out

@@ -41,7 +41,7 @@ from motions_runtime import limits, paths
 from motions_runtime.bundle import BundleError, Manifest, load_bundle_manifest, verify_bundle
 from motions_runtime.errors import FormatError, MotionsError, SkeletonError
 from motions_runtime.features import FeatureLayout, features_to_motion
-from motions_runtime.footplant import RootMotion, finish_clip, source_ground
+from motions_runtime.footplant import RootMotion, finish_clip
 from motions_runtime.looping import circular, close_loop
 from motions_runtime.motion import Motion
 from motions_runtime.onnx_session import LEAN_MEMORY_FRAMES, Graph, Optimization
@@ -412,7 +412,7 @@ def stylize(character_path: str | os.PathLike, bundle_dir: str | os.PathLike | N
         expect_bundle_sha256: refuse any bundle whose id (sha256 of its manifest.json,
             shown by ``motions-runtime info``) differs: for engines that pin a bundle.
         plant_feet: lock the feet in contact (``footplant.plant_feet``, issue 15) where the
-            character has feet; the ground is the source clip's floor.
+            character has feet; the ground is each clip's own floor.
         root_motion: ``keep`` (as sampled), ``in-place`` or ``bake`` (travel from the
             feet), ``footplant.RootMotion``; ``in_place=True`` means ``in-place``.
         loop: sample a loop made in the sampler (``looping``): the clip gets one more frame,
@@ -466,7 +466,7 @@ def stylize(character_path: str | os.PathLike, bundle_dir: str | os.PathLike | N
     motions = sample_motions(manifest, denoiser, code, sk, settings, progress=progress,
                              names=[f"{base}_{i}" for i in range(settings.variations)], loop=loop,
                              noise=noise, on_noise=on_noise)
-    return _finish(motions, character, manifest, plant_feet, mode, loop)
+    return _finish(motions, plant_feet, mode, loop)
 
 
 def _root_mode(root_motion, in_place: bool) -> RootMotion:
@@ -477,13 +477,10 @@ def _root_mode(root_motion, in_place: bool) -> RootMotion:
     return RootMotion.IN_PLACE if in_place else mode
 
 
-def _finish(motions: list[Motion], character, manifest: Manifest, plant: bool, mode: RootMotion,
-            loop: bool = False) -> list[Motion]:
-    """Planted feet and the root-motion mode (``footplant.finish_clip``), the ground from
-    the bundle's source clip where the character file holds it."""
-    src = character.animations.get(str(manifest.character.get("animation")))
-    ground = source_ground(src) if plant and src is not None and src.skeleton.names == motions[0].skeleton.names else None
-    return [finish_clip(m, plant=plant, root_motion=mode, ground=ground, loop=loop) for m in motions]
+def _finish(motions: list[Motion], plant: bool, mode: RootMotion, loop: bool = False) -> list[Motion]:
+    """Planted feet and the root-motion mode (``footplant.finish_clip``): contacts on each
+    clip's own floor, the rule the evaluation's foot-skating figure uses."""
+    return [finish_clip(m, plant=plant, root_motion=mode, loop=loop) for m in motions]
 
 
 def write_outputs(character_path: str | os.PathLike, motions: Sequence[Motion], out_path: str | os.PathLike, *,

@@ -10,12 +10,13 @@ from motions_runtime import contacts as ct
 from motions_runtime import rotations as rot
 from motions_runtime.footplant import RootMotion, add_travel, plant_feet, source_ground, with_root_motion
 from motions_runtime.formats import load_motion
-from motions_runtime.kinematics import two_bone_ik
+from motions_runtime.kinematics import chain_ik, fk, two_bone_ik
 from motions_training import metrics
 from synthetic import synthetic_walk
 
 HORSE = REPO / "data" / "characters" / "zeroad" / "horse.glb"
 SPEARMAN = REPO / "data" / "characters" / "zeroad" / "human_male_spearman.glb"
+WUSON = REPO / "data" / "characters" / "wuson" / "Testwuson.glb"
 
 
 @pytest.fixture(scope="module")
@@ -62,6 +63,69 @@ def test_two_bone_ik_reaches_keeps_lengths():
     np.testing.assert_allclose(c2, target, atol=1e-8)
     np.testing.assert_allclose(np.linalg.norm(b2 - a, axis=1), l1, atol=1e-10)
     np.testing.assert_allclose(np.linalg.norm(c2 - b2, axis=1), l2, atol=1e-10)
+
+
+def _leg(walk, side="l"):
+    sk = walk.skeleton
+    return sk, [sk.names.index(f"{side}_{j}") for j in ("hip", "knee", "ankle")]
+
+
+def test_chain_ik_reaches_keeps_lengths_and_foot_rotation(walk):
+    """Known answer: reachable targets are met, bone lengths (the skeleton's offsets) and
+    the end joint's world rotation are kept, joints off the chain keep their locals, and a
+    batch equals its frames one by one."""
+    sk, chain = _leg(walk)
+    pos, qg = walk.fk()
+    rng = np.random.default_rng(1)
+    top, end = pos[:, chain[0]], pos[:, chain[-1]]
+    target = top + 0.9 * (end - top) + rng.normal(scale=0.02, size=(walk.num_frames, 3))  # within reach
+    q = chain_ik(sk, walk.local_rot, walk.root_pos, chain, target)
+    pos2, qg2 = fk(sk, q, walk.root_pos)
+    np.testing.assert_allclose(pos2[:, chain[-1]], target, atol=1e-5)
+    np.testing.assert_allclose(np.linalg.norm(np.diff(pos2[:, chain], axis=1), axis=-1),
+                               np.linalg.norm(np.diff(pos[:, chain], axis=1), axis=-1), atol=1e-10)
+    np.testing.assert_allclose(np.abs(np.sum(qg2[:, chain[-1]] * qg[:, chain[-1]], axis=-1)), 1.0, atol=1e-9)
+    off = [j for j in range(sk.num_joints) if j not in chain]
+    np.testing.assert_array_equal(q[:, off], walk.local_rot[:, off])
+    one = chain_ik(sk, walk.local_rot[7:8], walk.root_pos[7:8], chain, target[7:8])
+    np.testing.assert_allclose(one[0], q[7], atol=1e-6)
+
+
+def test_chain_ik_spreads_a_move_over_a_long_leg():
+    """On the Wuson's four- and five-joint legs (at 0.98-1.0 of their two-bone reach), a
+    foot lifted by 3 % of its leg turns the limb's joints about half as far with the whole
+    chain as the two-bone solution on the top joint and the knee (what plant_feet did
+    before), which turned the knee by ~20 degrees."""
+    from motions_runtime.footplant import _chains
+
+    m = load_motion(WUSON, "Wuson_Walk")
+    sk = m.skeleton
+    pos, _ = m.fk()
+    rest, _ = sk.rest_global()
+    ratios = []
+    for chain in _chains(m, ct.ground_joints(sk)):
+        chain = list(chain)
+        leg = np.linalg.norm(np.diff(rest[chain], axis=0), axis=-1).sum()
+        target = pos[:, chain[-1]] + np.array([0.0, 0.03 * leg, 0.0])
+        q = chain_ik(sk, m.local_rot, m.root_pos, chain, target)
+        np.testing.assert_allclose(fk(sk, q, m.root_pos)[0][:, chain[-1]], target, atol=1e-4 * leg)
+        turn = _angle(rot.q_mul(rot.q_conj(m.local_rot[:, chain]), q[:, chain])).max(axis=1)
+        line = (rest[chain[-1]] - rest[chain[0]]) / np.linalg.norm(rest[chain[-1]] - rest[chain[0]])
+        off = [np.linalg.norm(np.cross(rest[i] - rest[chain[0]], line)) for i in chain[1:-1]]
+        a, b, c = chain[0], chain[1:-1][int(np.argmax(off))], chain[-1]  # the knee: farthest from the line
+        d1, d2 = two_bone_ik(pos[:, a], pos[:, b], pos[:, c], target, pos[:, b] - pos[:, a])
+        ratios.append(np.median(turn) / np.median(np.maximum(_angle(d1), _angle(d2))))
+    assert len(ratios) == 4 and max(ratios) < 0.9 and np.mean(ratios) < 0.7
+
+
+def _angle(q):
+    return np.degrees(2 * np.arccos(np.clip(np.abs(q[..., 3]), 0, 1)))
+
+
+def test_chain_ik_rejects_a_broken_chain(walk):
+    sk, chain = _leg(walk)
+    with pytest.raises(Exception, match="parent-to-child chain"):
+        chain_ik(sk, walk.local_rot, walk.root_pos, [chain[0], chain[2]], walk.positions()[:, chain[2]])
 
 
 def test_in_place_then_bake_recovers_the_travel(walk):
@@ -178,7 +242,7 @@ def test_foot_that_never_lifts_is_always_in_contact():
 
 
 def test_planted_steps_do_not_slide(walk):
-    """Known answer on the two-bone legs of the walk with wobbling legs: wherever a foot is
+    """Known answer on the walk with wobbling legs: wherever a foot is
     locked and fully weighted its world x, z stay at the lock (zero slide)."""
     noisy = _wobbled_legs(walk, seed=2, amplitude=0.05, rate=0.3)
     r = plant_feet(noisy, root_motion=RootMotion.BAKE)

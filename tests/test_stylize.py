@@ -159,18 +159,23 @@ def test_library_api_progress_and_default_bundle(tmp_path, monkeypatch, tiny_bun
 
 def test_loop_is_closed_and_cut_where_its_seam_is_smoothest(tiny_bundle, encoders_dir, style_bvh):
     """``--loop`` end to end: F + 1 frames, the last the first again, starting where the
-    source clip starts, cut at the smoothest of its F possible seams."""
+    source clip starts; without planting, cut at the smoothest of its F possible seams.
+    (Planted, the loop is cut at the smoothest seam of the clip planted three times in a
+    row, whose copies differ where a foot never lifts: the 2-step model's feet shuffle.)"""
     from motions_runtime.looping import loop_poses, seam_ratios
     from motions_runtime.stylize import Prompt, stylize
 
-    for m in stylize(WUSON, tiny_bundle, Prompt.motion(style_bvh), frames=24, variations=2, seed=3, steps=4,
-                     encoders_dir=encoders_dir, loop=True, plant_feet=True):
-        assert m.num_frames == 25
-        np.testing.assert_allclose(m.local_rot[-1], m.local_rot[0], atol=1e-12)
-        pos = loop_poses(m.slice(0, 24))
-        pos = np.concatenate([pos, pos])
-        costs = [max(r["pose_ratio"], r["velocity_ratio"]) for r in (seam_ratios(pos[c: c + 24]) for c in range(24))]
-        assert costs[0] <= min(costs) * (1 + 1e-6) + 1e-9 < np.median(costs)
+    for plant in (False, True):
+        for m in stylize(WUSON, tiny_bundle, Prompt.motion(style_bvh), frames=24, variations=2, seed=3, steps=4,
+                         encoders_dir=encoders_dir, loop=True, plant_feet=plant):
+            assert m.num_frames == 25
+            np.testing.assert_allclose(m.local_rot[-1], m.local_rot[0], atol=1e-12)
+            if plant:
+                continue
+            pos = loop_poses(m.slice(0, 24))
+            pos = np.concatenate([pos, pos])
+            costs = [max(r["pose_ratio"], r["velocity_ratio"]) for r in (seam_ratios(pos[c: c + 24]) for c in range(24))]
+            assert costs[0] <= min(costs) * (1 + 1e-6) + 1e-9 < np.median(costs)
 
 
 def test_video_prompt(tmp_path, tiny_bundle, encoders_dir, flower):
