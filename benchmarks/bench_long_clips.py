@@ -1,8 +1,9 @@
 #!/usr/bin/env python
 """Long clips in bounded memory (issue 13): peak RSS and time per frame per step of the
 torch-free sampling path at 240 / 960 / 3840 frames, with the denoiser session as
-``motions_runtime.stylize`` opens it (lean = no ORT CPU arena above
-``LEAN_MEMORY_FRAMES`` frames × batch) and, for comparison, with the arena always on.
+``motions_runtime.stylize`` opens it (``onnx_session.session_options``: CPU arena, no memory
+pattern) and, for comparison, with ORT's memory pattern on (its default, which plans and
+keeps one block per input shape) and with no CPU arena at all.
 
 Each (frames, mode) runs in its own fresh process (``--worker``), which imports only the
 runtime (no torch), opens the Wuson bundle's ``denoiser.onnx`` (2 intra-op threads, ORT
@@ -42,6 +43,9 @@ BUNDLE = REPO / "models" / "bundles" / "wuson-walk"
 RESULTS = REPO / "benchmarks" / "results" / "long_clips.json"
 FRAMES = (240, 960, 3840)
 TARGET_PEAK_MB = 500.0
+#: session variants: mode -> table label
+MODES = {"stylize": "as stylize (arena, no memory pattern)", "pattern": "memory pattern on (ORT default)",
+         "no-arena": "no CPU arena"}
 
 
 def _vm_hwm_mb() -> float:
@@ -52,8 +56,8 @@ def _vm_hwm_mb() -> float:
 
 
 def worker(frames: int, mode: str, steps: int | None = None) -> dict:
-    """One clip in this (fresh, torch-free) process; mode 'stylize' (lean above the
-    threshold, as stylize does) or 'arena' (ORT's arena always on)."""
+    """One clip in this (fresh, torch-free) process; mode 'stylize' (the session as
+    stylize opens it), 'pattern' (ORT's memory pattern on) or 'no-arena' (no CPU arena)."""
     from motions_runtime import diffusion as dif
     from motions_runtime import onnx_session as OS
     from motions_runtime.bundle import verify_bundle
@@ -66,12 +70,15 @@ def worker(frames: int, mode: str, steps: int | None = None) -> dict:
     def no_spin(*a, **k):
         so = orig(*a, **k)
         so.add_session_config_entry("session.intra_op.allow_spinning", "0")
+        if mode == "pattern":
+            so.enable_mem_pattern = True
+        elif mode == "no-arena":
+            so.enable_cpu_mem_arena = False
         return so
 
     OS.session_options = no_spin
     man = verify_bundle(BUNDLE)
-    lean = mode == "stylize" and frames > OS.LEAN_MEMORY_FRAMES
-    den = OS.Graph.from_manifest_entry(man.path, man.graphs["denoiser"], threads=THREADS, lean=lean)
+    den = OS.Graph.from_manifest_entry(man.path, man.graphs["denoiser"], threads=THREADS)
     with np.load(man.file(man.style_bank["file"]), allow_pickle=False) as d:
         code = StyleCode(d["f_p"][0], d["mu"][0], d["sigma"][0])
     wall, cpu = [], []
@@ -90,7 +97,7 @@ def worker(frames: int, mode: str, steps: int | None = None) -> dict:
     total = time.perf_counter() - t0
     assert motions[0].local_rot.shape[0] == frames
     w, c = float(np.median(wall[1:])), float(np.median(cpu[1:]))  # first step: first-shape allocation
-    return {"frames": frames, "mode": mode, "lean": lean, "steps": steps, "sampler": dif.DEFAULT_SAMPLER,
+    return {"frames": frames, "mode": mode, "steps": steps, "sampler": dif.DEFAULT_SAMPLER,
             "total_s": total, "step_wall_s": w, "step_cpu_s": c, "wall_us_per_frame": 1e6 * w / frames,
             "cpu_us_per_frame": 1e6 * c / frames, "peak_rss_mb": _vm_hwm_mb()}
 
@@ -109,7 +116,7 @@ def main(argv=None) -> int:
            "started": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M:%S UTC"),
            "load_before": [round(x, 2) for x in os.getloadavg()], "rows": []}
     for f in args.frames:
-        for mode in (("stylize", "arena") if f > 1024 else ("stylize",)):
+        for mode in MODES:
             p = subprocess.run([sys.executable, os.fspath(Path(__file__).resolve()), "--worker", str(f), mode, str(args.steps or 0)],
                                cwd=REPO, capture_output=True, text=True)
             if p.returncode != 0:
@@ -120,10 +127,11 @@ def main(argv=None) -> int:
                   flush=True)
     res["finished"] = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M:%S UTC")
     res["load_after"] = [round(x, 2) for x in os.getloadavg()]
-    base = next(r for r in res["rows"] if r["mode"] == "stylize")
+    base = {r["mode"]: r for r in reversed(res["rows"])}  # each mode against its own shortest clip
     for r in res["rows"]:
-        r["cpu_per_frame_vs_first"] = r["cpu_us_per_frame"] / base["cpu_us_per_frame"]
-        r["wall_per_frame_vs_first"] = r["wall_us_per_frame"] / base["wall_us_per_frame"]
+        r["cpu_per_frame_vs_first"] = r["cpu_us_per_frame"] / base[r["mode"]]["cpu_us_per_frame"]
+        r["wall_per_frame_vs_first"] = r["wall_us_per_frame"] / base[r["mode"]]["wall_us_per_frame"]
+    base = base["stylize"]
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(res, indent=1))
     L = [f"Run {res['started']} → {res['finished']}, load average {res['load_before']} → {res['load_after']}; "
@@ -132,7 +140,7 @@ def main(argv=None) -> int:
          f"{base['frames']} | wall per frame vs {base['frames']} |",
          "|---:|---|---:|---:|---:|---:|---:|---:|"]
     for r in res["rows"]:
-        sess = "lean (no arena)" if r["lean"] else "arena"
+        sess = MODES[r["mode"]]
         L.append(f"| {r['frames']} | {sess} | {r['peak_rss_mb']:.0f} | {1e3 * r['step_wall_s']:.0f} "
                  f"| {1e3 * r['step_cpu_s']:.0f} | {r['cpu_us_per_frame']:.0f} | ×{r['cpu_per_frame_vs_first']:.2f} "
                  f"| ×{r['wall_per_frame_vs_first']:.2f} |")

@@ -92,27 +92,21 @@ class TensorSpec:
         return {"name": self.name, "dtype": self.dtype, "shape": list(self.shape)}
 
 
-#: Frames × batch of a denoiser call above which :func:`motions_runtime.stylize.stylize`
-#: opens the denoiser session ``lean`` (no CPU memory arena): ORT's arena keeps the
-#: largest step's activations (and rounds them up) for the life of the session, which put
-#: a 3840-frame clip at 730 MB peak RSS (docs/performance.md).
-LEAN_MEMORY_FRAMES = 1024
-
-
-def session_options(optimization: Optimization = Optimization.ALL, threads: int | None = None, *,
-                    lean: bool = False) -> ort.SessionOptions:
+def session_options(optimization: Optimization = Optimization.ALL, threads: int | None = None) -> ort.SessionOptions:
     """SessionOptions with the given optimisation level and intra-op thread count
-    (``None``/0 = ORT's default: one per physical core); quiet logging. ``lean``: no CPU
-    memory arena (``enable_cpu_mem_arena = False``), so tensors are freed after each run
-    instead of being kept in ORT's arena: a lower peak for long clips, at some speed."""
+    (``None``/0 = ORT's default: one per physical core); quiet logging; no memory pattern.
+
+    ORT's memory pattern plans one block for all of a run's intermediates per input shape
+    and keeps it: a 3840-frame denoiser step then peaked at 611-730 MB. Without it the CPU
+    arena still reuses freed chunks: 433 MB at 3840 frames, 168 MB instead of 213 at 960,
+    and time per frame no slower at any length (docs/performance.md, "Long clips")."""
     so = ort.SessionOptions()
     so.graph_optimization_level = Optimization(optimization).ort_level
     if threads:
         so.intra_op_num_threads = int(threads)
     so.inter_op_num_threads = 1
     so.log_severity_level = 3  # errors only; ORT warns about unused initialisers etc.
-    if lean:
-        so.enable_cpu_mem_arena = False
+    so.enable_mem_pattern = False
     return so
 
 
@@ -156,14 +150,14 @@ class Graph:
     """
 
     def __init__(self, path: str | os.PathLike, inputs: Sequence[TensorSpec], outputs: Sequence[TensorSpec], *,
-                 optimization: Optimization = Optimization.ALL, threads: int | None = None, lean: bool = False):
+                 optimization: Optimization = Optimization.ALL, threads: int | None = None):
         self.path = Path(path)
         self.inputs = tuple(inputs)
         self.outputs = tuple(outputs)
         if not self.path.is_file():
             raise GraphIOError(self.path, "graph file not found")
         try:
-            self.session = ort.InferenceSession(os.fspath(self.path), sess_options=session_options(optimization, threads, lean=lean),
+            self.session = ort.InferenceSession(os.fspath(self.path), sess_options=session_options(optimization, threads),
                                                 providers=list(PROVIDERS))
         except _ORT_ERRORS as e:
             first = (str(e).strip().splitlines() or [type(e).__name__])[0]

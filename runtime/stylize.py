@@ -44,7 +44,7 @@ from motions_runtime.features import FeatureLayout, features_to_motion
 from motions_runtime.footplant import RootMotion, finish_clip
 from motions_runtime.looping import circular, close_loop
 from motions_runtime.motion import Motion
-from motions_runtime.onnx_session import LEAN_MEMORY_FRAMES, Graph, Optimization
+from motions_runtime.onnx_session import Graph, Optimization
 from motions_runtime.prompt_encoding import Prompt, PromptEncoder, PromptKind, StyleCode
 from motions_runtime.skeleton import Skeleton
 from motions_runtime.spec import MIN_FRAMES  # the shortest clip generated (training's limit too)
@@ -453,10 +453,7 @@ def stylize(character_path: str | os.PathLike, bundle_dir: str | os.PathLike | N
     settings = resolve_settings(manifest, frames=frames, variations=variations, seed=seed, alpha=alpha, steps=steps,
                                 sampler=sampler, eta=eta, in_place=in_place, guidance=guidance)
     code = PromptEncoder(manifest, encoders_dir, optimization=optimization).encode(prompt)
-    rows = settings.variations * (1 if settings.guidance == 1.0 or settings.alpha == 0.0 else 2)  # guidance: 2B
-    lean = settings.frames * rows > LEAN_MEMORY_FRAMES  # long clips: no ORT arena (peak memory)
-    denoiser = Graph.from_manifest_entry(manifest.path, manifest.graphs["denoiser"], optimization=optimization,
-                                         lean=lean)
+    denoiser = Graph.from_manifest_entry(manifest.path, manifest.graphs["denoiser"], optimization=optimization)
     bundle_sk = manifest.build_skeleton()
     # decode on the character's own skeleton (its base, offsets) when the joint order agrees
     sk = character.skeleton if character.skeleton.names == bundle_sk.names else bundle_sk
