@@ -31,6 +31,10 @@ Usage (from the repository root)::
 
     OMP_NUM_THREADS=2 .venv/bin/python benchmarks/bench_vs_sinmdm.py            # ~2-4 min
     .venv/bin/python benchmarks/bench_vs_sinmdm.py --quick                       # ~30 s
+    .venv/bin/python benchmarks/bench_vs_sinmdm.py --variant s4d1:joint_stride=4,dec_layers=1
+
+``--variant`` also times the Wuson denoiser with ``TSDConfig`` fields changed (random
+weights): what a cheaper function would cost, measured before anyone trains it.
 
 Writes ``benchmarks/results/vs_sinmdm.json`` (``--quick``: a file in the temp dir). A
 script, not a test: nothing here is timed by the test suite.
@@ -127,6 +131,50 @@ def export_current() -> bytes:
     return ex.model.SerializeToString()
 
 
+def export_variant(overrides: dict) -> bytes:
+    """The Wuson denoiser with ``TSDConfig`` fields replaced (e.g. ``joint_stride=4``),
+    random weights (seed 0; a step's time does not depend on the values) on the committed
+    style model's D: what a cheaper function would cost, before anyone trains it."""
+    import dataclasses
+
+    import torch
+
+    from motions_export.bundle import _dims, export_graph, load_run
+    from motions_runtime.formats import load_motion
+    from motions_training.tsd_model import DENOISER_INPUTS, DENOISER_OUTPUTS, DenoiseGraph, TSDModel
+
+    cr = load_run(CHARACTER_RUN)
+    cfg = dataclasses.replace(cr.model.config, **overrides)
+    src = cr.info["source"]
+    skeleton = load_motion(REPO / src["file"], src.get("animation")).skeleton
+    torch.manual_seed(0)
+    model = TSDModel(cfg, skeleton.adjacency(), cr.style_model.decoder).eval()
+    batch, frames = _dims()
+    g = torch.Generator().manual_seed(0)
+    c = cfg.dim
+    args = (torch.randn(2, 64, cfg.char_dim, generator=g), torch.tensor([10.0, 900.0]),
+            torch.randn(2, c, generator=g), torch.randn(2, c, generator=g), torch.ones(2, c), torch.tensor([1.0, 0.5]))
+    ex = export_graph(DenoiseGraph(model).eval(), args, list(DENOISER_INPUTS), list(DENOISER_OUTPUTS),
+                      {"x_s": {0: batch, 1: frames}, "s": {0: batch}, "f_p": {0: batch}, "mu": {0: batch},
+                       "sigma": {0: batch}, "alpha": {0: batch}}, name="denoiser")
+    return ex.model.SerializeToString()
+
+
+def parse_variant(text: str) -> tuple[str, dict]:
+    """``NAME:key=json,key=json`` (e.g. ``s4d1:joint_stride=4,dec_layers=1``) → (name, overrides)."""
+    name, _, spec = text.partition(":")
+    if not name or not spec:
+        raise SystemExit(f"--variant {text!r}: expected NAME:key=value,key=value")
+    out = {}
+    for item in spec.split(","):
+        k, _, v = item.partition("=")
+        try:
+            out[k.strip()] = json.loads(v)
+        except json.JSONDecodeError:
+            raise SystemExit(f"--variant {text!r}: {v!r} is not a JSON value") from None
+    return f"variant_{name}", out
+
+
 def op_counts(blob: bytes, workdir: Path, name: str) -> dict:
     """Node counts by op type of the graph and of ORT's ENABLE_ALL-optimised graph."""
     import onnx
@@ -190,6 +238,9 @@ def main(argv=None) -> int:
     ap.add_argument("--current-onnx", type=Path, default=None,
                     help="use this export of the committed checkpoint (made by export_current with this checkout) "
                          "instead of exporting it again")
+    ap.add_argument("--variant", action="append", default=[], metavar="NAME:key=value,...",
+                    help="also time the Wuson denoiser with these TSDConfig fields changed (random weights), "
+                         "e.g. s4d1:joint_stride=4,dec_layers=1 (repeatable)")
     ap.add_argument("--ref-onnx", type=Path, default=None,
                     help="use this export of the reference (made by export_reference) instead of exporting it again")
     args = ap.parse_args(argv)
@@ -221,6 +272,11 @@ def main(argv=None) -> int:
     char_dim = x_in[0].type.tensor_type.shape.dim[2].dim_value
     c = x_in[2].type.tensor_type.shape.dim[1].dim_value
     blobs["sinmdm_ref"] = args.ref_onnx.read_bytes() if args.ref_onnx else export_reference(char_dim)
+    res["variants"] = {}
+    for text in args.variant:
+        name, overrides = parse_variant(text)
+        blobs[name] = export_variant(overrides)
+        res["variants"][name] = overrides
     res["export_s"] = time.perf_counter() - t0
     res["char_dim"], res["c"] = char_dim, c
     with tempfile.TemporaryDirectory() as td:
@@ -252,7 +308,7 @@ def main(argv=None) -> int:
         med = {n: float(np.median(times[n][f])) for n in times}
         cmed = {n: float(np.median(cpu[n][f])) for n in cpu}
         row = {"frames": f, "median_s": med, "median_cpu_s": cmed, "n": len(times["sinmdm_ref"][f])}
-        for n in ("ours_shipped", "ours_current"):
+        for n in ["ours_shipped", "ours_current"] + list(res["variants"]):
             row[f"speed_{n}_over_ref"] = med["sinmdm_ref"] / med[n]
             row[f"cpu_speed_{n}_over_ref"] = cmed["sinmdm_ref"] / cmed[n]
             row[f"sampler_{n}_vs_ref1000"] = SINMDM_STEPS * med["sinmdm_ref"] / (DEFAULT_SAMPLER_STEPS * med[n])
@@ -297,6 +353,14 @@ def markdown(res: dict) -> str:
                  f"| {' '.join(f'{x:.2f}' for x in r['speed_current_over_ref_per_round'])} "
                  f"| ×{r['cpu_speed_ours_shipped_over_ref']:.2f}, ×{r['cpu_speed_ours_current_over_ref']:.2f} "
                  f"| ×{r['sampler_ours_current_vs_ref1000']:.1f} ({d['sampler']}, {d['steps']} steps) |")
+    if res.get("variants"):
+        L += ["", "| variant (TSDConfig fields changed, random weights) | "
+              + " | ".join(f"{r['frames']} frames: speed / ref, by CPU time" for r in res["rows"]) + " |",
+              "|---|" + "---|" * len(res["rows"])]
+        for n, ov in res["variants"].items():
+            L.append(f"| {n[len('variant_'):]}: " + ", ".join(f"{k}={v}" for k, v in ov.items()) + " | "
+                     + " | ".join(f"×{r[f'speed_{n}_over_ref']:.2f}, ×{r[f'cpu_speed_{n}_over_ref']:.2f}"
+                                  for r in res["rows"]) + " |")
     L.append("")
     L.append("| graph | nodes | after ORT ENABLE_ALL | top ops (shipped) |")
     L.append("|---|---:|---:|---|")

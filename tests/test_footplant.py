@@ -9,6 +9,7 @@ from conftest import REPO
 from motions_runtime import contacts as ct
 from motions_runtime import rotations as rot
 from motions_runtime.footplant import RootMotion, add_travel, plant_feet, source_ground, with_root_motion
+from motions_runtime.features import character_length
 from motions_runtime.formats import load_motion
 from motions_runtime.kinematics import chain_ik, fk, two_bone_ik
 from motions_training import metrics
@@ -256,3 +257,19 @@ def test_planted_steps_do_not_slide(walk):
             runs += 1
     assert runs >= 4
     assert metrics.foot_skating(r.motion) < 0.02
+
+
+def test_bake_puts_the_travel_on_the_horses_root_bone():
+    """The horse's joint 0 is a root bone under the body (its child ``spine`` carries the
+    body's bob as an animated translation): baking the in-place walk moves the root bone
+    along the ground and leaves the spine's local motion as it was."""
+    m = load_motion(HORSE, "walk")
+    baked = with_root_motion(m, RootMotion.BAKE)
+    sk = m.skeleton
+    assert sk.names[0] == "root" and sk.names[sk.parents.tolist().index(0)] == "spine"
+    travel = np.linalg.norm(baked.root_pos[-1, [0, 2]] - baked.root_pos[0, [0, 2]])
+    assert travel > 0.3 * character_length(sk)  # a stride or more in 1.6 s
+    np.testing.assert_allclose(baked.root_pos[:, 1], m.root_pos[:, 1])
+    spine = sk.names.index("spine")
+    np.testing.assert_array_equal(baked.local_translations()[:, spine], m.local_translations()[:, spine])
+    assert np.ptp(m.local_translations()[:, spine], axis=0).max() > 0  # the body moves on its own
