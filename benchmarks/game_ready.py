@@ -54,6 +54,15 @@ def _skate(m) -> float:
 PROMPTS = {"motion": STYLE, "old": "an old man walking"}  # --prompts keys: a motion file or a text
 
 
+def _character(text: str) -> tuple[str, str, str]:
+    """``NAME=FILE.glb:BUNDLE`` (paths relative to the repository or absolute)."""
+    name, _, rest = text.partition("=")
+    char, _, bundle = rest.rpartition(":")
+    if not (name and char and bundle):
+        raise SystemExit(f"--character {text!r}: expected NAME=FILE.glb:BUNDLE")
+    return name, char, bundle
+
+
 def _prompt(key: str):
     from motions_runtime.prompt_encoding import Prompt
 
@@ -133,12 +142,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--prompts", default="motion,old", help=f"comma-separated keys of {sorted(PROMPTS)}")
     ap.add_argument("--loop", action="store_true", help="also sample --loop clips and measure loop seams")
     ap.add_argument("--out", type=Path, default=REPO / "benchmarks" / "results" / "game_ready.json")
+    ap.add_argument("--character", action="append", default=[], metavar="NAME=FILE.glb:BUNDLE",
+                    help="measure these characters instead of the default three (repeatable), e.g. "
+                         "tiger=data/characters/zeroad/tiger.glb:/tmp/bundles/tiger-walk")
     args = ap.parse_args(argv)
     seeds = [int(x) for x in args.seeds.split(",")]
     prompts = args.prompts.split(",")
     results = {"variations": args.variations, "seeds": seeds, "prompts": {k: PROMPTS[k] for k in prompts},
                "characters": {}}
-    for name, char, bundle in CHARACTERS:
+    characters = [_character(c) for c in args.character] or CHARACTERS
+    for name, char, bundle in characters:
         t0 = time.perf_counter()
         src = read_gltf(REPO / char).animations[load_bundle_manifest(REPO / bundle).character["animation"]]
         rows = {}
