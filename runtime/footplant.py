@@ -47,7 +47,6 @@ import numpy as np
 from motions_runtime import rotations as rot
 from motions_runtime.contacts import HEIGHT_TOL, clean_contacts, contact_travel, foot_contacts, ground_joints
 from motions_runtime.errors import MotionsError
-from motions_runtime.features import character_length
 from motions_runtime.kinematics import chain_ik
 from motions_runtime.looping import loop_poses, smoothest_start
 from motions_runtime.motion import Motion
@@ -56,7 +55,7 @@ log = logging.getLogger(__name__)
 
 #: The most the clean-up moves a foot off its sampled path, as a fraction of the leg's
 #: length (its chain's bones in the rest pose). docs/game-ready.md has the trade-off.
-MAX_SHIFT = 0.25
+MAX_SHIFT = 0.3
 
 __all__ = ["RootMotion", "PlantResult", "plant_feet", "with_root_motion", "add_travel",
            "source_ground", "finish_clip"]
@@ -181,7 +180,7 @@ def _targets(pos: np.ndarray, steps: np.ndarray, blend: int) -> tuple[np.ndarray
 
 def plant_feet(motion: Motion, *, root_motion: RootMotion | str = RootMotion.KEEP, height_tol: float = HEIGHT_TOL,
                speed_tol: float | None = None, ground: dict[int, float] | None = None, blend_frames: int = 4,
-               min_frames: int = 3, max_shift: float = MAX_SHIFT) -> PlantResult:
+               min_frames: int = 2, max_shift: float = MAX_SHIFT) -> PlantResult:
     """Lock the feet in contact (module docstring).
 
     Args:
@@ -197,7 +196,9 @@ def plant_feet(motion: Motion, *, root_motion: RootMotion | str = RootMotion.KEE
             the source's floor a clip that crouches (the Wuson's "old" lowers its forefeet
             below the source's) had feet "in contact" through their swing.
         blend_frames: frames over which a foot eases into and out of its lock.
-        min_frames: shortest contact that is locked.
+        min_frames: shortest contact that is locked. 2, the shortest the skating figure
+            counts (one frame pair): the tiger's sampled clips dip a sliding foot to the
+            floor for two frames at up to 4.7 lengths/s, which a 3-frame minimum left free.
         max_shift: the most a foot is moved from its own path, as a fraction of its leg's
             length: a foot that shuffles along the ground through a long contact is held
             back by at most this (its sliding is reduced, not removed) instead of yanking
