@@ -406,7 +406,8 @@ async function main(argv) {
   }
   const steps = args.steps ?? sd.steps, alpha = args.alpha ?? sd.alpha;
   const ab = alphaBar(m.schedule);
-  const den = await ort.InferenceSession.create(join(args.bundle, m.graphs.denoiser.file));
+  // memory pattern off, as the Python runtime: a lower peak for long clips, no slower
+  const den = await ort.InferenceSession.create(join(args.bundle, m.graphs.denoiser.file), { enableMemPattern: false });
   const C = code.f_p.length;
   const rep = (v) => new ort.Tensor("float32", Float32Array.from({ length: B * C }, (_, i) => v[i % C]), [B, C]);
   const cond = { f_p: rep(code.f_p), mu: rep(code.mu), sigma: rep(code.sigma),
