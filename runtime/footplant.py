@@ -225,7 +225,7 @@ def plant_feet(motion: Motion, *, root_motion: RootMotion | str = RootMotion.KEE
     c0 = foot_contacts(motion, feet, height_tol, ground=ground, positions=pos0)
     travel = contact_travel(motion, feet, c0, positions=pos0, ground=ground)
     moving = add_travel(motion, travel)
-    pos, qg = moving.fk()
+    pos = moving.positions()
     steps = clean_contacts(foot_contacts(moving, feet, height_tol, speed_tol, ground=ground, positions=pos),
                            min_frames=min_frames)  # (F, K)
     contact = np.zeros_like(steps)
