@@ -94,6 +94,27 @@ def test_zombie_raises_the_arms_forward(spearman):
     assert float((after - before) @ fr.forward) > 0.05 * fr.length
 
 
+@pytest.mark.parametrize("which", ["horse", "wuson"])
+def test_zombie_keeps_a_quadrupeds_forefeet_on_the_ground(which, request):
+    """A quadruped's forelegs are its arms but carry the body: zombie's arm raise reaches
+    them forward a little (``STANDING_ARM_POSTURE``) and leaves them on the ground (it
+    lifted the horse's forefeet 0.41 character lengths, a walk on the hind legs)."""
+    from motions_runtime.contacts import ground_joints
+
+    m = request.getfixturevalue(which)
+    fr = cs.character_frame(m.skeleton)
+    assert len(fr.standing_arms) == 2
+    feet = list(ground_joints(m.skeleton))
+    front = [j for j in feet if any(j in fr.parts.groups[a] for a in ("left_arm", "right_arm"))]
+    assert len(front) == 2
+
+    def lift(x):  # mean height of the forefeet above the lowest foot, character lengths
+        p = x.positions()
+        return float((p[:, front, 1] - p[:, feet, 1].min(axis=1, keepdims=True)).mean()) / fr.length
+
+    assert lift(cs.stylize_character(m, "zombie")) < max(2 * lift(m), 0.03)
+
+
 def test_gait_period_of_a_looped_clip(spearman):
     m = spearman.without_joint_translations()
     twice = m.replace(local_rot=np.concatenate([m.local_rot] * 3), root_pos=np.concatenate([m.root_pos] * 3))

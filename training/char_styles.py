@@ -21,6 +21,8 @@ wanted 0.6–1.5 would fall out of it by its own small undershoot):
   (hunched); the last two joints of that path carry ``head_pitch``;
 - ``arm_raise`` (degrees): each arm's first joint turns about the left axis, positive =
   the arm's end goes forward/up (zombie); ``arm_out``: outwards about the forward axis;
+  an arm that stands on the ground (a quadruped's foreleg) takes ``STANDING_ARM_POSTURE``
+  of both, so that it still carries the body;
 - ``stride``: the root's horizontal travel is scaled; ``bounce`` / ``sway``: a vertical
   bob at twice the gait frequency / a slow lateral sway of the root, in character lengths,
   with a torso roll (``roll``, degrees) in phase;
@@ -45,6 +47,7 @@ import numpy as np
 
 from motions_runtime import rotations as rot
 from motions_runtime.bodyparts import BODY_PARTS, BodyParts, body_parts
+from motions_runtime.contacts import ground_joints
 from motions_runtime.errors import MotionsError
 from motions_runtime.features import character_length
 from motions_runtime.motion import Motion
@@ -101,6 +104,13 @@ PROFILES: dict[str, StyleProfile] = {
 }
 
 
+#: Share of ``arm_raise`` / ``arm_out`` that an arm standing on the ground takes (a
+#: quadruped's foreleg, ``contacts.ground_joints``): zombie's 75° lifted a horse's forefeet
+#: 0.41 character lengths off the ground for the whole clip, a walk on the hind legs; at
+#: this share its forelegs reach forward by 11° and stay on the ground.
+STANDING_ARM_POSTURE = 0.15
+
+
 @dataclass(frozen=True)
 class CharacterFrame:
     """The character's rest-pose directions and the joint sets a profile acts on."""
@@ -111,6 +121,7 @@ class CharacterFrame:
     parts: BodyParts
     spine: tuple[int, ...]       # root -> head path (joint 0 excluded), torso joints only
     arm_roots: tuple[int, ...]   # first joint of each arm chain
+    standing_arms: tuple[int, ...]  # the arm roots whose arm stands on the ground (forelegs)
     leg_roots: tuple[int, ...]
     length: float                # character length (file units)
 
@@ -153,8 +164,11 @@ def character_frame(skeleton: Skeleton) -> CharacterFrame:
         roots[name] = tuple(j for j in sorted(g) if parents[j] not in g)
     arm_roots = roots["left_arm"][:1] + roots["right_arm"][:1]
     leg_roots = roots["left_leg"][:1] + roots["right_leg"][:1]
+    ground = set(ground_joints(skeleton))
+    standing = tuple(j for name in ("left_arm", "right_arm") for j in roots[name][:1]
+                     if ground & set(parts.groups[name]))
     return CharacterFrame(left / np.linalg.norm(left), up / np.linalg.norm(up), fwd / np.linalg.norm(fwd),
-                          parts, spine, arm_roots, leg_roots, character_length(skeleton))
+                          parts, spine, arm_roots, standing, leg_roots, character_length(skeleton))
 
 
 def gait_period(motion: Motion) -> float:
@@ -248,10 +262,11 @@ def stylize_character(motion: Motion, style: str, intensity: float = 1.0, frame:
             q = _offset(sk, q, j, fr.left, np.deg2rad(p.head_pitch * i) / len(head), down_fwd, torso)
     for j in fr.arm_roots:
         arm = set(fr.parts.groups["left_arm"]) | set(fr.parts.groups["right_arm"])
-        q = _offset(sk, q, j, fr.left, np.deg2rad(p.arm_raise * i), fr.forward + fr.up, arm)
+        k = STANDING_ARM_POSTURE if j in fr.standing_arms else 1.0  # a foreleg carries the body
+        q = _offset(sk, q, j, fr.left, np.deg2rad(p.arm_raise * i * k), fr.forward + fr.up, arm)
         pos, _ = sk.rest_global()
         out_dir = fr.left * np.sign(float((pos[j] - pos[0]) @ fr.left) or 1.0)
-        q = _offset(sk, q, j, fr.forward, np.deg2rad(p.arm_out * i), out_dir, arm)
+        q = _offset(sk, q, j, fr.forward, np.deg2rad(p.arm_out * i * k), out_dir, arm)
     # root: stride, bounce, sway (+ roll of joint 0 about forward)
     r = np.array(motion.root_pos)
     f = r.shape[0]
