@@ -63,8 +63,13 @@ class StyleBank:
                 raise MotionsError(f"style bank: {name} must be finite ({n}, D), got {a.shape}")
             object.__setattr__(self, name, a)
         for name in ("proj", "label"):
+            # unit rows; rows already unit (to float32 rounding) are kept as they are, so that
+            # a bank read back from its file is the same bytes (``motions-export rebank`` of a
+            # fresh export is then a no-op)
             a = getattr(self, name)
-            object.__setattr__(self, name, a / np.maximum(np.linalg.norm(a, axis=1, keepdims=True), 1e-8))
+            norm = np.linalg.norm(a, axis=1, keepdims=True)
+            unit = np.abs(norm - 1.0) <= 1e-6
+            object.__setattr__(self, name, np.where(unit, a, a / np.maximum(norm, 1e-8)).astype(np.float32))
         object.__setattr__(self, "styles", tuple(self.styles))
 
     def scores(self, z: np.ndarray) -> np.ndarray:

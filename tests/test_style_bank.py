@@ -35,6 +35,10 @@ def test_round_trip_and_errors(rng):
     back = StyleBank.from_arrays(bank.to_arrays())
     assert back.styles == bank.styles and back.text_weight == 0.5
     assert np.allclose(back.proj, bank.proj) and np.allclose(back.label, bank.label)
+    # read back, the unit rows are the same bytes (a rebank of a fresh export is a no-op)
+    for a, b in zip(bank.to_arrays().values(), back.to_arrays().values()):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_allclose(np.linalg.norm(bank.proj, axis=1), 1.0, atol=1e-6)
     old = {k: v for k, v in bank.to_arrays().items() if k not in ("label", "text_weight")}
     assert StyleBank.from_arrays(old).text_weight == 0.0  # banks written before the phrase term
     with pytest.raises(MotionsError):
