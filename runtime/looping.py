@@ -81,17 +81,18 @@ def close_loop(feats: np.ndarray) -> np.ndarray:
     return np.concatenate([feats, feats[..., :1, :]], axis=-2)
 
 
-def loop_poses(motion: Motion) -> np.ndarray:
+def loop_poses(motion: Motion, positions: np.ndarray | None = None) -> np.ndarray:
     """The poses a loop seam is measured on: (F, J', 3) world positions of joint 0 and the
     joints below it (other roots, such as the detached IK targets of the 0 A.D. rigs, do not
     move with the character), in character lengths, with joint 0's horizontal position
-    taken out (so a clip with root motion can loop)."""
+    taken out (so a clip with root motion can loop). ``positions``: the clip's (F, J, 3)
+    world positions if already computed."""
     parents = motion.skeleton.parents
     tree = [0]
     for j in range(1, len(parents)):
         if parents[j] >= 0 and parents[j] in tree:
             tree.append(j)
-    pos = motion.positions()[:, tree] / character_length(motion.skeleton)
+    pos = (motion.positions() if positions is None else positions)[:, tree] / character_length(motion.skeleton)
     pos[..., 0] -= pos[:, :1, 0]
     pos[..., 2] -= pos[:, :1, 2]
     return pos

@@ -342,8 +342,9 @@ def loop_seam(motion: Motion, closed: bool = False) -> dict[str, float]:
     f = motion.num_frames
     if f < 4:
         raise MotionsError(f"a loop needs at least 4 frames, got {f}")
-    pos = loop_poses(motion)  # (F, J', 3)
-    root = motion.positions()[:, 0, [0, 2]] / character_length(motion.skeleton)  # (F, 2)
+    world = motion.positions()
+    pos = loop_poses(motion, positions=world)  # (F, J', 3)
+    root = world[:, 0, [0, 2]] / character_length(motion.skeleton)  # (F, 2)
     w = np.diff(root, axis=0)  # (F-1, 2)
     dw = np.linalg.norm(w[2:] - w[:-2], axis=-1)
     root_jump, mean_dw = float(np.linalg.norm(w[0] - w[-1])), float(dw.mean()) if dw.size else 0.0
