@@ -110,25 +110,29 @@ def export_reference(char_dim: int) -> bytes:
     return ex.model.SerializeToString()
 
 
-def export_current() -> bytes:
-    """The committed Wuson checkpoint's denoiser exported by this checkout's code."""
+def _export_denoiser(model) -> bytes:
+    """A ``TSDModel``'s denoise step exported as the bundles export it, as ONNX bytes."""
     import torch
 
-    from motions_export.bundle import _dims, export_graph, load_run
+    from motions_export.bundle import _dims, export_graph
     from motions_training.tsd_model import DENOISER_INPUTS, DENOISER_OUTPUTS, DenoiseGraph
 
-    cr = load_run(CHARACTER_RUN)
-    model = cr.model
     c = model.config.dim
     batch, frames = _dims()
     g = torch.Generator().manual_seed(0)
-    graph = DenoiseGraph(model).eval()
     args = (torch.randn(2, 64, model.config.char_dim, generator=g), torch.tensor([10.0, 900.0]),
             torch.randn(2, c, generator=g), torch.randn(2, c, generator=g), torch.ones(2, c), torch.tensor([1.0, 0.5]))
-    ex = export_graph(graph, args, list(DENOISER_INPUTS), list(DENOISER_OUTPUTS),
+    ex = export_graph(DenoiseGraph(model).eval(), args, list(DENOISER_INPUTS), list(DENOISER_OUTPUTS),
                       {"x_s": {0: batch, 1: frames}, "s": {0: batch}, "f_p": {0: batch}, "mu": {0: batch},
                        "sigma": {0: batch}, "alpha": {0: batch}}, name="denoiser")
     return ex.model.SerializeToString()
+
+
+def export_current() -> bytes:
+    """The committed Wuson checkpoint's denoiser exported by this checkout's code."""
+    from motions_export.bundle import load_run
+
+    return _export_denoiser(load_run(CHARACTER_RUN).model)
 
 
 def export_variant(overrides: dict) -> bytes:
@@ -139,25 +143,16 @@ def export_variant(overrides: dict) -> bytes:
 
     import torch
 
-    from motions_export.bundle import _dims, export_graph, load_run
+    from motions_export.bundle import load_run
     from motions_runtime.formats import load_motion
-    from motions_training.tsd_model import DENOISER_INPUTS, DENOISER_OUTPUTS, DenoiseGraph, TSDModel
+    from motions_training.tsd_model import TSDModel
 
     cr = load_run(CHARACTER_RUN)
     cfg = dataclasses.replace(cr.model.config, **overrides)
     src = cr.info["source"]
     skeleton = load_motion(REPO / src["file"], src.get("animation")).skeleton
     torch.manual_seed(0)
-    model = TSDModel(cfg, skeleton.adjacency(), cr.style_model.decoder).eval()
-    batch, frames = _dims()
-    g = torch.Generator().manual_seed(0)
-    c = cfg.dim
-    args = (torch.randn(2, 64, cfg.char_dim, generator=g), torch.tensor([10.0, 900.0]),
-            torch.randn(2, c, generator=g), torch.randn(2, c, generator=g), torch.ones(2, c), torch.tensor([1.0, 0.5]))
-    ex = export_graph(DenoiseGraph(model).eval(), args, list(DENOISER_INPUTS), list(DENOISER_OUTPUTS),
-                      {"x_s": {0: batch, 1: frames}, "s": {0: batch}, "f_p": {0: batch}, "mu": {0: batch},
-                       "sigma": {0: batch}, "alpha": {0: batch}}, name="denoiser")
-    return ex.model.SerializeToString()
+    return _export_denoiser(TSDModel(cfg, skeleton.adjacency(), cr.style_model.decoder).eval())
 
 
 def parse_variant(text: str) -> tuple[str, dict]:

@@ -40,7 +40,7 @@ from motions_runtime.errors import MotionsError
 from motions_runtime.features import character_length
 from motions_runtime.motion import Motion
 
-__all__ = ["GOLDEN", "loop_shift", "circular", "close_loop", "loop_poses", "seam_ratios", "seam_costs", "smoothest_start"]
+__all__ = ["GOLDEN", "loop_shift", "circular", "close_loop", "loop_poses", "jump_ratio", "seam_ratios", "seam_costs", "smoothest_start"]
 
 GOLDEN = (np.sqrt(5.0) - 1.0) / 2.0
 
@@ -98,7 +98,9 @@ def loop_poses(motion: Motion, positions: np.ndarray | None = None) -> np.ndarra
     return pos
 
 
-def _ratio(a: float, b: float) -> float:
+def jump_ratio(a: float, b: float) -> float:
+    """A jump ``a`` over a mean change ``b``: inf when nothing changes but the jump, 0 when
+    neither does."""
     return float(a / b) if b > 1e-12 else (0.0 if a <= 1e-12 else float("inf"))
 
 
@@ -119,8 +121,8 @@ def seam_ratios(pos: np.ndarray) -> dict[str, float]:
     acc = np.linalg.norm(np.roll(u, -1, axis=0) - u, axis=-1).mean(axis=1)  # acc[f] = |u[f+1] - u[f]|
     pose_jump, mean_step = float(step[-1]), float(step[:-1].mean())
     vel_jump, mean_vel = float(0.5 * (acc[-2] + acc[-1])), float(acc[:-2].mean())
-    return {"pose_jump": pose_jump, "mean_step": mean_step, "pose_ratio": _ratio(pose_jump, mean_step),
-            "velocity_jump": vel_jump, "mean_velocity_change": mean_vel, "velocity_ratio": _ratio(vel_jump, mean_vel)}
+    return {"pose_jump": pose_jump, "mean_step": mean_step, "pose_ratio": jump_ratio(pose_jump, mean_step),
+            "velocity_jump": vel_jump, "mean_velocity_change": mean_vel, "velocity_ratio": jump_ratio(vel_jump, mean_vel)}
 
 
 def seam_costs(pos: np.ndarray, n: int) -> np.ndarray:
@@ -144,7 +146,7 @@ def seam_costs(pos: np.ndarray, n: int) -> np.ndarray:
     mean_vel = (ca[c + n - 2] - ca[c]) / (n - 2)  # velocity changes c .. c+n-3 inside it
     before = np.linalg.norm(seam - u[c + n - 2], axis=-1).mean(axis=1)  # |u_{F-1} - u_{F-2}|
     after = np.linalg.norm(u[c] - seam, axis=-1).mean(axis=1)  # |u_0 - u_{F-1}|
-    ratio = np.vectorize(_ratio)
+    ratio = np.vectorize(jump_ratio)
     return np.maximum(ratio(np.linalg.norm(seam, axis=-1).mean(axis=1), mean_step),
                       ratio(0.5 * (before + after), mean_vel))
 

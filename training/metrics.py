@@ -26,7 +26,7 @@ from motions_runtime.contacts import HEIGHT_TOL, LIFT_FRAC, foot_indices
 from motions_runtime.contacts import foot_contacts as runtime_foot_contacts
 from motions_runtime.errors import MotionsError
 from motions_runtime.features import character_length
-from motions_runtime.looping import loop_poses, seam_ratios
+from motions_runtime.looping import jump_ratio, loop_poses, seam_ratios
 from motions_runtime.motion import Motion
 
 log = logging.getLogger(__name__)
@@ -348,5 +348,4 @@ def loop_seam(motion: Motion, closed: bool = False) -> dict[str, float]:
     w = np.diff(root, axis=0)  # (F-1, 2)
     dw = np.linalg.norm(w[2:] - w[:-2], axis=-1)
     root_jump, mean_dw = float(np.linalg.norm(w[0] - w[-1])), float(dw.mean()) if dw.size else 0.0
-    root_ratio = root_jump / mean_dw if mean_dw > 1e-12 else (0.0 if root_jump <= 1e-12 else float("inf"))
-    return {**seam_ratios(pos), "root_velocity_jump": root_jump, "root_velocity_ratio": root_ratio}
+    return {**seam_ratios(pos), "root_velocity_jump": root_jump, "root_velocity_ratio": jump_ratio(root_jump, mean_dw)}
