@@ -136,7 +136,8 @@ def export_current() -> bytes:
 
 
 def export_variant(overrides: dict) -> bytes:
-    """The Wuson denoiser with ``TSDConfig`` fields replaced (e.g. ``joint_stride=4``),
+    """The Wuson denoiser with ``TSDConfig`` fields replaced (e.g. ``joint_stride=4``;
+    ``qna.blocks=4`` replaces a field of its ``QnAConfig``),
     random weights (seed 0; a step's time does not depend on the values) on the committed
     style model's D: what a cheaper function would cost, before anyone trains it."""
     import dataclasses
@@ -148,7 +149,11 @@ def export_variant(overrides: dict) -> bytes:
     from motions_training.tsd_model import TSDModel
 
     cr = load_run(CHARACTER_RUN)
-    cfg = dataclasses.replace(cr.model.config, **overrides)
+    cfg = cr.model.config
+    qna = {k.split(".", 1)[1]: v for k, v in overrides.items() if k.startswith("qna.")}
+    if qna:
+        cfg = dataclasses.replace(cfg, qna=dataclasses.replace(cfg.qna, **qna))
+    cfg = dataclasses.replace(cfg, **{k: v for k, v in overrides.items() if not k.startswith("qna.")})
     src = cr.info["source"]
     skeleton = load_motion(REPO / src["file"], src.get("animation")).skeleton
     torch.manual_seed(0)

@@ -73,7 +73,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="weight files in each run (e.g. snap-1000.safetensors) for a learning curve")
     ap.add_argument("--json", type=Path)
     ap.add_argument("--sheet", default=None, help="contact sheet path pattern with {run} (first guidance only)")
+    ap.add_argument("--prompts", nargs="+", default=list(PROMPTS), help="training phrases (default: the four above)")
     args = ap.parse_args(argv)
+    prompts = tuple(args.prompts)
     torch.set_num_threads(1)
     out = []
     for run in args.runs:
@@ -81,7 +83,7 @@ def main(argv: list[str] | None = None) -> int:
             if not (run / w).exists():
                 continue
             c0 = time.process_time()
-            s, clips = probe_run(run, args.style_model, g, args.seeds, args.steps, args.alpha, weights=w,
+            s, clips = probe_run(run, args.style_model, g, args.seeds, args.steps, args.alpha, prompts, weights=w,
                                  sampler=args.sampler)
             log = [json.loads(x) for x in (run / "log.jsonl").read_text().splitlines() if x.strip()]
             s["train_cpu_minutes"] = next((round(r["cpu"] / 60, 1) for r in log if r["step"] == s["step"] and "cpu" in r), None)
@@ -97,7 +99,7 @@ def main(argv: list[str] | None = None) -> int:
             if args.sheet and gi == 0:
                 from motions_training.contact_sheet import contact_sheet
 
-                rows = [("source", clips["source"])] + [(f"{t[:18]} s{i}", m) for t in PROMPTS
+                rows = [("source", clips["source"])] + [(f"{t[:18]} s{i}", m) for t in prompts
                                                         for i, m in enumerate(clips[t][:2])]
                 contact_sheet(rows, args.sheet.format(run=run.name), frames=8)
     if args.json:

@@ -67,12 +67,34 @@ def test_every_style_still_moves(which, request):
         assert 0.7 <= pr.pose_spread(m) / pr.pose_spread(src) <= 1.4, name
 
 
-@pytest.mark.parametrize("which", ["wuson", "spearman"])
+@pytest.fixture(scope="module")
+def wolf():
+    return load_motion(DATA / "characters/zeroad/wolf.glb", animation="walk").resample(30.0)
+
+
+@pytest.mark.parametrize("which, head, bend", [
+    ("horse", "head", "neck"),               # not its ear (off the midline)
+    ("wuson", "Neck", "Spine_Front04"),      # not its ear
+    ("wolf", "Neck3", "Bone_005"),           # not its jaw (a leaf beside the head's leaf)
+    ("spearman", "head", "spine"),
+])
+def test_the_head_and_the_joints_that_bend(which, head, bend, request):
+    """The spine path ends at the head, not at an ear or a jaw; a quadruped bends only
+    beyond its forelegs' attachment (the neck), a biped its whole spine."""
+    m = request.getfixturevalue(which)
+    fr = cs.character_frame(m.skeleton)
+    assert m.skeleton.names[fr.spine[-1]] == head
+    assert m.skeleton.names[fr.bend[0]] == bend and fr.bend == fr.spine[fr.spine.index(fr.bend[0]):]
+
+
+@pytest.mark.parametrize("which", ["wuson", "spearman", "horse"])
 def test_hunch_lowers_and_pride_raises_the_head(which, request):
     m = request.getfixturevalue(which)
     fr = cs.character_frame(m.skeleton)
     base = _head_offset(m, fr)
-    down = lambda st: float((_head_offset(cs.stylize_character(m, st), fr) - base) @ (fr.forward - fr.up))  # noqa: E731
+    # a biped's hunch takes the head forward and down, a quadruped's lower neck takes it down
+    way = -fr.up if fr.standing_arms else fr.forward - fr.up
+    down = lambda st: float((_head_offset(cs.stylize_character(m, st), fr) - base) @ way)  # noqa: E731
     assert down("old") > 0.02 * fr.length
     assert down("sad") > 0.02 * fr.length
     assert down("proud") < 0
@@ -113,6 +135,43 @@ def test_zombie_keeps_a_quadrupeds_forefeet_on_the_ground(which, request):
         return float((p[:, front, 1] - p[:, feet, 1].min(axis=1, keepdims=True)).mean()) / fr.length
 
     assert lift(cs.stylize_character(m, "zombie")) < max(2 * lift(m), 0.03)
+
+
+@pytest.mark.parametrize("which", ["horse", "wuson"])
+def test_a_quadrupeds_zombie_lowers_and_cocks_its_head(which, request):
+    """A quadruped cannot raise its forelegs, so its zombie (``StyleProfile.standing``)
+    carries a low head tilted sideways: the head's lateral offset grows and the head goes
+    down, a posture the biped's zombie does not have."""
+    m = request.getfixturevalue(which)
+    fr = cs.character_frame(m.skeleton)
+    assert cs.PROFILES["zombie"].standing and fr.standing_arms
+    z = cs.stylize_character(m, "zombie", 1.0, fr)
+    side = float(abs((_head_offset(z, fr) - _head_offset(m, fr)) @ fr.left))
+    down = float((_head_offset(z, fr) - _head_offset(m, fr)) @ -fr.up)
+    assert side > 0.02 * fr.length and down > 0.02 * fr.length
+
+
+@pytest.mark.parametrize("which, first, count", [("horse", "tail_base", 8), ("wuson", "Tail02", 5),
+                                                 ("wolf", "Tail1", 4), ("spearman", None, 0)])
+def test_the_tail_and_what_sad_and_proud_do_to_it(which, first, count, request):
+    """The tail is the torso behind the hips (the horse's helper bones left at the origin
+    are not in it); sad tucks it down, proud raises it, a human has none."""
+    m = request.getfixturevalue(which)
+    fr = cs.character_frame(m.skeleton)
+    assert len(fr.tail) == count
+    if not count:
+        return
+    assert m.skeleton.names[fr.tail[0]] == first
+    end = max(fr.tail, key=lambda j: -float(m.skeleton.rest_global()[0][j] @ fr.forward))
+
+    def lift(x):  # mean angle (degrees) of the tail's root-to-end line above "straight back"
+        p = x.positions()
+        d = p[:, end] - p[:, fr.tail[0]]
+        return float(np.degrees(np.arctan2(d @ fr.up, -(d @ fr.forward))).mean())
+
+    base = lift(m)                    # a hanging tail is near -90: "down" tucks it forward
+    assert lift(cs.stylize_character(m, "sad", 1.0, fr)) < base - 10
+    assert lift(cs.stylize_character(m, "proud", 1.0, fr)) > base + 10
 
 
 def test_gait_period_of_a_looped_clip(spearman):

@@ -150,6 +150,37 @@ def test_alpha_blends_content_and_stylised_branches(style_tiny: StyleModel) -> N
     assert (half - a0).abs().max() > 1e-4 and (half - a1).abs().max() > 1e-4
 
 
+def test_detail_head_starts_at_zero_and_learns(style_tiny: StyleModel) -> None:
+    """The full-rate head (``detail_head``, the default preset's) adds nothing at init, so
+    a model starts as the joint-token stage alone, and it gets a gradient in both branches."""
+    sk = _random_skeleton(9, seed=4)
+    torch.manual_seed(6)
+    plain = TSDModel(tsd_config("tiny", 9, joint_stride=3), sk.adjacency(), _fresh_decoder(style_tiny)).eval()
+    torch.manual_seed(6)
+    head = TSDModel(tsd_config("tiny", 9, joint_stride=3, detail_head=True), sk.adjacency(),
+                    _fresh_decoder(style_tiny)).eval()
+    x, s, f_p, mu, sigma = _inputs(plain.config, 2, 20)
+    with torch.no_grad():
+        a = plain.denoise(x, s, f_p, mu, sigma, torch.ones(2))
+        b = head.denoise(x, s, f_p, mu, sigma, torch.ones(2))
+    torch.testing.assert_close(a, b)
+    out = head(x, s, f_p, mu, sigma)
+    ((out.x0_content[..., :54] - 1.0) ** 2).mean().backward()
+    assert head.detail.weight.grad is not None and head.detail.weight.grad.abs().max() > 0
+    # the head acts at every frame: a change of it moves frames the stride would interpolate
+    with torch.no_grad():
+        head.detail.bias[0] = 1.0
+        c = head.denoise(x, s, f_p, mu, sigma, torch.ones(2))
+    torch.testing.assert_close(c[..., 0] - b[..., 0], torch.ones(2, 20))
+
+
+def test_the_default_preset_is_the_cheap_layout() -> None:
+    cfg = tsd_config("cpu", 37)
+    assert (cfg.joint_stride, cfg.dec_layers, cfg.qna.blocks, cfg.detail_head) == (6, 1, 4, True)
+    old = tsd_config("cpu-s2", 37)
+    assert (old.joint_stride, old.dec_layers, old.qna.blocks, old.detail_head) == (2, 2, 8, False)
+
+
 def test_ablations(style_tiny: StyleModel) -> None:
     sk = _random_skeleton(9, seed=5)
     torch.manual_seed(3)
@@ -193,8 +224,8 @@ def test_temporal_stride_resampling() -> None:
 def test_configs_and_errors(style_tiny: StyleModel) -> None:
     for name in TSD_PRESETS:
         cfg = tsd_config(name, 37)
-        assert cfg.dim == CONFIGS[name].decoder.dim
-        assert cfg.qna.receptive_field == 17
+        assert cfg.dim == CONFIGS[name.split("-")[0]].decoder.dim   # "cpu-s2" on the "cpu" style model
+        assert cfg.qna.receptive_field == 1 + cfg.qna.blocks * (cfg.qna.window - 1)   # 17, "cpu": 9
         assert TSDConfig.from_dict(cfg.to_dict()) == cfg
     assert tsd_config("cpu", 5, qna=dict(blocks=4)).qna.blocks == 4
     with pytest.raises(MotionsError):
@@ -213,15 +244,19 @@ def test_configs_and_errors(style_tiny: StyleModel) -> None:
         m.denoise(x[..., :-1], s, f_p, mu, sigma, torch.ones(1))
 
 
-def test_cpu_preset_step_cost_is_about_one_gflop() -> None:
-    """DESIGN §6: one step of a 240-frame, 37-joint clip ≈ 1 GFLOP, linear in frames."""
+def test_cpu_preset_step_cost() -> None:
+    """One step of a 240-frame, 37-joint clip: 0.31 GFLOP with the default preset (the
+    SinMDM-sized reference of benchmarks/bench_vs_sinmdm.py does about 0.66), 1.04 with
+    the earlier "cpu-s2" (DESIGN §6's ≈ 1 GFLOP sizing); linear in frames."""
     torch.manual_seed(4)
     style = StyleModel(CONFIGS["cpu"]).eval()
     model = TSDModel.for_skeleton(_random_skeleton(37), style, "cpu")
     c240 = measure_denoise_cost(model, 240, repeats=1)
     c480 = measure_denoise_cost(model, 480, repeats=1)
-    assert 0.8e9 < c240["flops"] < 1.25e9
+    assert 0.25e9 < c240["flops"] < 0.4e9
     assert c480["flops"] == pytest.approx(2 * c240["flops"], rel=0.02)
+    old = measure_denoise_cost(TSDModel.for_skeleton(_random_skeleton(37), style, "cpu-s2"), 240, repeats=1)
+    assert 0.8e9 < old["flops"] < 1.25e9
 
 
 @pytest.mark.slow
@@ -229,9 +264,12 @@ def test_denoise_exports_to_onnx_and_matches_ort(tmp_path, style_tiny: StyleMode
     onnx = pytest.importorskip("onnx")
     ort = pytest.importorskip("onnxruntime")
     torch.manual_seed(5)
-    # two QnA blocks instead of eight: the same graph pieces, a third less export time
-    model = TSDModel(tsd_config("tiny", 6, joint_stride=2, qna=dict(blocks=2)), _skeleton(6).adjacency(),
-                     _fresh_decoder(style_tiny)).eval()
+    # two QnA blocks instead of eight: the same graph pieces, a third less export time; the
+    # default preset's full-rate detail head, with weights that are not zero
+    model = TSDModel(tsd_config("tiny", 6, joint_stride=2, qna=dict(blocks=2), detail_head=True),
+                     _skeleton(6).adjacency(), _fresh_decoder(style_tiny)).eval()
+    with torch.no_grad():
+        model.detail.weight.normal_(0.0, 0.1)
     graph = DenoiseGraph(model).eval()
     cfg = model.config
     batch = torch.export.Dim("batch", min=1, max=1024)

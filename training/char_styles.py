@@ -17,8 +17,12 @@ wanted 0.6–1.5 would fall out of it by its own small undershoot):
 - ``amplitude``: per part, the joints' rotation deviations from their clip mean are scaled
   (axis-angle about the mean), so a sad character moves less, a proud one swings its arms;
 - ``torso_pitch`` / ``head_pitch`` (degrees): the joints on the path from the root to the
-  head bend about the character's left axis, positive = the head end goes forward/down
-  (hunched); the last two joints of that path carry ``head_pitch``;
+  head bend about the character's left axis (up × forward), positive = the head end goes
+  forward/down (hunched); the last two joints of that path carry ``head_pitch``. On a
+  quadruped (its arms stand on the ground) only the path beyond the forelegs' attachment
+  bends, the neck: bending the back between the hips and the shoulders would push the
+  forefeet into the ground. ``head_tilt`` (degrees) bends those joints sideways, a cocked
+  head;
 - ``arm_raise`` (degrees): each arm's first joint turns about the left axis, positive =
   the arm's end goes forward/up (zombie); ``arm_out``: outwards about the forward axis;
   an arm that stands on the ground (a quadruped's foreleg) takes ``STANDING_ARM_POSTURE``
@@ -27,10 +31,19 @@ wanted 0.6–1.5 would fall out of it by its own small undershoot):
   bob at twice the gait frequency / a slow lateral sway of the root, in character lengths,
   with a torso roll (``roll``, degrees) in phase;
 - ``hold``: stepped timing (every pose held ``hold`` frames), ``limp``: the right leg's
-  swing shrinks by that fraction.
+  swing shrinks by that fraction;
+- ``tail_pitch`` (degrees): each tail chain (torso joints behind the hips, off the spine
+  path) curls about the left axis, positive = the tail's end goes down (tucked: old, sad),
+  negative = up (proud, bouncy); a skeleton without a tail is unchanged;
+- ``standing``: fields that replace the profile's own on a character whose arms stand on
+  the ground. A quadruped cannot raise its forelegs like a zombie's arms
+  (``STANDING_ARM_POSTURE``), so its zombie lurches with a low, cocked head and stiff
+  forelegs instead, a posture neither old (a low neck) nor sad (a hanging head) has.
 
 Signs are decided on the rest pose by forward kinematics, not by joint names, so the same
-profile hunches a biped's vertical spine and lowers a quadruped's neck. Axes come from
+profile hunches a biped's vertical spine and lowers a quadruped's neck. The head is the
+torso joint farthest up and forward, moved to its parent while it is off the midline (an
+ear) or a leaf beside siblings (a jaw). Axes come from
 ``retarget.limb_facing`` (left, up, forward) or, where no limbs can be mapped, glTF's
 convention (+X left, +Y up, +Z forward).
 
@@ -40,6 +53,7 @@ network learns to generate them from noise; nothing here runs at inference.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from dataclasses import dataclass, field
 
@@ -74,6 +88,9 @@ class StyleProfile:
     roll: float = 0.0
     hold: int = 1
     limp: float = 0.0
+    head_tilt: float = 0.0
+    tail_pitch: float = 0.0
+    standing: dict[str, object] = field(default_factory=dict)   # field -> value on a quadruped
 
     def part_amplitude(self, part: str) -> float:
         a = self.amplitude
@@ -85,20 +102,25 @@ class StyleProfile:
 PROFILES: dict[str, StyleProfile] = {
     "neutral": StyleProfile(),
     "old": StyleProfile(tempo=1.15, amplitude={"legs": 0.9, "arms": 0.8, "torso": 0.9}, torso_pitch=32,
-                        head_pitch=-10, stride=0.65),
-    "proud": StyleProfile(amplitude={"arms": 1.45, "legs": 1.1}, torso_pitch=-14, head_pitch=-10, stride=1.1),
-    "sad": StyleProfile(tempo=1.12, amplitude={"all": 0.85}, torso_pitch=16, head_pitch=32, stride=0.7),
-    "bouncy": StyleProfile(tempo=1 / 1.15, amplitude={"arms": 1.25}, bounce=0.03),
+                        head_pitch=-10, stride=0.65, tail_pitch=35),
+    "proud": StyleProfile(amplitude={"arms": 1.45, "legs": 1.1}, torso_pitch=-14, head_pitch=-10, stride=1.1,
+                          tail_pitch=-35),
+    "sad": StyleProfile(tempo=1.12, amplitude={"all": 0.85}, torso_pitch=16, head_pitch=32, stride=0.7,
+                        tail_pitch=40),
+    "bouncy": StyleProfile(tempo=1 / 1.15, amplitude={"arms": 1.25}, bounce=0.03, tail_pitch=-20),
     "zombie": StyleProfile(tempo=1.15, amplitude={"arms": 0.7, "legs": 0.9}, torso_pitch=6, head_pitch=10,
-                           arm_raise=75, stride=0.7),
+                           arm_raise=75, stride=0.7, tail_pitch=-25,
+                           standing=dict(amplitude={"arms": 0.75, "legs": 0.9}, torso_pitch=12, head_pitch=18,
+                                         head_tilt=30, roll=7)),
     "sneaky": StyleProfile(tempo=1.2, amplitude={"legs": 0.9, "arms": 0.85}, torso_pitch=20, head_pitch=-10,
-                           arm_raise=20, stride=0.7),
+                           arm_raise=20, stride=0.7, tail_pitch=25),
     "robotic": StyleProfile(amplitude={"torso": 0.6, "arms": 0.7}, hold=3),
     "drunk": StyleProfile(tempo=1.1, amplitude={"arms": 1.2}, sway=0.06, roll=6),
     "arms_behind_back": StyleProfile(amplitude={"arms": 0.5}, arm_raise=-35),
     "hands_on_hips": StyleProfile(amplitude={"arms": 0.5}, arm_out=35),
     "limping": StyleProfile(tempo=1.1, limp=0.6, roll=8),
-    "energetic": StyleProfile(tempo=1 / 1.15, amplitude={"legs": 1.15, "arms": 1.25}, torso_pitch=5, stride=1.3),
+    "energetic": StyleProfile(tempo=1 / 1.15, amplitude={"legs": 1.15, "arms": 1.25}, torso_pitch=5, stride=1.3,
+                               tail_pitch=-20),
     "heavy": StyleProfile(tempo=1.2, amplitude={"legs": 0.9}, arm_out=18, roll=5, stride=0.8),
     "tiptoe": StyleProfile(tempo=1.1, amplitude={"legs": 0.85, "arms": 0.8}, bounce=0.01, stride=0.8),
 }
@@ -120,10 +142,12 @@ class CharacterFrame:
     forward: np.ndarray
     parts: BodyParts
     spine: tuple[int, ...]       # root -> head path (joint 0 excluded), torso joints only
+    bend: tuple[int, ...]        # the part of ``spine`` that pitch bends (a quadruped's neck)
     arm_roots: tuple[int, ...]   # first joint of each arm chain
     standing_arms: tuple[int, ...]  # the arm roots whose arm stands on the ground (forelegs)
     leg_roots: tuple[int, ...]
     length: float                # character length (file units)
+    tail: tuple[int, ...] = ()   # torso joints behind the hips, off the spine path
 
 
 def _children(parents: np.ndarray) -> list[list[int]]:
@@ -147,17 +171,9 @@ def character_frame(skeleton: Skeleton) -> CharacterFrame:
     parts = body_parts(skeleton)
     pos, _ = skeleton.rest_global()
     parents = np.asarray(skeleton.parents)
+    left, up, fwd = (v / np.linalg.norm(v) for v in (left, up, fwd))
+    length = character_length(skeleton)
     torso = list(parts.groups["torso"])
-    spine: tuple[int, ...] = ()
-    if torso:
-        root = pos[0]
-        head = max(torso, key=lambda j: float((pos[j] - root) @ (fwd + up)))
-        path = []
-        j = head
-        while j > 0:
-            path.append(j)
-            j = int(parents[j])
-        spine = tuple(reversed(path))
     roots = {}
     for name in BODY_PARTS:
         g = set(parts.groups[name])
@@ -167,8 +183,53 @@ def character_frame(skeleton: Skeleton) -> CharacterFrame:
     ground = set(ground_joints(skeleton))
     standing = tuple(j for name in ("left_arm", "right_arm") for j in roots[name][:1]
                      if ground & set(parts.groups[name]))
-    return CharacterFrame(left / np.linalg.norm(left), up / np.linalg.norm(up), fwd / np.linalg.norm(fwd),
-                          parts, spine, arm_roots, standing, leg_roots, character_length(skeleton))
+    spine: tuple[int, ...] = ()
+    bend: tuple[int, ...] = ()
+    if torso:
+        head = _head_joint(skeleton, torso, pos, left, up, fwd, length)
+        path = []
+        j = head
+        while j > 0:
+            path.append(j)
+            j = int(parents[j])
+        spine = bend = tuple(reversed(path))
+        attach = {int(parents[j]) for j in standing}
+        if standing and len(attach) == 1 and attach <= set(spine[:-1]):
+            bend = spine[spine.index(attach.pop()) + 1:]    # the neck, beyond the forelegs
+    return CharacterFrame(left, up, fwd, parts, spine, bend, arm_roots, standing, leg_roots, length,
+                          _tail(skeleton, set(torso) - set(spine), pos, fwd, leg_roots, length))
+
+
+def _tail(skeleton: Skeleton, candidates: set[int], pos: np.ndarray, fwd: np.ndarray,
+          leg_roots: tuple[int, ...], length: float) -> tuple[int, ...]:
+    """The torso joints (``candidates``: off the spine path) that lie behind every leg's
+    root by more than 5 % of the character's length. A joint left at the world origin with
+    its parent far from it (a 0 A.D. helper bone without a rest pose) is not one."""
+    if not leg_roots:
+        return ()
+    parents = np.asarray(skeleton.parents)
+    hips = min(float(pos[j] @ fwd) for j in leg_roots)
+    broken = {j for j in candidates if parents[j] >= 0 and np.linalg.norm(pos[j]) < 1e-6 * length
+              and np.linalg.norm(pos[parents[j]]) > 0.1 * length}
+    return tuple(j for j in sorted(candidates - broken) if float(pos[j] @ fwd) < hips - 0.05 * length)
+
+
+def _head_joint(skeleton: Skeleton, torso: list[int], pos: np.ndarray, left: np.ndarray, up: np.ndarray,
+                fwd: np.ndarray, length: float) -> int:
+    """The torso joint farthest up and forward, moved to its parent while it is off the
+    midline (an ear) or a leaf that has siblings (a jaw, an ear tip)."""
+    parents = np.asarray(skeleton.parents)
+    ch = _children(parents)
+    head = max(torso, key=lambda j: float((pos[j] - pos[0]) @ (fwd + up)))
+    same = [j for j in torso if np.linalg.norm(pos[j] - pos[head]) < 1e-3 * length]
+    head = min(same, key=lambda j: (len(ch[j]), j))   # of joints at one place, the leaf
+    while head > 0:
+        off_midline = abs(float((pos[head] - pos[0]) @ left)) > 0.02 * length
+        appendage = not ch[head] and len(ch[int(parents[head])]) > 1
+        if not (off_midline or appendage) or int(parents[head]) <= 0:
+            break
+        head = int(parents[head])
+    return head
 
 
 def gait_period(motion: Motion) -> float:
@@ -212,15 +273,21 @@ def _offset(skeleton: Skeleton, q: np.ndarray, joint: int, axis_world: np.ndarra
     frame), the sign chosen so that the end of its subtree moves along ``want``."""
     if abs(angle) < 1e-9:
         return q
-    pos, grot = skeleton.rest_global()
-    ch = _children(np.asarray(skeleton.parents))
-    end = _end_of(joint, ch, pos, allowed)
-    axis_local = rot.q_rotate(rot.q_conj(grot[joint]), axis_world)
-    arm = pos[end] - pos[joint]
-    move = np.cross(axis_world, arm)              # where +angle moves the end (small angles)
-    if float(move @ want) < 0:
-        angle = -angle
-    off = rot.axis_angle_q(axis_local, angle)
+    pos = skeleton.rest_global()[0]
+    end = _end_of(joint, _children(np.asarray(skeleton.parents)), pos, allowed)
+    if end == joint:                                      # nothing below it to move
+        return q
+    move = np.cross(axis_world, pos[end] - pos[joint])   # where +angle moves the end (small angles)
+    return _turn(skeleton, q, joint, axis_world, -angle if float(move @ want) < 0 else angle)
+
+
+def _turn(skeleton: Skeleton, q: np.ndarray, joint: int, axis_world: np.ndarray, angle: float) -> np.ndarray:
+    """Turn ``joint`` by ``angle`` (rad, right-handed) about a world axis expressed in the
+    joint's rest frame."""
+    if abs(angle) < 1e-9:
+        return q
+    grot = skeleton.rest_global()[1]
+    off = rot.axis_angle_q(rot.q_rotate(rot.q_conj(grot[joint]), axis_world), angle)
     out = np.array(q)
     out[:, joint] = rot.q_mul(q[:, joint], off[None])
     return out
@@ -238,6 +305,8 @@ def stylize_character(motion: Motion, style: str, intensity: float = 1.0, frame:
     if style == "neutral" or intensity == 0.0:
         return motion
     fr = frame or character_frame(motion.skeleton)
+    if fr.standing_arms and p.standing:
+        p = dataclasses.replace(p, **p.standing)
     sk = motion.skeleton
     i = float(intensity)
     lerp = lambda v, one=1.0: one + (v - one) * i  # noqa: E731
@@ -251,15 +320,27 @@ def stylize_character(motion: Motion, style: str, intensity: float = 1.0, frame:
             for j in fr.parts.groups[name]:
                 if j > 0:
                     q[:, j] = _scale_about_mean(q[:, j], a)
-    # posture: spine pitch, head pitch, arms
-    torso = set(fr.parts.groups["torso"])
-    down_fwd = fr.forward - fr.up
-    if fr.spine:
-        body, head = (fr.spine[:-2], fr.spine[-2:]) if len(fr.spine) > 2 else (fr.spine, ())
+    # posture: spine pitch, head pitch and tilt, arms
+    if fr.bend:
+        body, head = (fr.bend[:-2], fr.bend[-2:]) if len(fr.bend) > 2 else (fr.bend, ())
+        pitch = np.cross(fr.up, fr.forward)           # +angle turns up towards forward
         for j in body:
-            q = _offset(sk, q, j, fr.left, np.deg2rad(p.torso_pitch * i) / max(len(body), 1), down_fwd, torso)
-        for j in head:
-            q = _offset(sk, q, j, fr.left, np.deg2rad(p.head_pitch * i) / len(head), down_fwd, torso)
+            q = _turn(sk, q, j, pitch, np.deg2rad(p.torso_pitch * i) / max(len(body), 1))
+        for j in head or body[-1:]:
+            q = _turn(sk, q, j, pitch, np.deg2rad(p.head_pitch * i) / len(head or body[-1:]))
+        if p.head_tilt:
+            # a sideways bend of the neck: each joint turns about the axis across its way
+            # to the head and the left axis (forward on an upright neck, up on a level one)
+            pos = sk.rest_global()[0]
+            for j in fr.bend:
+                to_head = pos[fr.spine[-1]] - pos[j] if j != fr.spine[-1] else pos[j] - pos[sk.parents[j]]
+                axis = np.cross(to_head, fr.left)
+                if np.linalg.norm(axis) > 1e-9:
+                    q = _turn(sk, q, j, axis / np.linalg.norm(axis), np.deg2rad(p.head_tilt * i) / len(fr.bend))
+    if p.tail_pitch and fr.tail:
+        tail = set(fr.tail)
+        for j in fr.tail:
+            q = _offset(sk, q, j, fr.left, np.deg2rad(p.tail_pitch * i) / len(fr.tail), -fr.up, tail)
     for j in fr.arm_roots:
         arm = set(fr.parts.groups["left_arm"]) | set(fr.parts.groups["right_arm"])
         k = STANDING_ARM_POSTURE if j in fr.standing_arms else 1.0  # a foreleg carries the body

@@ -54,6 +54,8 @@ def _default_data() -> list[Path]:
 
 
 def _parser() -> argparse.ArgumentParser:
+    from motions_training.tsd_model import TSD_PRESETS
+
     p = argparse.ArgumentParser(prog="motions-train", description=__doc__.split("\n\n")[0])
     p.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")
@@ -78,7 +80,7 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--animation", default=None, help="clip name (glTF); NAME[START:STOP] takes a frame range")
     c.add_argument("--out", type=Path, required=True, help="run directory (created)")
     c.add_argument("--style-model", type=Path, default=None, help=f"stage-1 model (default: {DEFAULT_STYLE_MODEL.relative_to(REPO)})")
-    c.add_argument("--config", default="cpu", choices=["cpu", "paper", "tiny"])
+    c.add_argument("--config", default="cpu", choices=sorted(TSD_PRESETS), help="network size preset (tsd_model.TSD_PRESETS)")
     c.add_argument("--steps", type=int, default=None)
     c.add_argument("--batch", type=int, default=None)
     c.add_argument("--seed", type=int, default=0)

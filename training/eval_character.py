@@ -99,7 +99,7 @@ def evaluate_character(run: Path, prompts=DEFAULT_PROMPTS, seeds=(0, 1), steps: 
             feats = np.stack([stats.normalize(motion_to_features(m, unit, lay)) for m in ms])
             x = torch.from_numpy(feats.astype(np.float32))
             # canonical view of the output (Eq. 10): E(linear(blend(f_Ω)))
-            fo, _ = model._canonical(x, torch.zeros(len(ms)), torch.from_numpy(f_p[None].repeat(len(ms), 0)))
+            fo, _, _ = model._canonical(x, torch.zeros(len(ms)), torch.from_numpy(f_p[None].repeat(len(ms), 0)))
             st = model._stylise(fo, torch.from_numpy(mu[None].repeat(len(ms), 0)),
                                 torch.from_numpy(sigma[None].repeat(len(ms), 0)))
             blend = (1 - alpha) * fo + alpha * st

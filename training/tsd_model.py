@@ -125,6 +125,10 @@ class TSDConfig:
             clip (docs/training.md, "Why α = 1 was static").
         translated: joints whose animated translation is a feature (``FeatureLayout``);
             the root net predicts their 3·K channels after (vx, vz, y).
+        detail_head: add a full-rate linear head on the QnA encoder's features f_x
+            (C → N·6, zero at init) to the joint channels of both branches: the detail
+            the joint-token stage's stride ``joint_stride`` cannot carry (issue 13: a
+            longer stride, a cheaper step).
     """
 
     char_dim: int
@@ -148,6 +152,7 @@ class TSDConfig:
     style_cond: bool = False
     absolute_time: bool = True
     translated: tuple[int, ...] = ()
+    detail_head: bool = False
 
     def __post_init__(self) -> None:
         if isinstance(self.qna, dict):
@@ -206,13 +211,22 @@ TSD_PRESETS: dict[str, dict[str, Any]] = {
     # As published: C = 512; SinMDM's QnA with 8 blocks, 4 heads, 3-frame windows.
     "paper": dict(dim=512, qna=dict(dim=512, blocks=8, heads=4, window=3, ffn=1024, drop_path=0.5, time_dim=512),
                   dec_layers=4, heads=8, ffn=1024, dropout=0.1, root_hidden=128, joint_stride=1),
-    # 2 CPU cores: one denoise step of a 240-frame, 37-joint clip = 1.10 GFLOP (measured with
-    # measure_denoise_cost: QnA 0.11, D 0.45, diffusion decoder + heads + root net 0.54).
-    # At full rate D alone costs 0.90 and the step 2.06 (2.81 with self-attention), hence
-    # the stride 2 and the cross-attention-only decoder layers (paper §3.2).
-    "cpu": dict(dim=64, qna=dict(dim=64, blocks=8, heads=4, window=3, ffn=128, drop_path=0.5, time_dim=128),
-                dec_layers=2, heads=4, ffn=96, dropout=0.0, root_hidden=64, joint_stride=2,
-                dec_self_attention=False),
+    # 2 CPU cores (session 8, issue 13): the joint-token stage (D and the diffusion decoder)
+    # runs at every 6th frame with one cross-attention decoder layer, and a full-rate linear
+    # head on the QnA features carries the detail that stride cannot; 4 QnA blocks. One step
+    # is ×1.2-1.3 the speed of the SinMDM-sized reference at 240 frames (it was ×0.44-0.47
+    # as "cpu-s2"), a 3000-step run takes 4-5 CPU minutes instead of 9-11, and the probe's
+    # figures hold (docs/performance.md, "A cheaper step").
+    "cpu": dict(dim=64, qna=dict(dim=64, blocks=4, heads=4, window=3, ffn=128, drop_path=0.5, time_dim=128),
+                dec_layers=1, heads=4, ffn=96, dropout=0.0, root_hidden=64, joint_stride=6,
+                dec_self_attention=False, detail_head=True),
+    # The layout of the bundles up to session 7: 1.10 GFLOP per step of a 240-frame, 37-joint
+    # clip (measure_denoise_cost: QnA 0.11, D 0.45, diffusion decoder + heads + root net 0.54);
+    # at full rate D alone costs 0.90 and the step 2.06 (2.81 with self-attention), hence the
+    # stride 2 and the cross-attention-only decoder layers (paper §3.2).
+    "cpu-s2": dict(dim=64, qna=dict(dim=64, blocks=8, heads=4, window=3, ffn=128, drop_path=0.5, time_dim=128),
+                   dec_layers=2, heads=4, ffn=96, dropout=0.0, root_hidden=64, joint_stride=2,
+                   dec_self_attention=False),
     # CI smoke tests only.
     "tiny": dict(dim=16, qna=dict(dim=16, blocks=8, heads=2, window=3, ffn=32, drop_path=0.1),
                  dec_layers=1, heads=2, ffn=32, dropout=0.0, root_hidden=16, joint_stride=1),
@@ -434,6 +448,10 @@ class TSDModel(nn.Module):
             for lin in (self.style_embed[2], self.style_root):       # zero at init: starts as the paper's TSD
                 nn.init.zeros_(lin.weight)
                 nn.init.zeros_(lin.bias)
+        if c.detail_head:
+            self.detail = nn.Linear(c.dim, c.num_joints * 6)
+            nn.init.zeros_(self.detail.weight)
+            nn.init.zeros_(self.detail.bias)
         # the reference style statistics for relative AdaIN (set from the prompt bank)
         self.register_buffer("style_mu_ref", torch.zeros(c.dim))
         self.register_buffer("style_sigma_ref", torch.ones(c.dim))
@@ -497,8 +515,9 @@ class TSDModel(nn.Module):
 
     def _canonical(self, x_s: torch.Tensor, s: torch.Tensor, f_p: torch.Tensor,
                    style: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None
-                   ) -> tuple[torch.Tensor, torch.Tensor]:
-        """(f_Ω (B, T', NΩ, C), root (B, T, 3)); ``style`` = (μ, σ, α) for ``style_cond``."""
+                   ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+        """(f_Ω (B, T', NΩ, C), root (B, T, 3), full-rate detail (B, T, N·6) or None);
+        ``style`` = (μ, σ, α) for ``style_cond``."""
         cond = cond_root = None
         if self.config.style_cond and style is not None:
             mu, sigma, alpha = style
@@ -507,10 +526,12 @@ class TSDModel(nn.Module):
             cond_root = self.style_root(cond)                                # (B, root_hidden)
         f_x = self.encoder(x_s, s, cond)                                    # (B, T, C)
         root = self.root_net(x_s, s, cond_root)                             # (B, T, 3)
+        detail = self.detail(f_x) if self.config.detail_head else None      # (B, T, N·6)
         f_x = temporal_downsample(f_x, self.config.joint_stride)            # (B, T', C)
         if self.config.clip_style:
             f_p = torch.zeros_like(f_p)
-        return self.canonical(f_p, f_x, absolute_time=self.config.absolute_time), root   # Eq. 3 with f_x
+        f_omega = self.canonical(f_p, f_x, absolute_time=self.config.absolute_time)   # Eq. 3 with f_x
+        return f_omega, root, detail
 
     def _joints(self, f: torch.Tensor, t: int | torch.SymInt) -> torch.Tensor:
         """Diffusion decoder + heads on (B, T', NΩ, C) → (B, t, N·6) rotation channels."""
@@ -528,9 +549,11 @@ class TSDModel(nn.Module):
         """
         self._check(x_s, s)
         b, t = x_s.shape[0], x_s.shape[1]
-        f_omega, root = self._canonical(x_s, s, f_p)
+        f_omega, root, detail = self._canonical(x_s, s, f_p)
         styled = self._stylise(f_omega, mu, sigma)                          # (B, T', NΩ, C)
         joints = self._joints(torch.cat([f_omega, styled], dim=0), t)       # (2B, T, N·6)
+        if detail is not None:
+            joints = joints + torch.cat([detail, detail], dim=0)
         root2 = torch.cat([root, root], dim=0)
         x0 = torch.cat([joints, root2], dim=-1)                             # (2B, T, N·6+3)
         f_styled = temporal_upsample(styled, self.config.joint_stride, t)   # (B, T, NΩ, C)
@@ -544,11 +567,12 @@ class TSDModel(nn.Module):
         This is the graph exported as ``denoiser.onnx``."""
         self._check(x_s, s)
         t = x_s.shape[1]
-        f_omega, root = self._canonical(x_s, s, f_p, (mu, sigma, alpha))
+        f_omega, root, detail = self._canonical(x_s, s, f_p, (mu, sigma, alpha))
         styled = self._stylise(f_omega, mu, sigma)
         a = alpha.to(f_omega.dtype).reshape(-1, 1, 1, 1)
         f = (1.0 - a) * f_omega + a * styled
-        return torch.cat([self._joints(f, t), root], dim=-1)
+        joints = self._joints(f, t) if detail is None else self._joints(f, t) + detail
+        return torch.cat([joints, root], dim=-1)
 
 
 class DenoiseGraph(nn.Module):
