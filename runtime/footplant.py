@@ -27,6 +27,7 @@
    and the root are untouched, so the style of the clip is kept. (The two-bone solution of
    before moved only the top joint and the knee of the Wuson's four- and five-joint legs,
    which stand at 0.98-1.0 of that reach, and turned the knee about twice as far.)
+   Steps 3-5 run twice (``passes``): contacts the first round's IK created are locked too.
 6. root motion (``RootMotion``): ``bake`` keeps the travel found in 2 (feet planted in the
    world), ``keep`` gives the root back its own path (for an in-place clip the feet then
    slide back uniformly at the travel speed, as an engine that moves the character
@@ -180,7 +181,7 @@ def _targets(pos: np.ndarray, steps: np.ndarray, blend: int) -> tuple[np.ndarray
 
 def plant_feet(motion: Motion, *, root_motion: RootMotion | str = RootMotion.KEEP, height_tol: float = HEIGHT_TOL,
                speed_tol: float | None = None, ground: dict[int, float] | None = None, blend_frames: int = 4,
-               min_frames: int = 2, max_shift: float = MAX_SHIFT) -> PlantResult:
+               min_frames: int = 2, max_shift: float = MAX_SHIFT, passes: int = 2) -> PlantResult:
     """Lock the feet in contact (module docstring).
 
     Args:
@@ -203,6 +204,11 @@ def plant_feet(motion: Motion, *, root_motion: RootMotion | str = RootMotion.KEE
             length: a foot that shuffles along the ground through a long contact is held
             back by at most this (its sliding is reduced, not removed) instead of yanking
             the leg.
+        passes: rounds of steps 3-5. A round moves feet, and the contact rule can then
+            find a frame pair it did not see before (a foot that the IK brought into the
+            bottom quarter of its lift, next to a locked run); the second round locks it.
+            On the spearman's sampled loops one round left up to 0.19 lengths/s of skating
+            where two leave at most 0.04 (docs/game-ready.md, "Session 8").
 
     Returns:
         a ``PlantResult``.
@@ -224,27 +230,30 @@ def plant_feet(motion: Motion, *, root_motion: RootMotion | str = RootMotion.KEE
         ground = np.minimum([ground.get(c, low[k]) for k, c in enumerate(feet)], low)
     c0 = foot_contacts(motion, feet, height_tol, ground=ground, positions=pos0)
     travel = contact_travel(motion, feet, c0, positions=pos0, ground=ground)
-    moving = add_travel(motion, travel)
-    pos = moving.positions()
-    steps = clean_contacts(foot_contacts(moving, feet, height_tol, speed_tol, ground=ground, positions=pos),
-                           min_frames=min_frames)  # (F, K)
-    contact = np.zeros_like(steps)
-    local = moving.local_rot.copy()
-    lp = moving.local_translations() if moving.translated else None
+    planted = add_travel(motion, travel)
     rest, _ = sk.rest_global()
-    for k, chain in enumerate(chains):
-        c = chain[-1]
-        target, w, contact[:, k] = _targets(pos[:, c], steps[:, k], blend_frames)
-        on = w > 0
-        if not on.any():
-            continue
-        shift = w[on, None] * (target[on] - pos[on, c])  # (n, 3)
-        n = np.linalg.norm(shift, axis=1, keepdims=True)
-        leg = float(np.linalg.norm(np.diff(rest[list(chain)], axis=0), axis=-1).sum())
-        tgt = pos[on, c] + shift * np.minimum(1.0, max_shift * leg / np.maximum(n, 1e-12))
-        local[on] = chain_ik(sk, local[on], moving.root_pos[on], chain, tgt,
-                             local_pos=None if lp is None else lp[on])  # legs share no joints
-    planted = moving.replace(local_rot=local)
+    contact = np.zeros((f, len(feet)), bool)
+    for _ in range(passes):
+        moving = planted
+        pos = moving.positions()
+        steps = clean_contacts(foot_contacts(moving, feet, height_tol, speed_tol, ground=ground, positions=pos),
+                               min_frames=min_frames)  # (F, K)
+        local = moving.local_rot.copy()
+        lp = moving.local_translations() if moving.translated else None
+        for k, chain in enumerate(chains):
+            c = chain[-1]
+            target, w, now = _targets(pos[:, c], steps[:, k], blend_frames)
+            contact[:, k] |= now
+            on = w > 0
+            if not on.any():
+                continue
+            shift = w[on, None] * (target[on] - pos[on, c])  # (n, 3)
+            n = np.linalg.norm(shift, axis=1, keepdims=True)
+            leg = float(np.linalg.norm(np.diff(rest[list(chain)], axis=0), axis=-1).sum())
+            tgt = pos[on, c] + shift * np.minimum(1.0, max_shift * leg / np.maximum(n, 1e-12))
+            local[on] = chain_ik(sk, local[on], moving.root_pos[on], chain, tgt,
+                                 local_pos=None if lp is None else lp[on])  # legs share no joints
+        planted = moving.replace(local_rot=local)
     if mode is RootMotion.KEEP:
         planted = add_travel(planted, -travel)
     elif mode is RootMotion.IN_PLACE:

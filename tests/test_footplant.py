@@ -273,3 +273,25 @@ def test_bake_puts_the_travel_on_the_horses_root_bone():
     spine = sk.names.index("spine")
     np.testing.assert_array_equal(baked.local_translations()[:, spine], m.local_translations()[:, spine])
     assert np.ptp(m.local_translations()[:, spine], axis=0).max() > 0  # the body moves on its own
+
+
+def test_a_second_round_locks_the_contacts_the_first_one_made():
+    """A loop the committed spearman bundle sampled (``motions-runtime stylize ... --loop``,
+    the DeepMimic walk as the prompt, seed 0, clip 1; session 8): one round of contacts and IK
+    leaves 0.135 lengths/s of skating, because the IK brings a foot into the bottom of its
+    lift next to a locked run; the default two rounds leave less than the source's own
+    0.055 (docs/game-ready.md, "Session 8")."""
+    import motions_runtime.footplant as fp
+    from motions_runtime.motion import Motion
+
+    char = REPO / "data" / "characters" / "zeroad" / "human_male_spearman.glb"
+    sk = load_motion(char, animation="walk").skeleton
+    d = np.load(REPO / "tests" / "data" / "spearman_sampled_loop.npz")
+    m = Motion(sk, d["local_rot"], d["root_pos"], float(d["fps"]), "sampled",
+               tuple(int(j) for j in d["translated"]), d["joint_pos"])
+    one = fp.plant_feet(fp._tile_loop(m, 3), root_motion=RootMotion.BAKE, passes=1).motion
+    two = fp.plant_feet(fp._tile_loop(m, 3), root_motion=RootMotion.BAKE).motion
+    n = m.num_frames - 1
+    assert metrics.foot_skating(one.slice(n, 2 * n + 1)) > 0.1
+    assert metrics.foot_skating(two.slice(n, 2 * n + 1)) < 0.055
+    assert metrics.foot_skating(fp.finish_clip(m, root_motion=RootMotion.BAKE, loop=True)) < 0.055
