@@ -59,7 +59,7 @@ class CharacterTrainConfig:
     """Optimisation settings of stage 2 (saved in the run's config.json)."""
 
     model: str = "cpu"               # a preset of tsd_model.TSD_PRESETS
-    steps: int = 3000                # the default preset: ~15 CPU-minutes for a 37-joint character
+    steps: int = 6000                # the default preset: ~9 CPU-minutes for a 37-joint character (session 8)
     batch: int = 8
     crop: int = 96                   # frames per training crop (the clip if shorter)
     lr: float = 3e-4
