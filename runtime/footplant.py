@@ -1,4 +1,4 @@
-"""Planted feet: lock the feet in contact with analytic two-bone IK (issue 15), numpy only.
+"""Planted feet: lock the feet in contact with IK over the whole leg (issue 15), numpy only.
 
 ``plant_feet(motion)``:
 
@@ -208,7 +208,7 @@ def plant_feet(motion: Motion, *, root_motion: RootMotion | str = RootMotion.KEE
             find a frame pair it did not see before (a foot that the IK brought into the
             bottom quarter of its lift, next to a locked run); the second round locks it.
             On the spearman's sampled loops one round left up to 0.19 lengths/s of skating
-            where two leave at most 0.04 (docs/game-ready.md, "Session 8").
+            where two leave at most 0.043 (docs/game-ready.md, "Session 8").
 
     Returns:
         a ``PlantResult``.

@@ -326,8 +326,9 @@ def stylize_character(motion: Motion, style: str, intensity: float = 1.0, frame:
         pitch = np.cross(fr.up, fr.forward)           # +angle turns up towards forward
         for j in body:
             q = _turn(sk, q, j, pitch, np.deg2rad(p.torso_pitch * i) / max(len(body), 1))
-        for j in head or body[-1:]:
-            q = _turn(sk, q, j, pitch, np.deg2rad(p.head_pitch * i) / len(head or body[-1:]))
+        tip = head or body[-1:]                        # a short path: its last joint nods
+        for j in tip:
+            q = _turn(sk, q, j, pitch, np.deg2rad(p.head_pitch * i) / len(tip))
         if p.head_tilt:
             # a sideways bend of the neck: each joint turns about the axis across its way
             # to the head and the left axis (forward on an upright neck, up on a level one)

@@ -214,7 +214,8 @@ TSD_PRESETS: dict[str, dict[str, Any]] = {
     # 2 CPU cores (session 8, issue 13): the joint-token stage (D and the diffusion decoder)
     # runs at every 6th frame with one cross-attention decoder layer, and a full-rate linear
     # head on the QnA features carries the detail that stride cannot; 4 QnA blocks. One step
-    # is ×1.2-1.3 the speed of the SinMDM-sized reference at 240 frames (it was ×0.44-0.47
+    # is ×0.93-1.08 the speed of the SinMDM-sized reference at 240 frames by wall time,
+    # ×1.00-1.19 by CPU time, over four runs (it was ×0.37-0.47
     # as "cpu-s2"), 3000 steps take 4-5 CPU minutes instead of 9-11, and the probe's figures
     # hold; the default run is 6000 steps in the old budget (docs/training.md, "A cheaper
     # layout"; docs/performance.md, "A cheaper step").
