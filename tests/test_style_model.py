@@ -144,6 +144,21 @@ def test_decoder_frame_depends_only_on_its_key_window():
         assert float((other - ref).abs().amin(dim=(0, 2, 3)).min()) > 0
 
 
+def test_decoder_queries_once_in_eval_are_the_per_frame_queries_of_training():
+    """In eval, D's first self-attention runs once on the frame-independent queries and the
+    cross-attention broadcasts them (issue 13); in training every (sample, frame) has its own
+    copy. Without dropout the two are one function, with or without the absolute time code."""
+    for absolute_time in (False, True):
+        d = tiny(dropout=0.0).decoder
+        g = torch.Generator().manual_seed(3)
+        f_p, f_m = torch.randn(2, d.config.dim, generator=g), torch.randn(2, 11, d.config.dim, generator=g)
+        with torch.no_grad():
+            once = d.eval()(f_p, f_m, absolute_time=absolute_time)
+            per_frame = d.train()(f_p, f_m, absolute_time=absolute_time)
+        assert once.shape == per_frame.shape == (2, 11, N_OMEGA, d.config.dim)
+        torch.testing.assert_close(once, per_frame, rtol=1e-5, atol=1e-6)
+
+
 def test_decoder_without_style_key_ignores_f_p():
     model = tiny(use_style_key=False)
     f_p, f_m = torch.randn(2, 16), torch.randn(2, 9, 16)

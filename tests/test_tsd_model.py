@@ -20,6 +20,7 @@ from motions_training.tsd_model import (
     TSD_PRESETS,
     DenoiseGraph,
     TSDConfig,
+    DiffusionDecoder,
     TSDModel,
     measure_denoise_cost,
     temporal_downsample,
@@ -89,6 +90,21 @@ def test_shapes_on_the_sample_skeletons(n: int, style_tiny: StyleModel) -> None:
     torch.testing.assert_close(out.x0_content[..., -3:], out.x0_styled[..., -3:])
     y = model.denoise(x, s, f_p, mu, sigma, torch.full((2,), 0.5))
     assert y.shape == (2, 19, n * 6 + 3)
+
+
+@pytest.mark.parametrize("self_attention", [False, True])
+def test_decoder_queries_once_in_eval_are_the_per_frame_queries_of_training(self_attention: bool,
+                                                                            style_tiny: StyleModel) -> None:
+    """The diffusion decoder's queries are broadcast in eval and copied per (sample, frame)
+    in training (for dropout): without dropout, one function (issue 13)."""
+    cfg = tsd_config("tiny", 9, dropout=0.0, dec_self_attention=self_attention)
+    dec = DiffusionDecoder(cfg, _random_skeleton(9).adjacency())
+    f = torch.randn(2, 7, N_OMEGA, cfg.dim, generator=torch.Generator().manual_seed(1))
+    pos = torch.arange(7, dtype=torch.float32)
+    with torch.no_grad():
+        once, per_frame = dec.eval()(f, pos), dec.train()(f, pos)
+    assert once.shape == per_frame.shape == (2, 7, 9 * 6)
+    torch.testing.assert_close(once, per_frame, rtol=1e-5, atol=1e-6)
 
 
 def test_tau_phi_gcl_uses_the_character_adjacency(style_tiny: StyleModel) -> None:

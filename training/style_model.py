@@ -385,12 +385,18 @@ class CanonicalDecoder(nn.Module):
         positions can tie the clip's phase to them (docs/training.md, "Why α = 1 was static")."""
         b, t = f_m.shape[0], f_m.shape[1]
         memory, mask = self._memory(f_p, f_m, padding_mask)
-        pos = torch.arange(t, device=f_m.device, dtype=torch.float32)
-        if not absolute_time:
-            pos = pos * 0.0
-        time = self.time_proj(self.time_code(pos))                        # (T, C)
-        q = self.tet().unsqueeze(0) + time.unsqueeze(1)                   # (T, NΩ, C)
-        h = q.unsqueeze(0).expand(b, -1, -1, -1)                          # (B, T, NΩ, C)
+        if absolute_time:
+            pos = torch.arange(t, device=f_m.device, dtype=torch.float32)
+        else:
+            pos = torch.zeros(1, device=f_m.device)                       # one code for every frame
+        time = self.time_proj(self.time_code(pos))                        # (T or 1, C)
+        h = (self.tet().unsqueeze(0) + time.unsqueeze(1)).unsqueeze(0)    # (1, T or 1, NΩ, C)
+        if self.training:
+            # dropout draws its masks per (sample, frame, token): give each its own query
+            h = h.expand(b, t, -1, -1)                                    # (B, T, NΩ, C)
+        # else the first layer's self-attention runs once on the queries, not once per
+        # frame (the same function; a graph's optimiser folds it into a constant), and the
+        # cross-attention broadcasts them to (B, T, NΩ, C) (issue 13)
         for layer in self.layers:
             h = layer(h, memory, memory_mask=mask)
         return self.norm(h)                                               # f_Ω

@@ -214,9 +214,9 @@ TSD_PRESETS: dict[str, dict[str, Any]] = {
     # 2 CPU cores (session 8, issue 13): the joint-token stage (D and the diffusion decoder)
     # runs at every 6th frame with one cross-attention decoder layer, and a full-rate linear
     # head on the QnA features carries the detail that stride cannot; 4 QnA blocks. One step
-    # is ×0.93-1.08 the speed of the SinMDM-sized reference at 240 frames by wall time,
-    # ×1.00-1.19 by CPU time, over four runs (it was ×0.37-0.47
-    # as "cpu-s2"), 3000 steps take 4-5 CPU minutes instead of 9-11, and the probe's figures
+    # is ×1.12-1.16 the speed of the SinMDM-sized reference at 240 frames by wall time,
+    # ×1.20-1.25 by CPU time, over four runs, since the decoders' frame-independent queries
+    # are computed once (session 9; ×0.93-1.08 before; it was ×0.37-0.47 as "cpu-s2"), 3000 steps take 4-5 CPU minutes instead of 9-11, and the probe's figures
     # hold; the default run is 6000 steps in the old budget (docs/training.md, "A cheaper
     # layout"; docs/performance.md, "A cheaper step").
     "cpu": dict(dim=64, qna=dict(dim=64, blocks=4, heads=4, window=3, ffn=128, drop_path=0.5, time_dim=128),
@@ -355,9 +355,9 @@ class DiffusionDecoder(nn.Module):
         q = self.tet().unsqueeze(0)                                         # (1, N, C)
         if self.time_code is not None:
             q = q + self.time_proj(self.time_code(pos)).unsqueeze(1)        # (T', N, C)
-        else:
-            q = q.expand(t, -1, -1)
-        h = q.unsqueeze(0).expand(b, -1, -1, -1)                            # (B, T', N, C)
+        h = q.unsqueeze(0)                                                  # (1, T' or 1, N, C)
+        if self.training:  # per-(sample, frame) dropout masks, as CanonicalDecoder.forward
+            h = h.expand(b, t, -1, -1)                                      # (B, T', N, C)
         for layer in self.layers:
             h = layer(h, f)
         return self.heads(self.norm(h))                                     # (B, T', N·6)
