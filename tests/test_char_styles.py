@@ -183,3 +183,25 @@ def test_gait_period_of_a_looped_clip(spearman):
 def test_unknown_style_is_a_clear_error(wuson):
     with pytest.raises(Exception, match="no character style profile"):
         cs.stylize_character(wuson, "moonwalk")
+
+
+@pytest.mark.parametrize("which", ["horse", "wuson"])
+def test_a_quadrupeds_old_lowers_its_head_and_tucks_its_tail_further(which, request, monkeypatch):
+    """On four legs the neck and the tail are all the posture a style has: a quadruped's old
+    (``StyleProfile.standing``) lowers the head and tucks the tail further than the biped's
+    hunch would, and moves apart from zombie's posture (docs/training.md, "Quadruped
+    postures, stronger")."""
+    import dataclasses
+
+    m = request.getfixturevalue(which)
+    fr = cs.character_frame(m.skeleton)
+    full = cs.stylize_character(m, "old", 1.0, fr)
+    zombie = cs.stylize_character(m, "zombie", 1.0, fr)
+    monkeypatch.setitem(cs.PROFILES, "old", dataclasses.replace(cs.PROFILES["old"], standing={}))
+    plain = cs.stylize_character(m, "old", 1.0, fr)
+    down = lambda x: float((_head_offset(x, fr) - _head_offset(m, fr)) @ -fr.up)  # noqa: E731
+    assert down(full) > down(plain) + 0.005 * fr.length
+    tail = list(fr.tail)
+    assert pr.posture_distance(full.local_rot[:, tail], m.local_rot[:, tail]) > \
+        pr.posture_distance(plain.local_rot[:, tail], m.local_rot[:, tail])
+    assert pr.posture_distance(full, zombie) > pr.posture_distance(plain, zombie)

@@ -38,7 +38,11 @@ wanted 0.6–1.5 would fall out of it by its own small undershoot):
 - ``standing``: fields that replace the profile's own on a character whose arms stand on
   the ground. A quadruped cannot raise its forelegs like a zombie's arms
   (``STANDING_ARM_POSTURE``), so its zombie lurches with a low, cocked head and stiff
-  forelegs instead, a posture neither old (a low neck) nor sad (a hanging head) has.
+  forelegs instead, a posture neither old (a low neck) nor sad (a hanging head) has; and
+  a quadruped's old carries its neck lower and its tail more tucked than a biped's hunch
+  (45° each): on four legs the neck and the tail are all the posture a style has, and at
+  a biped's 32° / 35° two seeds of one prompt differed in posture almost as much as old
+  and zombie did (docs/training.md, "Quadruped postures, stronger").
 
 Signs are decided on the rest pose by forward kinematics, not by joint names, so the same
 profile hunches a biped's vertical spine and lowers a quadruped's neck. The head is the
@@ -102,7 +106,8 @@ class StyleProfile:
 PROFILES: dict[str, StyleProfile] = {
     "neutral": StyleProfile(),
     "old": StyleProfile(tempo=1.15, amplitude={"legs": 0.9, "arms": 0.8, "torso": 0.9}, torso_pitch=32,
-                        head_pitch=-10, stride=0.65, tail_pitch=35),
+                        head_pitch=-10, stride=0.65, tail_pitch=35,
+                        standing=dict(torso_pitch=45, tail_pitch=45)),
     "proud": StyleProfile(amplitude={"arms": 1.45, "legs": 1.1}, torso_pitch=-14, head_pitch=-10, stride=1.1,
                           tail_pitch=-35),
     "sad": StyleProfile(tempo=1.12, amplitude={"all": 0.85}, torso_pitch=16, head_pitch=32, stride=0.7,
@@ -110,8 +115,8 @@ PROFILES: dict[str, StyleProfile] = {
     "bouncy": StyleProfile(tempo=1 / 1.15, amplitude={"arms": 1.25}, bounce=0.03, tail_pitch=-20),
     "zombie": StyleProfile(tempo=1.15, amplitude={"arms": 0.7, "legs": 0.9}, torso_pitch=6, head_pitch=10,
                            arm_raise=75, stride=0.7, tail_pitch=-25,
-                           standing=dict(amplitude={"arms": 0.75, "legs": 0.9}, torso_pitch=12, head_pitch=18,
-                                         head_tilt=30, roll=7)),
+                           standing=dict(amplitude={"arms": 0.75, "legs": 0.9}, torso_pitch=12, head_pitch=25,
+                                         head_tilt=45, roll=7)),
     "sneaky": StyleProfile(tempo=1.2, amplitude={"legs": 0.9, "arms": 0.85}, torso_pitch=20, head_pitch=-10,
                            arm_raise=20, stride=0.7, tail_pitch=25),
     "robotic": StyleProfile(amplitude={"torso": 0.6, "arms": 0.7}, hold=3),
