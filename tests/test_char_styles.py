@@ -205,3 +205,34 @@ def test_a_quadrupeds_old_lowers_its_head_and_tucks_its_tail_further(which, requ
     assert pr.posture_distance(full.local_rot[:, tail], m.local_rot[:, tail]) > \
         pr.posture_distance(plain.local_rot[:, tail], m.local_rot[:, tail])
     assert pr.posture_distance(full, zombie) > pr.posture_distance(plain, zombie)
+
+
+@pytest.fixture(scope="module")
+def tiger():
+    return load_motion(DATA / "characters/zeroad/tiger.glb", animation="walk").resample(30.0)
+
+
+def test_a_head_under_the_root_is_carried_by_the_neck_beside_it(tiger):
+    """0 A.D.'s tiger hangs its head (and jaw) off the root and its neck off the chest: the
+    neck bends and carries the head rigidly (``CharacterFrame.carried``), so old lowers the
+    head with the neck instead of nodding it in place, and the head stays where the neck
+    ends (its distance to the neck's last joint is kept in every frame)."""
+    n = tiger.skeleton.names
+    fr = cs.character_frame(tiger.skeleton)
+    assert [n[j] for j in fr.bend] == ["neck_1", "neck_2", "head"] and n[fr.neck_end] == "neck_2"
+    assert sorted(n[j] for j in fr.carried) == ["head", "jaw"]
+    head, end = n.index("head"), fr.neck_end
+    old = cs.stylize_character(tiger, "old", 1.0, fr)
+    f = min(old.num_frames, tiger.num_frames)
+    p0, p1 = tiger.positions()[:f], old.positions()[:f]
+    np.testing.assert_allclose(np.linalg.norm(p1[:, head] - p1[:, end], axis=-1),
+                               np.linalg.norm(p0[:, head] - p0[:, end], axis=-1)[0], rtol=0.02)
+    drop = float(((p0[:, head] - p0[:, 0]) - (p1[:, head] - p1[:, 0])).mean(0) @ fr.up)
+    assert drop > 0.08 * fr.length
+    assert old.translated == tiger.translated           # the same channels: the feature layout holds
+    # only the carried joints' translations change (the tempo aside)
+    same = tiger.time_scaled(cs.PROFILES["old"].tempo)
+    keep = [k for k, j in enumerate(tiger.translated) if n[j] not in ("head", "jaw")]
+    moved = [k for k, j in enumerate(tiger.translated) if n[j] in ("head", "jaw")]
+    np.testing.assert_allclose(old.joint_pos[:, keep], same.joint_pos[:, keep], atol=1e-9)
+    assert np.abs(old.joint_pos[:, moved] - same.joint_pos[:, moved]).max() > 0.05 * fr.length

@@ -47,7 +47,11 @@ wanted 0.6–1.5 would fall out of it by its own small undershoot):
 Signs are decided on the rest pose by forward kinematics, not by joint names, so the same
 profile hunches a biped's vertical spine and lowers a quadruped's neck. The head is the
 torso joint farthest up and forward, moved to its parent while it is off the midline (an
-ear) or a leaf beside siblings (a jaw). Axes come from
+ear) or a leaf beside siblings (a jaw). A quadruped whose head hangs off the root (0 A.D.'s
+tiger: an IK-style rig, its neck a separate chain under the chest) bends the neck chain
+that ends nearest the head and carries the head, and a jaw at its place, rigidly with the
+neck's end (``CharacterFrame.carried``: their local rotations and animated translations
+change, no other channel), instead of nodding the head in place. Axes come from
 ``retarget.limb_facing`` (left, up, forward) or, where no limbs can be mapped, glTF's
 convention (+X left, +Y up, +Z forward).
 
@@ -153,6 +157,10 @@ class CharacterFrame:
     leg_roots: tuple[int, ...]
     length: float                # character length (file units)
     tail: tuple[int, ...] = ()   # torso joints behind the hips, off the spine path
+    # a head that hangs off the root (0 A.D.'s IK-style cats): the neck chain's last joint,
+    # and the joints (the head, a jaw at its place) carried rigidly with it (``_carry``)
+    neck_end: int | None = None
+    carried: tuple[int, ...] = ()
 
 
 def _children(parents: np.ndarray) -> list[list[int]]:
@@ -201,8 +209,41 @@ def character_frame(skeleton: Skeleton) -> CharacterFrame:
         attach = {int(parents[j]) for j in standing}
         if standing and len(attach) == 1 and attach <= set(spine[:-1]):
             bend = spine[spine.index(attach.pop()) + 1:]    # the neck, beyond the forelegs
+        elif standing and len(attach) == 1:
+            neck = _neck_beside(skeleton, attach.pop(), head, set(torso) - set(spine), pos, length)
+            if neck:                                        # the head hangs off the root
+                carried = tuple(j for j in torso if parents[j] == parents[head]
+                                and np.linalg.norm(pos[j] - pos[head]) < 1e-3 * length)
+                return CharacterFrame(left, up, fwd, parts, spine, neck + (head,), arm_roots, standing, leg_roots,
+                                      length, _tail(skeleton, set(torso) - set(spine) - set(neck), pos, fwd,
+                                                    leg_roots, length), neck[-1], carried)
     return CharacterFrame(left, up, fwd, parts, spine, bend, arm_roots, standing, leg_roots, length,
                           _tail(skeleton, set(torso) - set(spine), pos, fwd, leg_roots, length))
+
+
+def _neck_beside(skeleton: Skeleton, attach: int, head: int, candidates: set[int], pos: np.ndarray,
+                 length: float) -> tuple[int, ...]:
+    """A neck that does not lead to the head: the chain below the forelegs' attachment
+    (``candidates``: torso joints off the root-head path) whose end lies nearest the head,
+    within a quarter of the character's length, as the path from ``attach`` (exclusive) to
+    that end; () when there is none (the head then nods alone). 0 A.D.'s tiger has its head
+    under the root and its neck (``neck_1``, ``neck_2``) under the chest."""
+    parents = np.asarray(skeleton.parents)
+
+    def path(j: int) -> list[int] | None:
+        out = []
+        while j >= 0 and j != attach:
+            if j not in candidates:
+                return None
+            out.append(j)
+            j = int(parents[j])
+        return out[::-1] if j == attach else None
+
+    chains = [(float(np.linalg.norm(pos[j] - pos[head])), c) for j in candidates if (c := path(j))]
+    if not chains:
+        return ()
+    d, chain = min(chains, key=lambda x: (x[0], len(x[1])))
+    return tuple(chain) if d < 0.25 * length else ()
 
 
 def _tail(skeleton: Skeleton, candidates: set[int], pos: np.ndarray, fwd: np.ndarray,
@@ -286,6 +327,35 @@ def _offset(skeleton: Skeleton, q: np.ndarray, joint: int, axis_world: np.ndarra
     return _turn(skeleton, q, joint, axis_world, -angle if float(move @ want) < 0 else angle)
 
 
+def _carry(motion: Motion, q_before: np.ndarray, q_after: np.ndarray, fr: CharacterFrame
+           ) -> tuple[np.ndarray, np.ndarray | None]:
+    """Move ``fr.carried`` (a head under the root) rigidly with the end of the neck, from
+    its pose in ``q_before`` to its pose in ``q_after`` (F, J, 4): each carried joint's
+    world transform is composed with the neck end's change, ``G' = G1[n] G0[n]⁻¹ G`` (its
+    parent, not on the neck, does not move), and written back as its local rotation and,
+    for an animated translation (``motion.translated``), its local translation. A carried
+    joint whose translation is not animated only turns. Returns (local rotations, the
+    motion's ``joint_pos`` with the carried joints' translations replaced)."""
+    from motions_runtime.kinematics import fk_matrices
+
+    sk = motion.skeleton
+    lp = motion.local_translations()
+    g0 = fk_matrices(sk, q_before, motion.root_pos, world=False, local_pos=lp)       # (F, J, 4, 4)
+    g1 = fk_matrices(sk, q_after, motion.root_pos, world=False, local_pos=lp)
+    n = fr.neck_end
+    d = g1[:, n] @ np.linalg.inv(g0[:, n])                                         # (F, 4, 4)
+    q = np.array(q_after)
+    jp = None if motion.joint_pos is None else np.array(motion.joint_pos)
+    tr = {j: k for k, j in enumerate(motion.translated)}
+    for j in fr.carried:
+        local = np.linalg.inv(g0[:, sk.parents[j]]) @ d @ g1[:, j]                   # (F, 4, 4)
+        r = local[:, :3, :3] / sk.rest_scale[j][None, None, :]
+        q[:, j] = rot.q_normalize(rot.r_to_q(r))
+        if j in tr:
+            jp[:, tr[j]] = local[:, :3, 3]
+    return q, jp
+
+
 def _turn(skeleton: Skeleton, q: np.ndarray, joint: int, axis_world: np.ndarray, angle: float) -> np.ndarray:
     """Turn ``joint`` by ``angle`` (rad, right-handed) about a world axis expressed in the
     joint's rest frame."""
@@ -326,6 +396,8 @@ def stylize_character(motion: Motion, style: str, intensity: float = 1.0, frame:
                 if j > 0:
                     q[:, j] = _scale_about_mean(q[:, j], a)
     # posture: spine pitch, head pitch and tilt, arms
+    jp = motion.joint_pos
+    q_unbent = q.copy()
     if fr.bend:
         body, head = (fr.bend[:-2], fr.bend[-2:]) if len(fr.bend) > 2 else (fr.bend, ())
         pitch = np.cross(fr.up, fr.forward)           # +angle turns up towards forward
@@ -343,6 +415,8 @@ def stylize_character(motion: Motion, style: str, intensity: float = 1.0, frame:
                 axis = np.cross(to_head, fr.left)
                 if np.linalg.norm(axis) > 1e-9:
                     q = _turn(sk, q, j, axis / np.linalg.norm(axis), np.deg2rad(p.head_tilt * i) / len(fr.bend))
+        if fr.carried:
+            q, jp = _carry(motion, q_unbent, q, fr)
     if p.tail_pitch and fr.tail:
         tail = set(fr.tail)
         for j in fr.tail:
@@ -377,7 +451,7 @@ def stylize_character(motion: Motion, style: str, intensity: float = 1.0, frame:
         axis0 = rot.q_rotate(rot.q_conj(sk.rest_global()[1][0]), fr.forward)
         roll = rot.axis_angle_q(np.broadcast_to(axis0, (f, 3)), np.deg2rad(p.roll * i) * np.sin(ph))
         q[:, 0] = rot.q_mul(q[:, 0], roll)
-    m = motion.replace(local_rot=q, root_pos=r, name=f"{motion.name}+{style}@{i:g}")
+    m = motion.replace(local_rot=q, root_pos=r, joint_pos=jp, name=f"{motion.name}+{style}@{i:g}")
     if p.hold > 1:
         h = 1 + int(round((p.hold - 1) * i))
         idx = (np.arange(m.num_frames) // h) * h
