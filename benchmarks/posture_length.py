@@ -67,8 +67,9 @@ def main(argv: list[str] | None = None) -> int:
             clips = {}
             for text in PROMPTS:
                 f_p, mu, sg = ps.bank.lookup(ps.text_emb[ps.texts.index(text)])
-                clips[text] = sample_character(model, extra, f_p, mu, sg, frames=int(round(mult * extra.spec.source_frames)),
-                                               variations=args.seeds, seed=0, alpha=1.0, steps=10, sampler="dpmpp_2m")
+                frames = int(round(mult * extra.spec.source_frames))
+                clips[text] = sample_character(model, extra, f_p, mu, sg, frames=frames, variations=args.seeds,
+                                               seed=0, alpha=1.0, steps=10, sampler="dpmpp_2m")
             within = float(np.mean([pr.posture_distance(a, b) for a, b in _pairs_within(clips)]))
             between = float(np.mean([pr.posture_distance(a, b) for a, b in zip(*clips.values())]))
             print(f"| {run.name} | {mult:g} | {pr.style_separation(clips, 'posture'):.2f} | "
@@ -80,9 +81,9 @@ def main(argv: list[str] | None = None) -> int:
                 b = np.mean([pr.quat_angle(x, y) for x, y in zip(*means.values())], axis=0)
                 t = pr.quat_angle(pr.mean_pose(targets[0].local_rot), pr.mean_pose(targets[1].local_rot))
                 top = np.argsort(-w)[:args.joints]
+                joints = ", ".join(f"{source.skeleton.names[j]} {w[j]:.3f} / {b[j]:.3f} / {t[j]:.3f}" for j in top)
                 notes.append(f"{run.name} at {mult:g}×: the joints of most within-prompt posture distance "
-                             f"(within / between / targets, rad; {w[top].sum() / w.sum():.0%} of the total): "
-                             + ", ".join(f"{source.skeleton.names[j]} {w[j]:.3f} / {b[j]:.3f} / {t[j]:.3f}" for j in top))
+                             f"(within / between / targets, rad; {w[top].sum() / w.sum():.0%} of the total): {joints}")
         notes.append(f"{run.name}: {time.process_time() - t0:.0f} CPU s")
     print()
     for n in notes:

@@ -331,8 +331,8 @@ def _carry(motion: Motion, q_before: np.ndarray, q_after: np.ndarray, fr: Charac
            ) -> tuple[np.ndarray, np.ndarray | None]:
     """Move ``fr.carried`` (a head under the root) rigidly with the end of the neck, from
     its pose in ``q_before`` to its pose in ``q_after`` (F, J, 4): each carried joint's
-    world transform is composed with the neck end's change, ``G' = G1[n] G0[n]⁻¹ G`` (its
-    parent, not on the neck, does not move), and written back as its local rotation and,
+    world transform after the posture turns, G, is composed with the neck end's change,
+    ``G' = G1[n] G0[n]⁻¹ G`` (its parent, not on the neck, does not move), and written back as its local rotation and,
     for an animated translation (``motion.translated``), its local translation. A carried
     joint whose translation is not animated only turns. Returns (local rotations, the
     motion's ``joint_pos`` with the carried joints' translations replaced)."""
