@@ -85,7 +85,7 @@ class EvalConfig:
     styles: tuple[str, ...] = ("old", "zombie")
     prompt_kinds: tuple[str, ...] = ("motion", "text", "text_unseen")
     model: str = "cpu"                     # TSD preset (and SinMDM's QnA sizes)
-    steps: int = 1000                      # training budget per model (all methods; 1/3 of the default preset)
+    steps: int = 1000                      # training budget per model (all methods; 1/6 of the default preset's 6000)
     batch: int = 8
     max_minutes: float | None = 20.0       # per model (a safety cap: 1000 steps take 2.5-7 CPU min)
     samples: int = 10                      # N per (source, prompt)
