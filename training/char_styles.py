@@ -397,7 +397,7 @@ def stylize_character(motion: Motion, style: str, intensity: float = 1.0, frame:
                     q[:, j] = _scale_about_mean(q[:, j], a)
     # posture: spine pitch, head pitch and tilt, arms
     jp = motion.joint_pos
-    q_unbent = q.copy()
+    q_unbent = q.copy() if fr.carried else None       # the pose a carried head moves from
     if fr.bend:
         body, head = (fr.bend[:-2], fr.bend[-2:]) if len(fr.bend) > 2 else (fr.bend, ())
         pitch = np.cross(fr.up, fr.forward)           # +angle turns up towards forward

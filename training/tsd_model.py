@@ -217,8 +217,9 @@ TSD_PRESETS: dict[str, dict[str, Any]] = {
     # is ×1.12-1.16 the speed of the SinMDM-sized reference at 240 frames by wall time,
     # ×1.20-1.25 by CPU time, over four runs, since the decoders' frame-independent queries
     # are computed once (session 9; ×0.93-1.08 before; it was ×0.37-0.47 as "cpu-s2"),
-    # 3000 steps take 4-5 CPU minutes instead of 9-11, and the probe's figures hold; the default run is 6000 steps in the old budget (docs/training.md, "A cheaper
-    # layout"; docs/performance.md, "A cheaper step").
+    # 3000 steps take 4-5 CPU minutes instead of 9-11, and the probe's figures hold; the
+    # default run is 6000 steps in the old budget (docs/training.md, "A cheaper layout";
+    # docs/performance.md, "A cheaper step", "Queries computed once").
     "cpu": dict(dim=64, qna=dict(dim=64, blocks=4, heads=4, window=3, ffn=128, drop_path=0.5, time_dim=128),
                 dec_layers=1, heads=4, ffn=96, dropout=0.0, root_hidden=64, joint_stride=6,
                 dec_self_attention=False, detail_head=True),
