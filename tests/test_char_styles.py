@@ -236,3 +236,44 @@ def test_a_head_under_the_root_is_carried_by_the_neck_beside_it(tiger):
     moved = [k for k, j in enumerate(tiger.translated) if n[j] in ("head", "jaw")]
     np.testing.assert_allclose(old.joint_pos[:, keep], same.joint_pos[:, keep], atol=1e-9)
     assert np.abs(old.joint_pos[:, moved] - same.joint_pos[:, moved]).max() > 0.05 * fr.length
+
+
+@pytest.mark.parametrize("which, ears", [("horse", ["r_ear", "l_ear"]), ("wuson", ["Ear_L", "Ear_R"]),
+                                         ("tiger", ["ear_L", "ear_R"]), ("wolf", []), ("spearman", [])])
+def test_the_ears_and_what_zombie_and_old_do_to_them(which, ears, request):
+    """The ears are the head's children named so (the wolf's rig has none, the spearman's
+    helmet is not one). Zombie pins them back and old droops them outwards, in the head's own
+    frame, by the profile's angle exactly (a constant turn of each ear's local rotation)."""
+    from motions_runtime.kinematics import fk_matrices
+
+    m = request.getfixturevalue(which)
+    sk = m.skeleton
+    fr = cs.character_frame(sk)
+    assert [sk.names[j] for j in fr.ears] == ears
+    if not ears:
+        return
+    P = cs.PROFILES
+    for style, angle in (("zombie", P["zombie"].ear_pitch), ("old", P["old"].ear_droop)):
+        out = cs.stylize_character(m, style, 1.0, fr)
+        same = m.time_scaled(P[style].tempo)
+        for j in fr.ears:
+            assert np.degrees(pr.posture_distance(out.local_rot[:, [j]], same.local_rot[:, [j]])) == \
+                pytest.approx(angle, abs=0.5)
+    if which != "horse":                  # one-bone ears: no tip to follow
+        return
+    head, grot = fr.spine[-1], sk.rest_global()[1]
+    from motions_runtime import rotations as rot
+
+    def tip_in_head(x, ear):              # (3,) mean ear -> ear tip direction in the head's frame
+        g = fk_matrices(sk, x.local_rot, x.root_pos, world=False, local_pos=x.local_translations())
+        d = g[:, ear + 1, :3, 3] - g[:, ear, :3, 3]
+        d = np.einsum("fji,fj->fi", g[:, head, :3, :3], d)
+        return (d / np.linalg.norm(d, axis=-1, keepdims=True)).mean(0)
+
+    back = rot.q_rotate(rot.q_conj(grot[head]), -fr.forward)
+    for ear in fr.ears:
+        assert sk.names[ear + 1].startswith(sk.names[ear]) and sk.parents[ear + 1] == ear
+        out_dir = rot.q_rotate(rot.q_conj(grot[head]), fr.left * np.sign(sk.rest_global()[0][ear] @ fr.left))
+        src = tip_in_head(m, ear)
+        assert (tip_in_head(cs.stylize_character(m, "zombie", 1.0, fr), ear) - src) @ back > 0.2
+        assert (tip_in_head(cs.stylize_character(m, "old", 1.0, fr), ear) - src) @ out_dir > 0.2

@@ -32,6 +32,10 @@ wanted 0.6–1.5 would fall out of it by its own small undershoot):
   with a torso roll (``roll``, degrees) in phase;
 - ``hold``: stepped timing (every pose held ``hold`` frames), ``limp``: the right leg's
   swing shrinks by that fraction;
+- ``ear_pitch`` / ``ear_droop`` (degrees): each ear (``CharacterFrame.ears``) turns about
+  the left axis, positive = its tip goes back (pinned flat: zombie), negative = forward
+  (pricked: proud), and about the forward axis, positive = its tip falls outwards (drooping:
+  old, sad); a skeleton without ears (every biped here) is unchanged;
 - ``tail_pitch`` (degrees): each tail chain (torso joints behind the hips, off the spine
   path) curls about the left axis, positive = the tail's end goes down (tucked: old, sad),
   negative = up (proud, bouncy); a skeleton without a tail is unchanged;
@@ -63,6 +67,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import re
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -98,6 +103,8 @@ class StyleProfile:
     limp: float = 0.0
     head_tilt: float = 0.0
     tail_pitch: float = 0.0
+    ear_pitch: float = 0.0
+    ear_droop: float = 0.0
     standing: dict[str, object] = field(default_factory=dict)   # field -> value on a quadruped
 
     def part_amplitude(self, part: str) -> float:
@@ -110,15 +117,15 @@ class StyleProfile:
 PROFILES: dict[str, StyleProfile] = {
     "neutral": StyleProfile(),
     "old": StyleProfile(tempo=1.15, amplitude={"legs": 0.9, "arms": 0.8, "torso": 0.9}, torso_pitch=32,
-                        head_pitch=-10, stride=0.65, tail_pitch=35,
+                        head_pitch=-10, stride=0.65, tail_pitch=35, ear_droop=30,
                         standing=dict(torso_pitch=45, tail_pitch=45)),
     "proud": StyleProfile(amplitude={"arms": 1.45, "legs": 1.1}, torso_pitch=-14, head_pitch=-10, stride=1.1,
-                          tail_pitch=-35),
+                          tail_pitch=-35, ear_pitch=-20),
     "sad": StyleProfile(tempo=1.12, amplitude={"all": 0.85}, torso_pitch=16, head_pitch=32, stride=0.7,
-                        tail_pitch=40),
+                        tail_pitch=40, ear_droop=40),
     "bouncy": StyleProfile(tempo=1 / 1.15, amplitude={"arms": 1.25}, bounce=0.03, tail_pitch=-20),
     "zombie": StyleProfile(tempo=1.15, amplitude={"arms": 0.7, "legs": 0.9}, torso_pitch=6, head_pitch=10,
-                           arm_raise=75, stride=0.7, tail_pitch=-25,
+                           arm_raise=75, stride=0.7, tail_pitch=-25, ear_pitch=40,
                            standing=dict(amplitude={"arms": 0.75, "legs": 0.9}, torso_pitch=12, head_pitch=25,
                                          head_tilt=45, roll=7)),
     "sneaky": StyleProfile(tempo=1.2, amplitude={"legs": 0.9, "arms": 0.85}, torso_pitch=20, head_pitch=-10,
@@ -161,6 +168,7 @@ class CharacterFrame:
     # and the joints (the head, a jaw at its place) carried rigidly with it (``_carry``)
     neck_end: int | None = None
     carried: tuple[int, ...] = ()
+    ears: tuple[int, ...] = ()   # the head's children that are ears (``_ears``)
 
 
 def _children(parents: np.ndarray) -> list[list[int]]:
@@ -216,9 +224,31 @@ def character_frame(skeleton: Skeleton) -> CharacterFrame:
                                 and np.linalg.norm(pos[j] - pos[head]) < 1e-3 * length)
                 return CharacterFrame(left, up, fwd, parts, spine, neck + (head,), arm_roots, standing, leg_roots,
                                       length, _tail(skeleton, set(torso) - set(spine) - set(neck), pos, fwd,
-                                                    leg_roots, length), neck[-1], carried)
+                                                    leg_roots, length), neck[-1], carried,
+                                      _ears(skeleton, head, set(torso), pos, left, up, length))
     return CharacterFrame(left, up, fwd, parts, spine, bend, arm_roots, standing, leg_roots, length,
-                          _tail(skeleton, set(torso) - set(spine), pos, fwd, leg_roots, length))
+                          _tail(skeleton, set(torso) - set(spine), pos, fwd, leg_roots, length),
+                          ears=_ears(skeleton, spine[-1], set(torso), pos, left, up, length) if spine else ())
+
+
+_EAR_NAME = re.compile(r"(?<![a-z])ear(?![a-z])")
+
+
+def _ears(skeleton: Skeleton, head: int, torso: set[int], pos: np.ndarray, left: np.ndarray, up: np.ndarray,
+          length: float) -> tuple[int, ...]:
+    """The head's torso children that are ears: by name (an ``ear`` token: ``r_ear``,
+    ``Ear_L``, ``Fox_ear_L``; not ``forearm``), or else a mirrored pair off the midline and
+    above the head by more than 2 % of the character's length each. A human's helmet, a
+    camel's jaw halves or a face rig's eyebrows are none."""
+    kids = [j for j in range(len(skeleton.names)) if skeleton.parents[j] == head and j in torso]
+    named = tuple(j for j in kids if _EAR_NAME.search(skeleton.names[j].lower()))
+    if named:
+        return named
+    side = {j: float((pos[j] - pos[0]) @ left) for j in kids}
+    above = [j for j in kids if float((pos[j] - pos[head]) @ up) > 0.02 * length and abs(side[j]) > 0.02 * length]
+    pair = [(a, b) for a in above for b in above if side[a] > 0 > side[b]
+            and abs(side[a] + side[b]) < 0.02 * length and abs(float((pos[a] - pos[b]) @ up)) < 0.02 * length]
+    return tuple(sorted(pair[0])) if len(pair) == 1 else ()
 
 
 def _neck_beside(skeleton: Skeleton, attach: int, head: int, candidates: set[int], pos: np.ndarray,
@@ -314,16 +344,19 @@ def _end_of(j: int, ch: list[list[int]], pos: np.ndarray, allowed: set[int] | No
 
 
 def _offset(skeleton: Skeleton, q: np.ndarray, joint: int, axis_world: np.ndarray, angle: float,
-            want: np.ndarray, allowed: set[int] | None = None) -> np.ndarray:
+            want: np.ndarray, allowed: set[int] | None = None, leaf: bool = False) -> np.ndarray:
     """Turn ``joint`` by ``angle`` (rad) about a world axis (expressed in the joint's rest
-    frame), the sign chosen so that the end of its subtree moves along ``want``."""
+    frame), the sign chosen so that the end of its subtree moves along ``want``. A joint
+    with nothing below it is left alone, or with ``leaf`` reaches on along the bone from its
+    parent (a one-bone ear: its mesh continues that way)."""
     if abs(angle) < 1e-9:
         return q
     pos = skeleton.rest_global()[0]
     end = _end_of(joint, _children(np.asarray(skeleton.parents)), pos, allowed)
-    if end == joint:                                      # nothing below it to move
+    if end == joint and not leaf:                         # nothing below it to move
         return q
-    move = np.cross(axis_world, pos[end] - pos[joint])   # where +angle moves the end (small angles)
+    reach = pos[end] - pos[joint] if end != joint else pos[joint] - pos[skeleton.parents[joint]]
+    move = np.cross(axis_world, reach)                    # where +angle moves the end (small angles)
     return _turn(skeleton, q, joint, axis_world, -angle if float(move @ want) < 0 else angle)
 
 
@@ -397,6 +430,7 @@ def stylize_character(motion: Motion, style: str, intensity: float = 1.0, frame:
                     q[:, j] = _scale_about_mean(q[:, j], a)
     # posture: spine pitch, head pitch and tilt, arms
     jp = motion.joint_pos
+    pos = sk.rest_global()[0]
     q_unbent = q.copy() if fr.carried else None       # the pose a carried head moves from
     if fr.bend:
         body, head = (fr.bend[:-2], fr.bend[-2:]) if len(fr.bend) > 2 else (fr.bend, ())
@@ -409,7 +443,6 @@ def stylize_character(motion: Motion, style: str, intensity: float = 1.0, frame:
         if p.head_tilt:
             # a sideways bend of the neck: each joint turns about the axis across its way
             # to the head and the left axis (forward on an upright neck, up on a level one)
-            pos = sk.rest_global()[0]
             for j in fr.bend:
                 to_head = pos[fr.spine[-1]] - pos[j] if j != fr.spine[-1] else pos[j] - pos[sk.parents[j]]
                 axis = np.cross(to_head, fr.left)
@@ -417,6 +450,10 @@ def stylize_character(motion: Motion, style: str, intensity: float = 1.0, frame:
                     q = _turn(sk, q, j, axis / np.linalg.norm(axis), np.deg2rad(p.head_tilt * i) / len(fr.bend))
         if fr.carried:
             q, jp = _carry(motion, q_unbent, q, fr)
+    for j in fr.ears:                                  # after the head's bend: an ear rides on it
+        out_dir = fr.left * np.sign(float((pos[j] - pos[0]) @ fr.left) or 1.0)
+        q = _offset(sk, q, j, fr.left, np.deg2rad(p.ear_pitch * i), -fr.forward, leaf=True)
+        q = _offset(sk, q, j, fr.forward, np.deg2rad(p.ear_droop * i), out_dir, leaf=True)
     if p.tail_pitch and fr.tail:
         tail = set(fr.tail)
         for j in fr.tail:
@@ -425,7 +462,6 @@ def stylize_character(motion: Motion, style: str, intensity: float = 1.0, frame:
         arm = set(fr.parts.groups["left_arm"]) | set(fr.parts.groups["right_arm"])
         k = STANDING_ARM_POSTURE if j in fr.standing_arms else 1.0  # a foreleg carries the body
         q = _offset(sk, q, j, fr.left, np.deg2rad(p.arm_raise * i * k), fr.forward + fr.up, arm)
-        pos, _ = sk.rest_global()
         out_dir = fr.left * np.sign(float((pos[j] - pos[0]) @ fr.left) or 1.0)
         q = _offset(sk, q, j, fr.forward, np.deg2rad(p.arm_out * i * k), out_dir, arm)
     # root: stride, bounce, sway (+ roll of joint 0 about forward)
