@@ -237,3 +237,21 @@ def test_samples_of_a_model_at_another_rate_are_brought_to_the_protocol_rate():
     q = np.tile(sk.rest_rot[None], (124, 1, 1))
     out = at_protocol_rate([Motion(sk, q, np.zeros((124, 3)), 17.0)], 218)
     assert out[0].fps == 30.0 and out[0].num_frames == 218
+
+
+def test_motions_eval_seed_flag_reaches_the_protocol(tmp_path, monkeypatch):
+    """``--seed`` replicates the whole protocol (training, prompt bank, sampling): the
+    config that ``evaluate`` receives carries it; without the flag it is the protocol's 0."""
+    from motions_training import evaluation
+    from motions_training.evaluation.cli import main
+
+    seen = []
+
+    def fake(cfg, out, docs, *a, **k):
+        seen.append(cfg)
+        return {"mean_rank": {}}
+
+    monkeypatch.setattr(evaluation, "evaluate", fake)
+    assert main(["--quick", "--seed", "3", "--out", str(tmp_path), "--docs", str(tmp_path)]) == 0
+    assert main(["--quick", "--out", str(tmp_path), "--docs", str(tmp_path)]) == 0
+    assert [c.seed for c in seen] == [3, 0]

@@ -32,6 +32,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--samples", type=int, default=None, help="N samples per (source, prompt)")
     ap.add_argument("--sample-steps", type=int, default=None)
     ap.add_argument("--max-minutes", type=float, default=None, help="wall-clock cap per model")
+    ap.add_argument("--seed", type=int, default=None,
+                    help="the protocol's seed: training, prompt bank, motion prompts and sampling (default 0); "
+                         "another seed is a replicate of the whole protocol")
     ap.add_argument("--workers", type=int, default=None)
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--no-probe-study", action="store_true",
@@ -49,7 +52,7 @@ def main(argv: list[str] | None = None) -> int:
                               "styles": args.styles and tuple(args.styles), "steps": args.steps,
                               "samples": args.samples, "sample_steps": args.sample_steps,
                               "max_minutes": args.max_minutes, "workers": args.workers,
-                              "threads": args.threads}.items() if v is not None}
+                              "threads": args.threads, "seed": args.seed}.items() if v is not None}
     if args.probe_retrain:
         over["probe_reuse"] = False
     if args.no_probe_study:
