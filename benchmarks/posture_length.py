@@ -11,7 +11,8 @@ walking", "walking like a zombie": the probe study's pair), DPM-Solver++(2M) 10 
 as ``probe.style_separation`` pairs them); printed, one markdown row each: the style
 separation by posture and frame by frame, the mean within-prompt (between seeds) and
 between-prompt posture distances, and the targets' own posture distance
-(``char_styles.stylize_character`` of the source, old against zombie). ``--joints N`` adds,
+(``char_styles.stylize_character`` of the source, old against zombie), and the posture
+separation once more with the ears (``CharacterFrame.ears``) left out. ``--joints N`` adds,
 for the first length, the N joints that carry most of the within-prompt posture distance
 (with their between-prompt and target distances). CPU seconds per run are printed.
 """
@@ -50,9 +51,9 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.ERROR)
     sm, _ = load_checkpoint(args.style_model)
-    print("| run | length × source | style sep. (posture) | style sep. (frames) | within (rad) | between (rad) "
-          "| targets old–zombie (rad) |")
-    print("|---|---:|---:|---:|---:|---:|---:|")
+    print("| run | length × source | style sep. (posture) | style sep. (posture, ears left out) | style sep. (frames) "
+          "| within (rad) | between (rad) | targets old–zombie (rad) |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|")
     notes = []
     for run in args.runs:
         t0 = time.process_time()
@@ -72,8 +73,11 @@ def main(argv: list[str] | None = None) -> int:
                                                seed=0, alpha=1.0, steps=10, sampler="dpmpp_2m")
             within = float(np.mean([pr.posture_distance(a, b) for a, b in _pairs_within(clips)]))
             between = float(np.mean([pr.posture_distance(a, b) for a, b in zip(*clips.values())]))
+            keep = [j for j in range(source.skeleton.num_joints) if j not in frame.ears]
+            no_ears = {k: [c.local_rot[:, keep] for c in v] for k, v in clips.items()}
             print(f"| {run.name} | {mult:g} | {pr.style_separation(clips, 'posture'):.2f} | "
-                  f"{pr.style_separation(clips):.2f} | {within:.4f} | {between:.4f} | {target_d:.4f} |", flush=True)
+                  f"{pr.style_separation(no_ears, 'posture'):.2f} | {pr.style_separation(clips):.2f} | {within:.4f} | "
+                  f"{between:.4f} | {target_d:.4f} |", flush=True)
             if li == 0 and args.joints:
                 means = {k: np.stack([pr.mean_pose(c.local_rot) for c in v]) for k, v in clips.items()}
                 w = np.mean([pr.quat_angle(m[i], m[k]) for m in means.values() for i in range(len(m))
