@@ -161,6 +161,9 @@ def test_motions_eval_quick_writes_results_and_pictures(tmp_path):
     assert set(base) == set(BASELINE_SET) and abs(np.mean(list(base.values())) - (len(BASELINE_SET) + 1) / 2) < 1e-9
     sources = {r["source"] for r in js["rows"]}
     assert sources == {"human_walk", "chicken_walk"}
+    # the source itself through the action classifier: a human source's content accuracy
+    ref = js["source_reference"]
+    assert 0.0 <= ref["human_walk"]["content_acc"] <= 1.0 and "content_acc" not in ref["chicken_walk"]
     assert {r["prompt_kind"] for r in js["rows"]} == {"motion", "text_unseen"}
     assert len(js["rows"]) == len(METHODS) * 2 * 2
     for r in js["rows"]:

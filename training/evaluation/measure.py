@@ -176,9 +176,11 @@ def evaluate_samples(cfg: EvalConfig, out: Path, style_model: Path, prompts: lis
     return rows
 
 
-def source_reference(cfg: EvalConfig) -> dict[str, dict]:
-    """Per source, the physical metrics of the source clip itself (the scale against which
-    the samples' foot skating and jitter read)."""
+def source_reference(cfg: EvalConfig, clf: Classifiers) -> dict[str, dict]:
+    """Per source, the metrics of the source clip itself: foot skating and jitter (the scale
+    against which the samples' read) and, for a human source, its content accuracy (the
+    share of its own windows the action classifier names by its action: the check that
+    the classifier can recognise the source at all)."""
     from motions_runtime.bodyparts import body_parts
     from motions_training import metrics as M
 
@@ -188,4 +190,7 @@ def source_reference(cfg: EvalConfig) -> dict[str, dict]:
         m = load_source(src)
         out[s_key] = {"human": src.human, "foot_skating": M.foot_skating(m, body_parts(m.skeleton).feet),
                       "jitter": M.jitter(m)}
+        if src.human and src.action in clf.action.classes:
+            pred = clf.action.predict(window_descriptors(to_canonical(m)))
+            out[s_key]["content_acc"] = float(np.mean(pred == clf.action.classes.index(src.action)))
     return out

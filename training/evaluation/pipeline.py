@@ -69,7 +69,7 @@ def evaluate(cfg: EvalConfig, out: Path, docs: Path, style_model: Path, command:
               "action_classifier_heldout_acc": clf.action_heldout_acc, "style_classes": len(clf.style.classes),
               "action_classes": len(clf.action.classes), "jobs": jobs_all,
               "machine": f"{os.cpu_count()} CPU cores", "discussion": discussion,
-              "source_reference": source_reference(cfg), "mean_rank_vs_baselines": vs_base,
+              "source_reference": source_reference(cfg, clf), "mean_rank_vs_baselines": vs_base,
               "mean_rank_vs_baselines_by_metric": vs_base_by_metric,
               "vs_baselines_bootstrap_best": bootstrap_best(rows, base, seed=cfg.seed) if len(base) > 1 else {},
               "probe": probe_section(cfg, out, prompts)}

@@ -96,7 +96,9 @@ class EvalConfig:
     seed: int = 0
     workers: int = 2
     threads: int = 1
-    classifier_cap: int = 6                # 0 A.D. clips per action in the classifiers' library
+    # 0 A.D. clips per action in the classifiers' library: 20 by a 5-split cross-validation
+    # (benchmarks/classifier_cv.py; at 6 the action classifier called the idle source "walk")
+    classifier_cap: int = 20
     classifier_styles: tuple[str, ...] | None = None   # None = every operator
     include_zeroad: bool = True            # 0 A.D. bipeds (shared data) in the classifiers' library
     # the probe study (docs/evaluation.md "The motion probe"): the committed bundles as

@@ -21,7 +21,8 @@ _LABELS = {"content_fmd": "Content FMD ↓", "style_fmd": "Style FMD ↓", "glo_
 def summary_table(rows: list[dict], methods: list[str], human: bool, reference: dict | None = None) -> list[str]:
     """Markdown lines: methods × metrics for human (or non-human) sources, mean ± std
     over the (source, prompt) rows (FMD) or over all samples (per-sample metrics); last, the
-    source clips' own foot skating and jitter (``reference``, from :func:`source_reference`)."""
+    source clips' own foot skating, jitter and (human) content accuracy (``reference``, from
+    :func:`source_reference`)."""
     cols = list(METRICS)
     lines = ["| method | " + " | ".join(_LABELS[c] for c in cols) + " |", "|---" * (len(cols) + 1) + "|"]
     for m in methods:
@@ -41,7 +42,8 @@ def summary_table(rows: list[dict], methods: list[str], human: bool, reference: 
     refs = [r for r in (reference or {}).values() if r["human"] == human]
     if refs:
         cells = [(f"{np.mean([r[c] for r in refs]):.3g} ± {np.std([r[c] for r in refs]):.2g}"
-                  if c in ("foot_skating", "jitter") else "") for c in cols]
+                  if all(c in r for r in refs) and c in ("foot_skating", "jitter", "content_acc") else "")
+                 for c in cols]
         lines.append("| *source clips* | " + " | ".join(cells) + " |")
     return lines
 
