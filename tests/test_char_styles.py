@@ -242,16 +242,18 @@ def test_a_head_under_the_root_is_carried_by_the_neck_beside_it(tiger):
                                          ("tiger", ["ear_L", "ear_R"]), ("wolf", []), ("spearman", [])])
 def test_the_ears_and_what_zombie_and_old_do_to_them(which, ears, request):
     """The ears are the head's children named so (the wolf's rig has none, the spearman's
-    helmet is not one). Zombie pins them back and old droops them outwards, in the head's own
-    frame, by the profile's angle exactly (a constant turn of each ear's local rotation)."""
-    from motions_runtime.kinematics import fk_matrices
+    helmet is not one). Each ear turns by the profile's angle exactly (a constant turn of its
+    local rotation), and the right way: zombie moves the ear's tip back, old makes it fall
+    outwards. The tip is taken along the bone from the head: the horse's second ear bones
+    (``r_ear_2``) are helpers left at the world origin, and following them once turned the
+    horse's ears the wrong way."""
+    from motions_runtime import rotations as rot
 
     m = request.getfixturevalue(which)
     sk = m.skeleton
     fr = cs.character_frame(sk)
     assert [sk.names[j] for j in fr.ears] == ears
-    if not ears:
-        return
+    pos, grot = sk.rest_global()
     P = cs.PROFILES
     for style, angle in (("zombie", P["zombie"].ear_pitch), ("old", P["old"].ear_droop)):
         out = cs.stylize_character(m, style, 1.0, fr)
@@ -259,21 +261,12 @@ def test_the_ears_and_what_zombie_and_old_do_to_them(which, ears, request):
         for j in fr.ears:
             assert np.degrees(pr.posture_distance(out.local_rot[:, [j]], same.local_rot[:, [j]])) == \
                 pytest.approx(angle, abs=0.5)
-    if which != "horse":                  # one-bone ears: no tip to follow
-        return
-    head, grot = fr.spine[-1], sk.rest_global()[1]
-    from motions_runtime import rotations as rot
-
-    def tip_in_head(x, ear):              # (3,) mean ear -> ear tip direction in the head's frame
-        g = fk_matrices(sk, x.local_rot, x.root_pos, world=False, local_pos=x.local_translations())
-        d = g[:, ear + 1, :3, 3] - g[:, ear, :3, 3]
-        d = np.einsum("fji,fj->fi", g[:, head, :3, :3], d)
-        return (d / np.linalg.norm(d, axis=-1, keepdims=True)).mean(0)
-
-    back = rot.q_rotate(rot.q_conj(grot[head]), -fr.forward)
-    for ear in fr.ears:
-        assert sk.names[ear + 1].startswith(sk.names[ear]) and sk.parents[ear + 1] == ear
-        out_dir = rot.q_rotate(rot.q_conj(grot[head]), fr.left * np.sign(sk.rest_global()[0][ear] @ fr.left))
-        src = tip_in_head(m, ear)
-        assert (tip_in_head(cs.stylize_character(m, "zombie", 1.0, fr), ear) - src) @ back > 0.2
-        assert (tip_in_head(cs.stylize_character(m, "old", 1.0, fr), ear) - src) @ out_dir > 0.2
+            bone = pos[j] - pos[sk.parents[j]]
+            turn = rot.q_mul(rot.q_conj(same.local_rot[:, j]), out.local_rot[:, j])[0]   # the same in every frame
+            moved = rot.q_rotate(grot[j], rot.q_rotate(turn, rot.q_rotate(rot.q_conj(grot[j]), bone))) - bone
+            moved /= np.linalg.norm(bone)
+            if style == "zombie":
+                assert moved @ -fr.forward > 0.15
+            else:
+                out_dir = fr.left * np.sign((pos[j] - pos[0]) @ fr.left)
+                assert moved @ (out_dir - fr.up) > 0.15

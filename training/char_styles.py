@@ -283,11 +283,17 @@ def _tail(skeleton: Skeleton, candidates: set[int], pos: np.ndarray, fwd: np.nda
     its parent far from it (a 0 A.D. helper bone without a rest pose) is not one."""
     if not leg_roots:
         return ()
-    parents = np.asarray(skeleton.parents)
     hips = min(float(pos[j] @ fwd) for j in leg_roots)
-    broken = {j for j in candidates if parents[j] >= 0 and np.linalg.norm(pos[j]) < 1e-6 * length
-              and np.linalg.norm(pos[parents[j]]) > 0.1 * length}
+    broken = _helpers(skeleton, pos, length)
     return tuple(j for j in sorted(candidates - broken) if float(pos[j] @ fwd) < hips - 0.05 * length)
+
+
+def _helpers(skeleton: Skeleton, pos: np.ndarray, length: float) -> set[int]:
+    """Joints left at the world origin with their parent far from it (0 A.D. helper bones
+    without a rest pose, such as the horse's ``r_ear_2``): not a bone to follow."""
+    parents = np.asarray(skeleton.parents)
+    return {j for j in range(len(parents)) if parents[j] >= 0 and np.linalg.norm(pos[j]) < 1e-6 * length
+            and np.linalg.norm(pos[parents[j]]) > 0.1 * length}
 
 
 def _head_joint(skeleton: Skeleton, torso: list[int], pos: np.ndarray, left: np.ndarray, up: np.ndarray,
@@ -450,10 +456,12 @@ def stylize_character(motion: Motion, style: str, intensity: float = 1.0, frame:
                     q = _turn(sk, q, j, axis / np.linalg.norm(axis), np.deg2rad(p.head_tilt * i) / len(fr.bend))
         if fr.carried:
             q, jp = _carry(motion, q_unbent, q, fr)
+    bones = set(range(sk.num_joints)) - _helpers(sk, pos, fr.length) if fr.ears else None
     for j in fr.ears:                                  # after the head's bend: an ear rides on it
         out_dir = fr.left * np.sign(float((pos[j] - pos[0]) @ fr.left) or 1.0)
-        q = _offset(sk, q, j, fr.left, np.deg2rad(p.ear_pitch * i), -fr.forward, leaf=True)
-        q = _offset(sk, q, j, fr.forward, np.deg2rad(p.ear_droop * i), out_dir, leaf=True)
+        q = _offset(sk, q, j, fr.left, np.deg2rad(p.ear_pitch * i), -fr.forward, bones, leaf=True)
+        # falling outwards: sideways for an upright ear, down for one that points out
+        q = _offset(sk, q, j, fr.forward, np.deg2rad(p.ear_droop * i), out_dir - fr.up, bones, leaf=True)
     if p.tail_pitch and fr.tail:
         tail = set(fr.tail)
         for j in fr.tail:
