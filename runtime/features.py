@@ -149,6 +149,21 @@ def character_length(skeleton: Skeleton) -> float:
     return ext
 
 
+
+def helper_joints(skeleton: Skeleton) -> frozenset[int]:
+    """Joints that are not bones to draw or follow: left at the world origin in the rest
+    pose while their parent is more than a tenth of the character's length from it (0 A.D.
+    helper bones without a rest pose, such as the horse's ``r_ear_2`` and ``tail8``), and
+    the joints below such a joint that sit at the origin too."""
+    pos, _ = skeleton.rest_global()
+    length = character_length(skeleton)
+    at_origin = np.linalg.norm(pos, axis=-1) < 1e-6 * length
+    out: set[int] = set()
+    for j, p in enumerate(skeleton.parents):             # parents[j] < j: one pass
+        if p >= 0 and at_origin[j] and (p in out or np.linalg.norm(pos[p]) > 0.1 * length):
+            out.add(j)
+    return frozenset(out)
+
 def _check_length(length_unit: float) -> float:
     length_unit = float(length_unit)
     if not (np.isfinite(length_unit) and length_unit > 0):

@@ -214,6 +214,7 @@ class _Scene:
     offset: np.ndarray  # (2,) camera-space (right, up) point drawn at the cell centre
     ground_y: float
     unit: float  # a character length (grid spacing)
+    helpers: frozenset[int] = frozenset()  # joints not drawn (``features.helper_joints``)
 
 
 def _prepare(motion: Motion, mesh, view: str, cell: tuple[int, int], frames: np.ndarray) -> _Scene:
@@ -224,15 +225,17 @@ def _prepare(motion: Motion, mesh, view: str, cell: tuple[int, int], frames: np.
     g = fk_matrices(motion.skeleton, motion.local_rot, motion.root_pos,
                     local_pos=motion.local_translations() if motion.translated else None)  # (F, J, 4, 4)
     pos = g[..., :3, 3]
+    helpers = safe_helpers(motion.skeleton)
+    real = np.array([j for j in range(pos.shape[1]) if j not in helpers], dtype=np.int64)
     fwd, _, how = view_axes(motion, pos)
     cam = Camera.looking_at(fwd, view)
     log.debug("render %r: %s view, forward %s (%s)", motion.name, view, np.round(fwd, 3), how)
-    centre = pos.mean(axis=1)
+    centre = pos[:, real].mean(axis=1)
     centre[:, 1] = 0.0  # follow horizontally only
     verts = None
     joints = cam.project(pos - centre[:, None])
-    pts = joints
-    ground = float(pos[..., 1].min())
+    pts = joints[:, real]
+    ground = float(pos[:, real, 1].min())
     if mesh is not None:
         fit = np.union1d(frames, np.round(np.linspace(0, motion.num_frames - 1, _FIT_FRAMES)).astype(np.int64))
         skinned = mesh.skin(g[fit])  # (n, V, 3)
@@ -248,7 +251,7 @@ def _prepare(motion: Motion, mesh, view: str, cell: tuple[int, int], frames: np.
         unit = float(np.max(hi - lo)) or 1.0
     span = np.maximum(hi - lo, 1e-9)
     scale = 0.86 * min(cell[0] / span[0], cell[1] / span[1])
-    return _Scene(motion, cam, joints, verts, centre, float(scale), 0.5 * (lo + hi), ground, float(unit))
+    return _Scene(motion, cam, joints, verts, centre, float(scale), 0.5 * (lo + hi), ground, float(unit), helpers)
 
 
 def _to_px(scene: _Scene, p: np.ndarray, cell: tuple[int, int], s: int) -> np.ndarray:
@@ -313,9 +316,31 @@ def _draw_mesh(draw, scene: _Scene, mesh, base_col: np.ndarray, f: int, cell: tu
         polygon([tuple(p[0]), tuple(p[1]), tuple(p[2])], fill=c)
 
 
+def safe_helpers(skeleton) -> frozenset[int]:
+    """``features.helper_joints``, or none for a skeleton without a size (one place)."""
+    from motions_runtime.features import helper_joints
+
+    try:
+        return helper_joints(skeleton)
+    except MotionsError:
+        return frozenset()
+
+
+def drawn_bones(skeleton, helpers: frozenset[int] | None = None) -> np.ndarray:
+    """The joints (int64) whose link to their parent a stick figure draws: every non-root
+    joint but the helper joints (``features.helper_joints``: no rest pose, left at the world
+    origin) and their children, whose links would cross the whole figure."""
+    helpers = safe_helpers(skeleton) if helpers is None else helpers
+    parents = np.asarray(skeleton.parents)
+    return np.array([j for j in np.flatnonzero(parents >= 0) if j not in helpers and parents[j] not in helpers],
+                    dtype=np.int64)
+
+
 def _draw_skeleton(draw, scene: _Scene, f: int, cell: tuple[int, int], s: int, width: float) -> None:
+    """The bones of frame f (:func:`drawn_bones`), a line from each joint to its parent,
+    far ones first."""
     parents = np.asarray(scene.motion.skeleton.parents)
-    child = np.flatnonzero(parents >= 0)
+    child = drawn_bones(scene.motion.skeleton, scene.helpers)
     j = scene.joints_cam[f]
     colours = joint_colours(scene.motion.skeleton)
     px = _to_px(scene, j, cell, s)

@@ -155,3 +155,19 @@ def test_the_camera_does_not_turn_with_the_pose_of_the_limbs():
     f1, _, how1 = view_axes(m.replace(local_rot=q))
     assert how0 == how1 == "left-right"
     assert np.degrees(np.arccos(np.clip(f0 @ f1, -1, 1))) < 1.0
+
+
+def test_helper_bones_are_not_drawn():
+    """0 A.D.'s horse keeps helper joints without a rest pose at the world origin (the
+    second ear bones, the tail's end, the mane): ``features.helper_joints`` finds exactly
+    those, and the stick figure draws every other link."""
+    from motions_runtime.features import helper_joints
+
+    sk = load_motion(REPO / "data/characters/zeroad/horse.glb", animation="walk").skeleton
+    helpers = helper_joints(sk)
+    assert sorted(sk.names[j] for j in helpers) == ["hair", "l_ear_2", "r_ear_2", "tail10", "tail8", "tail9"]
+    drawn = set(render.drawn_bones(sk).tolist())
+    assert drawn == {j for j in range(1, sk.num_joints) if j not in helpers and sk.parents[j] not in helpers}
+    spearman = load_motion(SPEARMAN, animation="walk").skeleton
+    assert not helper_joints(spearman)
+    assert render.drawn_bones(spearman).tolist() == [j for j, p in enumerate(spearman.parents) if p >= 0]

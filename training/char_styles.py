@@ -76,7 +76,7 @@ from motions_runtime import rotations as rot
 from motions_runtime.bodyparts import BODY_PARTS, BodyParts, body_parts
 from motions_runtime.contacts import ground_joints
 from motions_runtime.errors import MotionsError
-from motions_runtime.features import character_length
+from motions_runtime.features import character_length, helper_joints
 from motions_runtime.motion import Motion
 from motions_runtime.skeleton import Skeleton
 
@@ -279,21 +279,13 @@ def _neck_beside(skeleton: Skeleton, attach: int, head: int, candidates: set[int
 def _tail(skeleton: Skeleton, candidates: set[int], pos: np.ndarray, fwd: np.ndarray,
           leg_roots: tuple[int, ...], length: float) -> tuple[int, ...]:
     """The torso joints (``candidates``: off the spine path) that lie behind every leg's
-    root by more than 5 % of the character's length. A joint left at the world origin with
-    its parent far from it (a 0 A.D. helper bone without a rest pose) is not one."""
+    root by more than 5 % of the character's length. A helper bone left at the world origin
+    (``features.helper_joints``) is not one."""
     if not leg_roots:
         return ()
     hips = min(float(pos[j] @ fwd) for j in leg_roots)
-    broken = _helpers(skeleton, pos, length)
-    return tuple(j for j in sorted(candidates - broken) if float(pos[j] @ fwd) < hips - 0.05 * length)
-
-
-def _helpers(skeleton: Skeleton, pos: np.ndarray, length: float) -> set[int]:
-    """Joints left at the world origin with their parent far from it (0 A.D. helper bones
-    without a rest pose, such as the horse's ``r_ear_2``): not a bone to follow."""
-    parents = np.asarray(skeleton.parents)
-    return {j for j in range(len(parents)) if parents[j] >= 0 and np.linalg.norm(pos[j]) < 1e-6 * length
-            and np.linalg.norm(pos[parents[j]]) > 0.1 * length}
+    helpers = helper_joints(skeleton)
+    return tuple(j for j in sorted(candidates - helpers) if float(pos[j] @ fwd) < hips - 0.05 * length)
 
 
 def _head_joint(skeleton: Skeleton, torso: list[int], pos: np.ndarray, left: np.ndarray, up: np.ndarray,
@@ -456,7 +448,7 @@ def stylize_character(motion: Motion, style: str, intensity: float = 1.0, frame:
                     q = _turn(sk, q, j, axis / np.linalg.norm(axis), np.deg2rad(p.head_tilt * i) / len(fr.bend))
         if fr.carried:
             q, jp = _carry(motion, q_unbent, q, fr)
-    bones = set(range(sk.num_joints)) - _helpers(sk, pos, fr.length) if fr.ears else None
+    bones = set(range(sk.num_joints)) - helper_joints(sk) if fr.ears else None
     for j in fr.ears:                                  # after the head's bend: an ear rides on it
         out_dir = fr.left * np.sign(float((pos[j] - pos[0]) @ fr.left) or 1.0)
         q = _offset(sk, q, j, fr.left, np.deg2rad(p.ear_pitch * i), -fr.forward, bones, leaf=True)

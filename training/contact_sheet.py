@@ -47,7 +47,7 @@ from motions_runtime.errors import FormatError, MotionsError
 from motions_runtime.fileio import atomic_path
 from motions_runtime.motion import Motion
 from motions_runtime.render import PART_COLOURS, PLAIN_COLOUR, PROP_COLOUR, TRAVEL_FRACTION, view_axes  # noqa: F401
-from motions_runtime.render import joint_colours
+from motions_runtime.render import drawn_bones, joint_colours, safe_helpers
 
 log = logging.getLogger(__name__)
 
@@ -89,11 +89,13 @@ def _row_poses(motion: Motion, frames: int, view: str) -> tuple[np.ndarray, np.n
     fwd, left, how = view_axes(motion)
     h_axis = fwd if view == "side" else left
     log.debug("contact sheet %r: %s view, forward %s (%s)", motion.name, view, np.round(fwd, 3), how)
+    helpers = safe_helpers(motion.skeleton)            # not drawn, so not fitted either
+    real = np.array([j for j in range(pos.shape[1]) if j not in helpers], dtype=np.int64)
     h = pos @ h_axis  # (F, J)
-    h = h - h.mean(axis=1, keepdims=True)  # centre each pose horizontally
+    h = h - h[:, real].mean(axis=1, keepdims=True)  # centre each pose horizontally
     v = pos[..., 1]
-    half_w = float(np.abs(h).max())
-    v0, v1 = float(v.min()), float(v.max())
+    half_w = float(np.abs(h[:, real]).max())
+    v0, v1 = float(v[:, real].min()), float(v[:, real].max())
     usable = 1.0 - 2.0 * MARGIN
     span = max(2.0 * half_w, v1 - v0, 1e-9)
     s = usable / span
@@ -153,7 +155,7 @@ def contact_sheet(rows: Sequence[tuple[str, Motion]], path: str | os.PathLike, *
         for r, (label, motion) in enumerate(rows):
             idx, xy = _row_poses(motion, frames, view)
             parents = np.asarray(motion.skeleton.parents)
-            child = np.flatnonzero(parents >= 0)
+            child = drawn_bones(motion.skeleton)
             colours = joint_colours(motion.skeleton)
             y_top = top + r * (CELL_IN + TEXT_IN)
             ax = fig.add_axes(((LABEL_IN) / w_in, 1.0 - (y_top + CELL_IN) / h_in, frames * CELL_IN / w_in,
