@@ -149,7 +149,6 @@ def character_length(skeleton: Skeleton) -> float:
     return ext
 
 
-
 def helper_joints(skeleton: Skeleton) -> frozenset[int]:
     """Joints that are not bones to draw or follow: left at the world origin in the rest
     pose while their parent is more than a tenth of the character's length from it (0 A.D.
@@ -163,6 +162,7 @@ def helper_joints(skeleton: Skeleton) -> frozenset[int]:
         if p >= 0 and at_origin[j] and (p in out or np.linalg.norm(pos[p]) > 0.1 * length):
             out.add(j)
     return frozenset(out)
+
 
 def _check_length(length_unit: float) -> float:
     length_unit = float(length_unit)

@@ -317,7 +317,8 @@ def _draw_mesh(draw, scene: _Scene, mesh, base_col: np.ndarray, f: int, cell: tu
 
 
 def safe_helpers(skeleton) -> frozenset[int]:
-    """``features.helper_joints``, or none for a skeleton without a size (one place)."""
+    """``features.helper_joints``, or none for a skeleton whose joints all sit at one place
+    (it has no size to measure the origin's distance by)."""
     from motions_runtime.features import helper_joints
 
     try:
