@@ -226,7 +226,7 @@ def _prepare(motion: Motion, mesh, view: str, cell: tuple[int, int], frames: np.
                     local_pos=motion.local_translations() if motion.translated else None)  # (F, J, 4, 4)
     pos = g[..., :3, 3]
     helpers = safe_helpers(motion.skeleton)
-    real = np.array([j for j in range(pos.shape[1]) if j not in helpers], dtype=np.int64)
+    real = figure_joints(motion.skeleton, helpers)
     fwd, _, how = view_axes(motion, pos)
     cam = Camera.looking_at(fwd, view)
     log.debug("render %r: %s view, forward %s (%s)", motion.name, view, np.round(fwd, 3), how)
@@ -325,6 +325,12 @@ def safe_helpers(skeleton) -> frozenset[int]:
         return helper_joints(skeleton)
     except MotionsError:
         return frozenset()
+
+
+def figure_joints(skeleton, helpers: frozenset[int] | None = None) -> np.ndarray:
+    """The joints (int64) a stick figure is centred and fitted on: all but the helpers."""
+    helpers = safe_helpers(skeleton) if helpers is None else helpers
+    return np.array([j for j in range(skeleton.num_joints) if j not in helpers], dtype=np.int64)
 
 
 def drawn_bones(skeleton, helpers: frozenset[int] | None = None) -> np.ndarray:

@@ -47,7 +47,7 @@ from motions_runtime.errors import FormatError, MotionsError
 from motions_runtime.fileio import atomic_path
 from motions_runtime.motion import Motion
 from motions_runtime.render import PART_COLOURS, PLAIN_COLOUR, PROP_COLOUR, TRAVEL_FRACTION, view_axes  # noqa: F401
-from motions_runtime.render import drawn_bones, joint_colours, safe_helpers
+from motions_runtime.render import drawn_bones, figure_joints, joint_colours
 
 log = logging.getLogger(__name__)
 
@@ -89,8 +89,7 @@ def _row_poses(motion: Motion, frames: int, view: str) -> tuple[np.ndarray, np.n
     fwd, left, how = view_axes(motion)
     h_axis = fwd if view == "side" else left
     log.debug("contact sheet %r: %s view, forward %s (%s)", motion.name, view, np.round(fwd, 3), how)
-    helpers = safe_helpers(motion.skeleton)            # not drawn, so not fitted either
-    real = np.array([j for j in range(pos.shape[1]) if j not in helpers], dtype=np.int64)
+    real = figure_joints(motion.skeleton)              # helpers are not drawn, so not fitted either
     h = pos @ h_axis  # (F, J)
     h = h - h[:, real].mean(axis=1, keepdims=True)  # centre each pose horizontally
     v = pos[..., 1]
