@@ -137,3 +137,45 @@ def test_transfer_loss_asks_for_the_styles_posture_shift():
     assert float(moved.detach()) > 0
     moved.backward()
     assert float(styled.grad.abs().sum()) > 0 and content.grad is None
+
+
+@pytest.mark.parametrize("character", ["horse", "wuson"])
+def test_foot_loss_decodes_the_feet_as_the_runtime_does(character):
+    """FootLoss's displacements are the world foot steps of ``features_to_motion``'s clip
+    (root travel + FK, ``skeleton.base`` included) per second in character lengths; the
+    loss is 0 on the target, positive for a root that slides, and counts only frames where
+    the target's foot is planted at both ends of the step."""
+    from motions_runtime.contacts import ground_joints
+    from motions_runtime.features import FeatureLayout, NormStats, features_to_motion
+    from motions_runtime.formats import load_motion
+    from motions_runtime.motion import Motion
+    from motions_training.train_character import FootLoss, clip_contacts, source_features
+
+    path, anim = ((WUSON.parents[1] / "zeroad" / "horse.glb", "walk") if character == "horse"
+                  else (WUSON, "Wuson_Walk"))
+    motion = load_motion(path, anim)
+    feats, unit = source_features(motion, 30.0)
+    sk = motion.skeleton
+    lay = FeatureLayout.for_motion(motion)
+    feet = ground_joints(sk)                                 # as training: the forefeet too
+    assert len(feet) == 4
+    stats = NormStats.fit([feats])
+    xn = stats.normalize(feats).astype(np.float32)
+    loss = FootLoss(sk, unit, lay, feet, 30.0)
+    mean, std = torch.tensor(stats.mean, dtype=torch.float32), torch.tensor(stats.std, dtype=torch.float32)
+
+    m = features_to_motion(feats, sk, 30.0, unit, layout=lay)
+    pos = Motion(sk, m.local_rot, m.root_pos, 30.0).positions()[:, list(feet)]        # (F, K, 3) world
+    want = np.diff(pos, axis=0) * 30.0 / unit
+    got = loss.displacements(torch.from_numpy(feats.astype(np.float32))[None])[0].numpy()
+    assert np.allclose(got, want, atol=2e-3 * np.abs(want).max())
+
+    contact = clip_contacts(xn, stats, sk, 30.0, unit, lay, feet)
+    assert contact.shape == (feats.shape[0], len(feet)) and 0 < contact.mean() < 1
+    x0 = torch.from_numpy(xn)[None]
+    c = torch.from_numpy(contact)[None]
+    assert float(loss(x0, x0, mean, std, c)) < 1e-10
+    slide = x0.clone()
+    slide[..., lay.root.start] += 0.5                        # the root travels further each frame
+    assert float(loss(slide, x0, mean, std, c)) > 0
+    assert float(loss(slide, x0, mean, std, torch.zeros_like(c))) == 0   # no stance, no term

@@ -34,16 +34,29 @@ class SkeletonFK(torch.nn.Module):
         self.register_buffer("offsets", torch.from_numpy(offs), persistent=False)
         self.register_buffer("scale", torch.from_numpy(np.asarray(skeleton.rest_scale, np.float32)), persistent=False)
 
-    def forward(self, r6: torch.Tensor, root: torch.Tensor) -> torch.Tensor:
-        r = r6_to_matrix(r6) * self.scale[:, None, :]  # (..., J, 3, 3) local linear maps
-        pos: list[torch.Tensor] = []
-        lin: list[torch.Tensor] = []
-        for i, p in enumerate(self.parents):
+    def forward(self, r6: torch.Tensor, root: torch.Tensor, joints: list[int] | None = None) -> torch.Tensor:
+        """Positions (..., J, 3), or (..., len(joints), 3) of ``joints`` only (then only
+        their ancestors are computed: the foot term needs 4 chains of a 49-joint horse)."""
+        need = range(len(self.parents)) if joints is None else self.ancestors(joints)
+        idx = torch.tensor(list(need))
+        r = r6_to_matrix(r6[..., idx, :]) * self.scale[idx, None, :]  # (..., J', 3, 3) local linear maps
+        pos: dict[int, torch.Tensor] = {}
+        lin: dict[int, torch.Tensor] = {}
+        for k, i in enumerate(need):
+            p = self.parents[i]
             if p < 0:
-                t = root if i == 0 else self.offsets[i].expand_as(root)
-                pos.append(t)
-                lin.append(r[..., i, :, :])
+                pos[i] = root if i == 0 else self.offsets[i].expand_as(root)
+                lin[i] = r[..., k, :, :]
             else:
-                pos.append(pos[p] + (lin[p] @ self.offsets[i].unsqueeze(-1)).squeeze(-1))
-                lin.append(lin[p] @ r[..., i, :, :])
-        return torch.stack(pos, dim=-2)
+                pos[i] = pos[p] + (lin[p] @ self.offsets[i].unsqueeze(-1)).squeeze(-1)
+                lin[i] = lin[p] @ r[..., k, :, :]
+        return torch.stack([pos[i] for i in (need if joints is None else joints)], dim=-2)
+
+    def ancestors(self, joints: list[int]) -> list[int]:
+        """``joints`` and every joint above them, in ascending (parents-first) order."""
+        out: set[int] = set()
+        for j in joints:
+            while j >= 0 and j not in out:
+                out.add(j)
+                j = self.parents[j]
+        return sorted(out)

@@ -14,6 +14,12 @@ branch) and x̂0ᵖ (AdaIN-stylised branch) for a style prompt drawn from the pr
 - L_sty = ‖f_p − E(linear(f_xΩ^styled))‖²                         (Eq. 10)
 - L = L_con + ν_eng L_eng + ν_sty L_sty, ν_eng = 1, ν_sty = 10     (Eq. 11)
 
+That is ``style_target="paper"``. The default, ``"body_parts"`` (ours, issue 10), trains the
+stylised branch on the source restyled in the character's own body parts, with style
+dropout: L = L_con on both branches + ν_amp L_amp (``amplitude_loss``) + ν_foot L_foot
+(``FootLoss``: planted feet move as the target's do) (docs/training.md, "Why α = 1 was
+static", "Feet that stay planted").
+
 The run directory holds ``config.json``, ``checkpoint.safetensors`` (latest, with the
 optimiser in ``optimizer.pt``), ``model.safetensors`` (EMA weights), ``prompts.npz``
 (the prompt bank) and ``log.jsonl``. Both checkpoints carry the character's
@@ -39,6 +45,7 @@ import torch.nn.functional as F
 from motions_runtime import diffusion as dif
 from motions_runtime.bodyparts import body_parts
 from motions_runtime.canonical import canonical_skeleton
+from motions_runtime.contacts import ground_joints
 from motions_runtime.errors import MotionsError
 from motions_runtime.features import FeatureLayout, NormStats, character_length, motion_to_features
 from motions_runtime.fileio import atomic_path
@@ -84,6 +91,7 @@ class CharacterTrainConfig:
     p_uncond: float = 0.2            # body_parts: share of content-branch (α = 0) samples
     nu_amp: float = 3.0              # body_parts: weight of the swing-amplitude term (amplitude_loss; 0 = none)
     nu_vel: float = 0.0              # body_parts: weight of the frame-to-frame velocity term (MDM's L_vel)
+    nu_foot: float = 1.0             # body_parts: weight of the stance-foot term (FootLoss; 0 = none)
     cyclic: bool | None = None       # crops wrap across the clip's seam (ClipSampler); None: when it loops
     style_cond: bool = True          # body_parts: the style also conditions the encoder and root net
     drop_path: float | None = 0.1    # QnA stochastic depth for CPU budgets (None = the preset's 0.5, SinMDM's)
@@ -345,6 +353,69 @@ def styled_targets(motion: Motion, fps: float, unit: float, styles: list[str]) -
 
 
 # ----------------------------------------------------------------------------- loop
+def clip_contacts(x: np.ndarray, stats: NormStats, skeleton: Skeleton, fps: float, unit: float,
+                  layout: FeatureLayout, feet: tuple[int, ...]) -> np.ndarray:
+    """Foot contacts (F, K) float32 (1 = in contact) of a normalised training clip (F, D):
+    the one rule of ``motions_runtime.contacts.foot_contacts`` (the evaluation's foot skating
+    counts by it), on the clip's joint rotations and root, without animated joint
+    translations (as :class:`FootLoss`'s kinematics and the evaluation's samples)."""
+    from motions_runtime.contacts import foot_contacts
+    from motions_runtime.features import features_to_motion
+
+    m = features_to_motion(stats.denormalize(x), skeleton, fps, unit, layout=layout)
+    m = Motion(skeleton, m.local_rot, m.root_pos, fps)
+    return foot_contacts(m, feet).astype(np.float32)
+
+
+class FootLoss(torch.nn.Module):
+    """The feet in stance move as the target's do (ours; MDM's foot-contact term, Tevet et
+    al. 2023, in the form that agrees with the x0 objective).
+
+    With d_k(t) the world displacement of foot k from frame t to t + 1 (the root's decoded
+    travel plus the change of the foot's root-relative FK position, in character lengths per
+    second) and c_k(t) the target crop's contact flags (:func:`clip_contacts`):
+
+        w_k(t)  = c_k(t) · c_k(t+1)
+        L_foot  = Σ w ‖d_k(x̂0) − d_k(x0)‖² / (3 Σ w)
+
+    MDM asks a planted foot for zero velocity; a target whose own feet slide a little (the
+    0 A.D. walks do, by the evaluation's measure) would then fight the x0-MSE, so ours asks
+    for the target's velocity instead, which the x0-MSE's optimum already satisfies. The
+    term ties the root net's travel to the legs' swing: the x0-MSE weighs them channel by
+    channel, so a small error in each adds up to a foot that slides (docs/training.md, "Feet
+    that stay planted")."""
+
+    def __init__(self, skeleton: Skeleton, length_unit: float, layout: FeatureLayout, feet: tuple[int, ...],
+                 fps: float):
+        super().__init__()
+        from motions_training.torch_fk import SkeletonFK
+
+        self.fk = SkeletonFK(skeleton, length_unit)
+        self.layout, self.feet, self.fps = layout, list(feet), float(fps)
+        base = np.eye(3) if skeleton.base is None else np.asarray(skeleton.base, np.float64)[:3, :3]
+        self.register_buffer("base", torch.tensor(base, dtype=torch.float32), persistent=False)
+
+    def displacements(self, feats: torch.Tensor) -> torch.Tensor:
+        """(B, T, D) denormalised features → (B, T−1, K, 3) world foot displacements per
+        second, in character lengths (the decoding of ``features_to_motion``)."""
+        lay = self.layout
+        r6 = feats[..., lay.rot].unflatten(-1, (lay.num_joints, 6))                 # (B, T, N, 6)
+        rel = self.fk(r6, torch.zeros(r6.shape[:-2] + (3,), dtype=r6.dtype), self.feet)   # (B, T, K, 3)
+        rel = rel @ self.base.T                                                     # (B, T, K, 3) world axes
+        root = feats[..., lay.root]                                                 # (B, T, 3): vx, vz, y
+        d_root = torch.stack([root[:, 1:, 0], root[:, 1:, 2] - root[:, :-1, 2], root[:, 1:, 1]], dim=-1)
+        return (rel[:, 1:] - rel[:, :-1] + d_root[:, :, None]) * self.fps            # (B, T-1, K, 3)
+
+    def forward(self, pred: torch.Tensor, x0: torch.Tensor, mean: torch.Tensor, std: torch.Tensor,
+                contact: torch.Tensor) -> torch.Tensor:
+        """pred, x0 (B, T, D) normalised; contact (B, T, K) in [0, 1] → scalar."""
+        w = (contact[:, 1:] * contact[:, :-1])[..., None]                           # (B, T-1, K, 1)
+        with torch.no_grad():
+            target = self.displacements(x0 * std + mean)
+        err = (self.displacements(pred * std + mean) - target) ** 2
+        return (w * err).sum() / (3.0 * w.sum()).clamp_min(1.0)
+
+
 def amplitude_loss(pred: torch.Tensor, x0: torch.Tensor) -> torch.Tensor:
     """The swing's size and speed against the target's: per channel, the standard deviation
     over the crop's frames (B, T, D) of the x0-prediction and of its frame-to-frame change,
@@ -701,6 +772,21 @@ def train_character(run: Path, motion: Motion, style_model_path: Path, cfg: Char
                         cfg.max_minutes)
         return out_of_time
     draw = _PromptDraw(prompts, usable, body, styled, style_model, cfg.text_prompt_prob)
+    # the crops' source: each clip with its foot contacts as extra columns (FootLoss), so one
+    # crop cuts both alike; without the term, the clips themselves (the same random draws)
+    feet = ground_joints(sk) if body and cfg.nu_foot else ()           # a quadruped's forefeet too
+    if body and cfg.nu_foot and not feet:
+        log.warning("nu_foot %g: the skeleton has no feet (body_parts), so the foot term is off", cfg.nu_foot)
+    d_feat = layout.dim
+    if feet:
+        foot_loss = FootLoss(sk, unit, layout, feet, fps)
+        mean_t = torch.tensor(stats.mean, dtype=torch.float32)
+        std_t = torch.tensor(stats.std, dtype=torch.float32)
+        with_contacts = lambda x: np.concatenate(                                     # noqa: E731
+            [x, clip_contacts(x, stats, sk, fps, unit, layout, feet)], axis=1)
+        crop_src, crop_styled = with_contacts(xn), {k: with_contacts(v) for k, v in styled.items()}
+    else:
+        crop_src, crop_styled = xn, styled
     try:
         while step < cfg.steps:
             b = cfg.batch                                                            # the global batch
@@ -709,9 +795,10 @@ def train_character(run: Path, motion: Motion, style_model_path: Path, cfg: Char
             if body:
                 # the prompt's style target (or, for style dropout, the source on the content branch)
                 uncond = rng.random(b) < cfg.p_uncond
-                x0 = torch.from_numpy(np.stack([
-                    sampler.crop(xn if u else styled[prompts.styles[prompts.style[k]]], crop_t)
-                    for u, k in zip(uncond, pi)]))                                   # (B, T, D)
+                crops = torch.from_numpy(np.stack([
+                    sampler.crop(crop_src if u else crop_styled[prompts.styles[prompts.style[k]]], crop_t)
+                    for u, k in zip(uncond, pi)]))                                   # (B, T, D [+ K])
+                x0, contact = crops[..., :d_feat].contiguous(), crops[..., d_feat:]  # (B, T, D), (B, T, K)
                 x_t = torch.from_numpy(dif.q_sample(sched, x0.numpy(), t.numpy(), rng.standard_normal(x0.shape)
                                                     .astype(np.float32)))
                 alpha = torch.from_numpy((~uncond).astype(np.float32))
@@ -725,6 +812,9 @@ def train_character(run: Path, motion: Motion, style_model_path: Path, cfg: Char
                 if cfg.nu_vel:
                     terms["vel"] = F.mse_loss(pred[:, 1:] - pred[:, :-1], x0[sl][:, 1:] - x0[sl][:, :-1])
                     loss = loss + cfg.nu_vel * terms["vel"]
+                if feet:
+                    terms["foot"] = foot_loss(pred, x0[sl], mean_t, std_t, contact[sl])
+                    loss = loss + cfg.nu_foot * terms["foot"]
             else:
                 loss, terms = paper_loss(net, sampler.batch(b), t, pi, f_p, mu, sigma, sl)
             stepper.update(loss, step)

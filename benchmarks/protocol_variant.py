@@ -1,22 +1,30 @@
 #!/usr/bin/env python
-"""Experiment (session 10, docs/training.md "Where the frame-to-frame roughness comes from"):
-the detail head high-passed (its own stride-k low-pass removed, by an in-process patch of
-``TSDModel._canonical``), trained at the protocol's 1000 steps, against the protocol's own
-models of the same sources (ours and ``no_tet``), each measured by the same call.
+"""Experiment: a variant of our TSD model trained at the protocol's 1000 steps against the
+protocol's own models of the same sources (ours and ``no_tet``), each measured by the same call.
 
-    python benchmarks/detail_highpass.py horse_walk human_walk [--work runs/eval-s10]
-        [--out runs/s10/hp]
+Variants:
+- ``--nu-foot W`` (session 11, docs/training.md "Feet that stay planted"): the stance-foot
+  term at weight W (``CharacterTrainConfig.nu_foot``; the protocol's models of session 10
+  were trained without it);
+- ``--variant highpass`` (session 10, docs/training.md "Where the frame-to-frame roughness
+  comes from"): the detail head high-passed (its own stride-k low-pass removed, by an
+  in-process patch of ``TSDModel._canonical``); ``--variant lowpass``: a 5-tap binomial
+  filter over its frames instead (session 11).
+
+    python benchmarks/protocol_variant.py horse_walk human_walk [--work runs/eval-s10]
+        [--out runs/s10/hp] [--nu-foot 1 | --variant lowpass]
 
 ``--work`` is an evaluation work folder with its models and prompt set (``motions-eval
---out DIR``); the high-passed models are trained into ``--out`` (kept: a second call only
+--out DIR``); the variant's models are trained into ``--out`` (kept: a second call only
 measures). Per (source, method) one line: jitter, foot skating, old–zombie posture
 separation, speed ratio and seed distance of 6 clips per prompt of 2× the source (DDIM 50,
-α = 1, seed 0), for the protocol's model and the high-passed one. A script, not a test.
+α = 1, seed 0), for the protocol's model and the variant. A script, not a test.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import logging
 from pathlib import Path
 
@@ -32,6 +40,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--work", type=Path, default=Path("runs/eval-s10"))
     ap.add_argument("--out", type=Path, default=Path("runs/s10/hp"))
     ap.add_argument("--style-model", type=Path, default=Path("models/style/model.safetensors"))
+    ap.add_argument("--nu-foot", type=float, default=None, help="instead of a detail variant: train with this "
+                    "weight of the stance-foot term (CharacterTrainConfig.nu_foot); default: the protocol model's")
+    ap.add_argument("--variant", choices=("highpass", "lowpass"), default="highpass",
+                    help="highpass: the head's own stride-k low-pass subtracted; lowpass: a 5-tap binomial "
+                         "filter over frames")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.ERROR)
 
@@ -53,11 +66,17 @@ def main(argv: list[str] | None = None) -> int:
     sm, _ = load_checkpoint(args.style_model)
     plain = T.TSDModel._canonical
 
-    def highpassed(self, *a, **k):
+    def variant_detail(self, *a, **k):
         f_omega, root, detail = plain(self, *a, **k)
         if detail is not None:
             s = self.config.joint_stride
-            detail = detail - T.temporal_upsample(T.temporal_downsample(detail, s), s, detail.shape[1])
+            if args.variant == "highpass":
+                detail = detail - T.temporal_upsample(T.temporal_downsample(detail, s), s, detail.shape[1])
+            else:
+                t = detail.shape[1]
+                xp = torch.cat([detail[:, :1]] * 2 + [detail] + [detail[:, -1:]] * 2, dim=1)
+                detail = (xp[:, 0:t] + 4 * xp[:, 1:t + 1] + 6 * xp[:, 2:t + 2] + 4 * xp[:, 3:t + 3]
+                          + xp[:, 4:t + 4]) / 16.0
         return f_omega, root, detail
 
     def measure(model, ck, src) -> tuple[float, ...]:
@@ -81,15 +100,20 @@ def main(argv: list[str] | None = None) -> int:
             src = load_source(SOURCES[key])
             for meth in METHODS:
                 T.TSDModel._canonical = plain
-                a = measure(*load_character_model(args.work / "models" / key / meth / "model" / "model.safetensors", sm),
-                            src)
-                T.TSDModel._canonical = highpassed
+                protocol = load_character_model(args.work / "models" / key / meth / "model" / "model.safetensors", sm)
+                a = measure(*protocol, src)
+                T.TSDModel._canonical = variant_detail if args.nu_foot is None else plain
                 run = args.out / key / meth
+                # the protocol's budget with the protocol model's own foot term (0 before session 11)
+                saved = protocol[1].train
+                nu_foot = saved.get("nu_foot", 0.0) if args.nu_foot is None else args.nu_foot
+                tc = dataclasses.replace(train_config(EvalConfig(), meth), nu_foot=nu_foot)
                 if not (run / "model.safetensors").exists():
-                    train_character(run, src, args.style_model, train_config(EvalConfig(), meth), prompts=ps,
+                    train_character(run, src, args.style_model, tc, prompts=ps,
                                     source={"file": SOURCES[key].file, "animation": SOURCES[key].animation})
                 b = measure(*load_character_model(run / "model.safetensors", sm), src)
-                print(f"{key} {meth:15s} protocol: {fmt(a)} | high-passed detail: {fmt(b)}", flush=True)
+                what = f"{args.variant} detail" if args.nu_foot is None else f"nu_foot {args.nu_foot:g}"
+                print(f"{key} {meth:15s} protocol: {fmt(a)} | {what}: {fmt(b)}", flush=True)
     finally:
         T.TSDModel._canonical = plain
     return 0
