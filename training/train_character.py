@@ -45,9 +45,10 @@ import torch.nn.functional as F
 from motions_runtime import diffusion as dif
 from motions_runtime.bodyparts import body_parts
 from motions_runtime.canonical import canonical_skeleton
-from motions_runtime.contacts import ground_joints
+from motions_runtime.contacts import foot_contacts, ground_joints
 from motions_runtime.errors import MotionsError
-from motions_runtime.features import FeatureLayout, NormStats, character_length, motion_to_features
+from motions_runtime.features import (FeatureLayout, NormStats, character_length, features_to_motion,
+                                      motion_to_features)
 from motions_runtime.fileio import atomic_path
 from motions_runtime.motion import Motion
 from motions_runtime.skeleton import Skeleton
@@ -359,9 +360,6 @@ def clip_contacts(x: np.ndarray, stats: NormStats, skeleton: Skeleton, fps: floa
     the one rule of ``motions_runtime.contacts.foot_contacts`` (the evaluation's foot skating
     counts by it), on the clip's joint rotations and root, without animated joint
     translations (as :class:`FootLoss`'s kinematics and the evaluation's samples)."""
-    from motions_runtime.contacts import foot_contacts
-    from motions_runtime.features import features_to_motion
-
     m = features_to_motion(stats.denormalize(x), skeleton, fps, unit, layout=layout)
     m = Motion(skeleton, m.local_rot, m.root_pos, fps)
     return foot_contacts(m, feet).astype(np.float32)
