@@ -96,3 +96,19 @@ def test_unevenness_known_answers():
     d1, d2 = 0.02, 0.06  # alternating paces: the chords 2 sin(d / 2), half of the steps each
     c1, c2 = 2 * np.sin(d1 / 2), 2 * np.sin(d2 / 2)
     assert pr.unevenness(_turning(np.tile([d1, d2], 20))) == pytest.approx(abs(c1 - c2) / (c1 + c2), rel=1e-9)
+
+
+def test_root_travel_ratio_known_answers():
+    """A copy of a travelling source travels ×1, a clip whose root stands still ×0, one
+    at twice the pace ×2; an in-place source has no travel ratio (None)."""
+    src = _swing()
+    walk = np.zeros((60, 3))
+    walk[:, 0] = np.arange(60) * 0.1                     # 0.1 per frame along x: 3 units/s at 30 fps
+    mover = Motion(src.skeleton, src.local_rot, walk, 30.0)
+    assert pr.root_travel(mover) == pytest.approx(3.0)
+    assert pr.probe(mover, [mover, mover]).travel_ratio == pytest.approx(1.0)
+    assert pr.probe(mover, [src, src]).travel_ratio == pytest.approx(0.0)
+    fast = Motion(src.skeleton, src.local_rot, 2 * walk, 30.0)
+    assert pr.probe(mover, [fast, mover]).travel_ratio == pytest.approx(1.5)
+    assert pr.probe(src, [mover, mover]).travel_ratio is None       # the source is in place
+    assert pr.probe(src, [src]).to_dict()["travel_ratio"] is None

@@ -179,3 +179,47 @@ def test_foot_loss_decodes_the_feet_as_the_runtime_does(character):
     slide[..., lay.root.start] += 0.5                        # the root travels further each frame
     assert float(loss(slide, x0, mean, std, c)) > 0
     assert float(loss(slide, x0, mean, std, torch.zeros_like(c))) == 0   # no stance, no term
+    # a per-sample weight (foot_weighting "signal": ᾱ_t) scales a sample's share, without renormalising
+    two, c2 = torch.cat([slide, slide]), torch.cat([c, c])
+    full = float(loss(slide, x0, mean, std, c))
+    half = float(loss(two, torch.cat([x0, x0]), mean, std, c2, torch.tensor([1.0, 0.0])))
+    assert half == pytest.approx(full / 2, rel=1e-5)
+    assert float(loss(slide, x0, mean, std, c, torch.zeros(1))) == 0
+    # foot_grad "joints": the same value, and the gradient reaches the rotations, not the root
+    for detached in (False, True):
+        p = slide.clone().requires_grad_(True)
+        v = loss(p, x0, mean, std, c, root_detached=detached)
+        assert float(v) == pytest.approx(full, rel=1e-6)
+        v.backward()
+        assert float(p.grad[..., lay.rot].abs().sum()) > 0
+        assert (float(p.grad[..., lay.root].abs().sum()) == 0) == detached
+
+
+def test_foot_and_root_settings_are_checked():
+    from motions_runtime.errors import MotionsError
+    from motions_training.train_character import FOOT_GRADS, FOOT_WEIGHTINGS, CharacterTrainConfig
+
+    assert CharacterTrainConfig().foot_weighting == "uniform" and set(FOOT_WEIGHTINGS) == {"signal", "uniform"}
+    assert CharacterTrainConfig().foot_grad == "all" and set(FOOT_GRADS) == {"joints", "all"}
+    assert CharacterTrainConfig().root_weight == 10.0
+    with pytest.raises(MotionsError, match="foot_weighting must be one of"):
+        CharacterTrainConfig(foot_weighting="snr")
+    with pytest.raises(MotionsError, match="foot_grad must be one of"):
+        CharacterTrainConfig(foot_grad="root")
+    with pytest.raises(MotionsError, match="root_weight must be a positive number"):
+        CharacterTrainConfig(root_weight=0.0)
+
+
+def test_channel_mse_weighs_the_root_channels():
+    from motions_training.train_character import channel_mse
+
+    g = torch.Generator().manual_seed(0)
+    pred, x0 = torch.randn(2, 5, 9, generator=g), torch.randn(2, 5, 9, generator=g)
+    ones = torch.ones(9)
+    assert float(channel_mse(pred, x0, ones)) == pytest.approx(float(torch.nn.functional.mse_loss(pred, x0)))
+    w = ones.clone()
+    w[6:] = 10.0                                        # a "root" of three channels, ×10
+    off = x0.clone()
+    off[..., 6:] += 1.0                                 # an error of 1 on the root channels only
+    assert float(channel_mse(off, x0, w)) == pytest.approx(30.0 / 36.0)
+    assert float(channel_mse(off, x0, ones)) == pytest.approx(3.0 / 9.0)

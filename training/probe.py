@@ -17,6 +17,10 @@ any skeleton, and are given relative to the source clip:
   how different two clips of this character can be while both being "the source".
   ``seed_distance`` = distance between two seeds' clips / that scale; a copy of the source
   is 0, GenMM reaches about 1.
+- root travel: the mean horizontal speed of the root (joint 0's world x, z) per second.
+  ``travel_ratio`` = generated / source; None when the source stays in place (under
+  :data:`IN_PLACE` character lengths per second: the 0 A.D. walks, the Wuson). The rotation
+  figures cannot see a clip whose legs run while its root stands still (session 12).
 - ``style_separation``: the mean distance between clips of different prompts over the mean
   distance between clips of the same prompt with different seeds (>= 1.5 wanted), with
   :func:`clip_distance` (frame-aligned, as the issue defines it: a style that changes the
@@ -35,6 +39,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from motions_runtime.errors import MotionsError
+from motions_runtime.features import character_length
 from motions_runtime.looping import loop_poses
 from motions_runtime.motion import Motion
 
@@ -47,6 +52,7 @@ __all__ = [
     "posture_distance",
     "probe",
     "quat_angle",
+    "root_travel",
     "style_separation",
 ]
 
@@ -118,6 +124,19 @@ def posture_distance(a: Motion | np.ndarray, b: Motion | np.ndarray) -> float:
     return float(quat_angle(mean_pose(qa), mean_pose(qb)).mean())
 
 
+#: a source whose root moves slower than this (character lengths per second) is in place
+IN_PLACE = 0.05
+
+
+def root_travel(motion: Motion) -> float:
+    """Mean horizontal speed of the root, joint 0's world (x, z), in file units per second
+    (0 for a single frame)."""
+    if motion.num_frames < 2:
+        return 0.0
+    p = motion.positions()[:, 0]
+    return float(np.linalg.norm(np.diff(p[:, [0, 2]], axis=0), axis=-1).mean() * motion.fps)
+
+
 def half_clip_self_distance(source: Motion | np.ndarray) -> float:
     """:func:`clip_distance` of the source and itself rolled by half its length."""
     q = _rot(source)
@@ -132,14 +151,15 @@ class ProbeFigures:
     spread_ratio: float
     seed_distance: float        # mean pairwise seed distance / half-clip self-distance
     clips: int
+    travel_ratio: float | None = None   # root travel / the source's; None for an in-place source
 
     def to_dict(self) -> dict:
         return {k: (round(v, 4) if isinstance(v, float) else v) for k, v in asdict(self).items()}
 
 
 def probe(source: Motion, clips: Sequence[Motion]) -> ProbeFigures:
-    """Speed and spread ratios (means over ``clips``) and the seed distance (mean over all
-    pairs of clips, over the source's half-clip self-distance) of one prompt's clips."""
+    """Speed, spread and travel ratios (means over ``clips``) and the seed distance (mean
+    over all pairs of clips, over the source's half-clip self-distance) of one prompt's clips."""
     if not clips:
         raise MotionsError("probe: no clips")
     s_speed, s_spread = angular_speed(source), pose_spread(source)
@@ -150,7 +170,10 @@ def probe(source: Motion, clips: Sequence[Motion]) -> ProbeFigures:
     spread = float(np.mean([pose_spread(c) for c in clips])) / s_spread
     pairs = [clip_distance(a, b) for i, a in enumerate(clips) for b in clips[i + 1:]]
     seed = float(np.mean(pairs)) / scale if pairs else float("nan")
-    return ProbeFigures(speed, spread, seed, len(clips))
+    s_travel = root_travel(source)
+    travel = (float(np.mean([root_travel(c) for c in clips])) / s_travel
+              if s_travel > IN_PLACE * character_length(source.skeleton) else None)
+    return ProbeFigures(speed, spread, seed, len(clips), travel)
 
 
 def style_separation(clips_by_prompt: Mapping[str, Sequence[Motion]], distance: str = "frames") -> float:

@@ -17,8 +17,8 @@ branch) and x̂0ᵖ (AdaIN-stylised branch) for a style prompt drawn from the pr
 That is ``style_target="paper"``. The default, ``"body_parts"`` (ours, issue 10), trains the
 stylised branch on the source restyled in the character's own body parts, with style
 dropout: L = L_con on both branches + ν_amp L_amp (``amplitude_loss``) + ν_foot L_foot
-(``FootLoss``: planted feet move as the target's do) (docs/training.md, "Why α = 1 was
-static", "Feet that stay planted").
+(``FootLoss``: planted feet move as the target's do, the legs keeping up with the root's
+travel) (docs/training.md, "Why α = 1 was static", "Feet that stay planted").
 
 The run directory holds ``config.json``, ``checkpoint.safetensors`` (latest, with the
 optimiser in ``optimizer.pt``), ``model.safetensors`` (EMA weights), ``prompts.npz``
@@ -93,6 +93,9 @@ class CharacterTrainConfig:
     nu_amp: float = 3.0              # body_parts: weight of the swing-amplitude term (amplitude_loss; 0 = none)
     nu_vel: float = 0.0              # body_parts: weight of the frame-to-frame velocity term (MDM's L_vel)
     nu_foot: float = 1.0             # body_parts: weight of the stance-foot term (FootLoss; 0 = none)
+    foot_weighting: str = "uniform"  # FootLoss per sample: "uniform" = 1, "signal" = × ᾱ_t (tried in session 12)
+    foot_grad: str = "all"           # FootLoss reaches: "all" = the root too, "joints" = the rotations only (tried in session 12)
+    root_weight: float = 10.0        # body_parts: x0-MSE weight of each root channel (vx, vz, y) against one other (session 12)
     cyclic: bool | None = None       # crops wrap across the clip's seam (ClipSampler); None: when it loops
     style_cond: bool = True          # body_parts: the style also conditions the encoder and root net
     drop_path: float | None = 0.1    # QnA stochastic depth for CPU budgets (None = the preset's 0.5, SinMDM's)
@@ -106,6 +109,12 @@ class CharacterTrainConfig:
             raise MotionsError(f"style_target must be one of {STYLE_TARGETS}, got {self.style_target!r}")
         if not 0.0 <= self.p_uncond < 1.0:
             raise MotionsError(f"p_uncond must be in [0, 1), got {self.p_uncond}")
+        if self.foot_weighting not in FOOT_WEIGHTINGS:
+            raise MotionsError(f"foot_weighting must be one of {FOOT_WEIGHTINGS}, got {self.foot_weighting!r}")
+        if not (np.isfinite(self.root_weight) and self.root_weight > 0):
+            raise MotionsError(f"root_weight must be a positive number, got {self.root_weight}")
+        if self.foot_grad not in FOOT_GRADS:
+            raise MotionsError(f"foot_grad must be one of {FOOT_GRADS}, got {self.foot_grad!r}")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -129,6 +138,10 @@ class CharacterTrainConfig:
 
 #: the stylised branch's training objectives (CharacterTrainConfig.style_target)
 STYLE_TARGETS = ("body_parts", "paper")
+#: how FootLoss weighs a sample by its noise level (CharacterTrainConfig.foot_weighting)
+FOOT_WEIGHTINGS = ("signal", "uniform")
+#: what FootLoss's gradient reaches (CharacterTrainConfig.foot_grad)
+FOOT_GRADS = ("joints", "all")
 
 
 class CharacterTrainError(MotionsError):
@@ -379,9 +392,17 @@ class FootLoss(torch.nn.Module):
     MDM asks a planted foot for zero velocity; a target whose own feet slide a little (the
     0 A.D. walks do, by the evaluation's measure) would then fight the x0-MSE, so ours asks
     for the target's velocity instead, which the x0-MSE's optimum already satisfies. The
-    term ties the root net's travel to the legs' swing: the x0-MSE weighs them channel by
+    term ties the legs' swing to the root net's travel: the x0-MSE weighs them channel by
     channel, so a small error in each adds up to a foot that slides (docs/training.md, "Feet
-    that stay planted")."""
+    that stay planted").
+
+    Which side gives way is ``root_detached`` (``CharacterTrainConfig.foot_grad``). With the
+    gradient reaching the root too (session 11), a model whose legs still swing short (early
+    in training) satisfies the term by travelling less: the root's three channels are 3/D of
+    the x0-MSE and the whole of this term's root share, so a run became a run on the spot
+    (the protocol's human run, content branch: 0.86 against the source's 2.16 character
+    lengths per second). Detached, the root's travel is the x0-MSE's and the legs must keep
+    up with it (session 12)."""
 
     def __init__(self, skeleton: Skeleton, length_unit: float, layout: FeatureLayout, feet: tuple[int, ...],
                  fps: float):
@@ -393,25 +414,39 @@ class FootLoss(torch.nn.Module):
         base = np.eye(3) if skeleton.base is None else np.asarray(skeleton.base, np.float64)[:3, :3]
         self.register_buffer("base", torch.tensor(base, dtype=torch.float32), persistent=False)
 
-    def displacements(self, feats: torch.Tensor) -> torch.Tensor:
+    def displacements(self, feats: torch.Tensor, root_detached: bool = False) -> torch.Tensor:
         """(B, T, D) denormalised features → (B, T−1, K, 3) world foot displacements per
-        second, in character lengths (the decoding of ``features_to_motion``)."""
+        second, in character lengths (the decoding of ``features_to_motion``);
+        ``root_detached``: no gradient reaches the root channels."""
         lay = self.layout
         r6 = feats[..., lay.rot].unflatten(-1, (lay.num_joints, 6))                 # (B, T, N, 6)
         rel = self.fk(r6, torch.zeros(r6.shape[:-2] + (3,), dtype=r6.dtype), self.feet)   # (B, T, K, 3)
         rel = rel @ self.base.T                                                     # (B, T, K, 3) world axes
         root = feats[..., lay.root]                                                 # (B, T, 3): vx, vz, y
+        root = root.detach() if root_detached else root
         d_root = torch.stack([root[:, 1:, 0], root[:, 1:, 2] - root[:, :-1, 2], root[:, 1:, 1]], dim=-1)
         return (rel[:, 1:] - rel[:, :-1] + d_root[:, :, None]) * self.fps            # (B, T-1, K, 3)
 
     def forward(self, pred: torch.Tensor, x0: torch.Tensor, mean: torch.Tensor, std: torch.Tensor,
-                contact: torch.Tensor) -> torch.Tensor:
-        """pred, x0 (B, T, D) normalised; contact (B, T, K) in [0, 1] → scalar."""
+                contact: torch.Tensor, weight: torch.Tensor | None = None, root_detached: bool = False
+                ) -> torch.Tensor:
+        """pred, x0 (B, T, D) normalised; contact (B, T, K) in [0, 1]; weight (B,) per
+        sample (None = 1; the mean is over the stance frames, so a weight < 1 lowers the
+        sample's share and does not renormalise); ``root_detached``: the gradient reaches
+        the rotation channels only → scalar."""
         w = (contact[:, 1:] * contact[:, :-1])[..., None]                           # (B, T-1, K, 1)
         with torch.no_grad():
             target = self.displacements(x0 * std + mean)
-        err = (self.displacements(pred * std + mean) - target) ** 2
-        return (w * err).sum() / (3.0 * w.sum()).clamp_min(1.0)
+        err = (self.displacements(pred * std + mean, root_detached) - target) ** 2
+        per = w * err if weight is None else weight.view(-1, 1, 1, 1) * w * err
+        return per.sum() / (3.0 * w.sum()).clamp_min(1.0)
+
+
+def channel_mse(pred: torch.Tensor, x0: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
+    """The x0-MSE with a weight per feature channel: Σ_c w_c (x̂0_c − x0_c)² / Σ_c w_c, the mean
+    over the batch and frames (B, T, D); all weights 1 is ``F.mse_loss``
+    (``CharacterTrainConfig.root_weight`` sets the root's three)."""
+    return ((pred - x0) ** 2 * weight).sum(-1).mean() / weight.sum()
 
 
 def amplitude_loss(pred: torch.Tensor, x0: torch.Tensor) -> torch.Tensor:
@@ -776,6 +811,8 @@ def train_character(run: Path, motion: Motion, style_model_path: Path, cfg: Char
     if body and cfg.nu_foot and not feet:
         log.warning("nu_foot %g: the skeleton has no feet (body_parts), so the foot term is off", cfg.nu_foot)
     d_feat = layout.dim
+    chan_w = torch.ones(d_feat)                                         # the x0-MSE's channel weights
+    chan_w[layout.root] = cfg.root_weight
     if feet:
         foot_loss = FootLoss(sk, unit, layout, feet, fps)
         mean_t = torch.tensor(stats.mean, dtype=torch.float32)
@@ -801,7 +838,7 @@ def train_character(run: Path, motion: Motion, style_model_path: Path, cfg: Char
                                                     .astype(np.float32)))
                 alpha = torch.from_numpy((~uncond).astype(np.float32))
                 pred = net("denoise", x_t[sl], t[sl].float(), f_p[sl], mu[sl], sigma[sl], alpha[sl])
-                con = F.mse_loss(pred, x0[sl])                                       # Eq. 8 on both branches
+                con = channel_mse(pred, x0[sl], chan_w)                              # Eq. 8 on both branches
                 terms = {"con": con}
                 loss = con
                 if cfg.nu_amp:
@@ -811,7 +848,12 @@ def train_character(run: Path, motion: Motion, style_model_path: Path, cfg: Char
                     terms["vel"] = F.mse_loss(pred[:, 1:] - pred[:, :-1], x0[sl][:, 1:] - x0[sl][:, :-1])
                     loss = loss + cfg.nu_vel * terms["vel"]
                 if feet:
-                    terms["foot"] = foot_loss(pred, x0[sl], mean_t, std_t, contact[sl])
+                    # "signal": × ᾱ_t, the x0-prediction's share of signal; "joints": the root's
+                    # travel is left to the x0-MSE (docs/training.md, "Feet that stay planted,
+                    # without holding the root back")
+                    fw = noiser.sqrt_ab[t[sl]] ** 2 if cfg.foot_weighting == "signal" else None
+                    terms["foot"] = foot_loss(pred, x0[sl], mean_t, std_t, contact[sl], fw,
+                                              root_detached=cfg.foot_grad == "joints")
                     loss = loss + cfg.nu_foot * terms["foot"]
             else:
                 loss, terms = paper_loss(net, sampler.batch(b), t, pi, f_p, mu, sigma, sl)

@@ -1,6 +1,6 @@
 """The motion probe of the evaluation (``motions_training.probe``; definitions in
-docs/evaluation.md "The motion probe"): per (character, prompt) and method, the speed and
-spread ratios and the seed distance of the samples against the source clip, and per
+docs/evaluation.md "The motion probe"): per (character, prompt) and method, the speed,
+spread and root-travel ratios and the seed distance of the samples against the source clip, and per
 (character, method) the style separation of the prompts."""
 
 from __future__ import annotations

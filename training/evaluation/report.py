@@ -79,8 +79,8 @@ def wall_time_table(jobs: list[dict], methods: list[str]) -> list[str]:
 def probe_tables(probe: dict) -> list[str]:
     """Markdown lines: the probe of the protocol's methods per (source, prompt), then the
     probe study (committed bundles, default-preset species)."""
-    head = ["| character | method | prompt | speed × | spread × | seed distance | style separation (frames) "
-            "| style separation (posture) |", "|---|---|---|---|---|---|---|---|"]
+    head = ["| character | method | prompt | speed × | spread × | travel × | seed distance | style separation (frames) "
+            "| style separation (posture) |", "|---|---|---|---|---|---|---|---|---|"]
 
     def rows(name: str, method: str, g: dict) -> list[str]:
         out = []
@@ -88,7 +88,7 @@ def probe_tables(probe: dict) -> list[str]:
             sep = (f"{_fmt(g['style_separation'])} | {_fmt(g.get('style_separation_posture'))}" if i == 0
                    else " | ")
             out.append(f"| {name} | {method} | {pk} | {_fmt(f['speed_ratio'])} | {_fmt(f['spread_ratio'])} | "
-                       f"{_fmt(f['seed_distance'])} | {sep} |")
+                       f"{_fmt(f.get('travel_ratio'))} | {_fmt(f['seed_distance'])} | {sep} |")
         return out
 
     lines = ["### Protocol samples (α = 1)", ""] + head
@@ -160,7 +160,7 @@ def write_report(rows: list[dict], ranks: dict, by_metric: dict, cfg: EvalConfig
     if extras.get("probe"):
         L += ["## The motion probe", "", "Ratios to the source clip and the seed distance (definitions: "
               "`docs/evaluation.md`, \"The motion probe\"; wanted: speed and spread 0.6–1.5×, seed distance ≥ 0.3, "
-              "style separation ≥ 1.5).", ""] + probe_tables(extras["probe"]) + [""]
+              "style separation ≥ 1.5; travel × is the root's, – for a source that stays in place).", ""] + probe_tables(extras["probe"]) + [""]
     if pictures:
         L += ["## Contact sheets", ""]
         for m, p in pictures.items():
