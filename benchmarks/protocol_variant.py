@@ -10,13 +10,18 @@ Variants:
   without holding the root back"): how the stance-foot term weighs a sample by its noise
   level (``CharacterTrainConfig.foot_weighting``; the protocol's models of session 11 were
   trained with "uniform");
+- ``--foot-grad joints|all``, ``--root-weight R`` (session 12, the same section): whether the
+  term's gradient reaches the root, and the x0-MSE's weight of the root channels
+  (``CharacterTrainConfig.foot_grad``, ``root_weight``; session 11's models: "all", 1). A
+  flag left out takes today's default, so give all three to repeat a row of that section;
 - ``--variant highpass`` (session 10, docs/training.md "Where the frame-to-frame roughness
   comes from"): the detail head high-passed (its own stride-k low-pass removed, by an
   in-process patch of ``TSDModel._canonical``); ``--variant lowpass``: a 5-tap binomial
   filter over its frames instead (session 11).
 
     python benchmarks/protocol_variant.py horse_walk human_walk [--work runs/eval-s10]
-        [--out runs/s10/hp] [--nu-foot 1 | --variant lowpass] [--foot-weighting signal]
+        [--out runs/s10/hp] [--nu-foot 1 | --variant lowpass]
+        [--foot-weighting signal] [--foot-grad joints] [--root-weight 10] [--methods motions]
 
 ``--work`` is an evaluation work folder with its models and prompt set (``motions-eval
 --out DIR``); the variant's models are trained into ``--out`` (kept: a second call only
