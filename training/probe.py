@@ -19,7 +19,8 @@ any skeleton, and are given relative to the source clip:
   is 0, GenMM reaches about 1.
 - root travel: the mean horizontal speed of the root (joint 0's world x, z) per second.
   ``travel_ratio`` = generated / source; None when the source stays in place (under
-  :data:`IN_PLACE` character lengths per second: the 0 A.D. walks, the Wuson). The rotation
+  :data:`IN_PLACE` character lengths per second: the Wuson, the 0 A.D. quadrupeds; the
+  spearman's walk drifts at 0.08). The rotation
   figures cannot see a clip whose legs run while its root stands still (session 12).
 - ``style_separation``: the mean distance between clips of different prompts over the mean
   distance between clips of the same prompt with different seeds (>= 1.5 wanted), with
