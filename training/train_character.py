@@ -17,8 +17,9 @@ branch) and x̂0ᵖ (AdaIN-stylised branch) for a style prompt drawn from the pr
 That is ``style_target="paper"``. The default, ``"body_parts"`` (ours, issue 10), trains the
 stylised branch on the source restyled in the character's own body parts, with style
 dropout: L = L_con on both branches + ν_amp L_amp (``amplitude_loss``) + ν_foot L_foot
-(``FootLoss``: planted feet move as the target's do, the legs keeping up with the root's
-travel) (docs/training.md, "Why α = 1 was static", "Feet that stay planted").
+(``FootLoss``: planted feet move as the target's do), with the root's channels weighed
+×``root_weight`` in the x0-MSE so that the term does not hold the root's travel back
+(docs/training.md, "Why α = 1 was static", "Feet that stay planted").
 
 The run directory holds ``config.json``, ``checkpoint.safetensors`` (latest, with the
 optimiser in ``optimizer.pt``), ``model.safetensors`` (EMA weights), ``prompts.npz``
@@ -402,7 +403,9 @@ class FootLoss(torch.nn.Module):
     the x0-MSE and the whole of this term's root share, so a run became a run on the spot
     (the protocol's human run, content branch: 0.86 against the source's 2.16 character
     lengths per second). Detached, the root's travel is the x0-MSE's and the legs must keep
-    up with it (session 12)."""
+    up with it, which at short budgets costs sliding and style (session 12). The default keeps
+    the gradient and weighs the root's channels ×``CharacterTrainConfig.root_weight`` in the
+    x0-MSE instead (:func:`channel_mse`)."""
 
     def __init__(self, skeleton: Skeleton, length_unit: float, layout: FeatureLayout, feet: tuple[int, ...],
                  fps: float):
