@@ -48,6 +48,21 @@ def test_neutral_and_zero_intensity_are_the_identity(wuson):
     assert cs.stylize_character(wuson, "old", 0.0) is wuson
 
 
+def test_a_given_profile_replaces_the_styles_own(horse):
+    # a neutral profile under the name "old" changes nothing; the old profile with its
+    # posture angles doubled bends the neck twice as far (benchmarks/separation_ceiling.py)
+    fr = cs.character_frame(horse.skeleton)
+    same = cs.stylize_character(horse, "old", 1.0, fr, profile=cs.StyleProfile())
+    np.testing.assert_allclose(same.local_rot, horse.local_rot, atol=1e-9)
+    p = cs.PROFILES["old"]
+    doubled = cs.dataclasses.replace(p, head_pitch=2 * p.head_pitch,
+                                     standing={**p.standing, "torso_pitch": 2 * p.standing["torso_pitch"]})
+    neck = list(fr.bend)
+    one, two = (pr.posture_distance(cs.stylize_character(horse, "old", 1.0, fr, profile=q).local_rot[:, neck],
+                                    horse.local_rot[:, neck]) for q in (None, doubled))
+    assert two == pytest.approx(2 * one, rel=0.05)
+
+
 def test_tempo_changes_the_length(wuson):
     old = cs.stylize_character(wuson, "old")
     fast = cs.stylize_character(wuson, "energetic")

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from motions_runtime import rotations as rot
+from motions_runtime.errors import MotionsError
 from motions_runtime.motion import Motion
 from motions_runtime.skeleton import Skeleton
 from motions_training import probe as pr
@@ -112,3 +113,30 @@ def test_root_travel_ratio_known_answers():
     assert pr.probe(mover, [fast, mover]).travel_ratio == pytest.approx(1.5)
     assert pr.probe(src, [mover, mover]).travel_ratio is None       # the source is in place
     assert pr.probe(src, [src]).to_dict()["travel_ratio"] is None
+
+
+def _spinning(frames: int, offset: float = 0.0) -> np.ndarray:
+    """Joint 1 turns once about z over the clip; joint 2 holds ``offset`` about x; joint 0 still."""
+    q = np.tile(np.array([0, 0, 0, 1.0]), (frames, 3, 1))   # (x, y, z, w) identity
+    q[:, 1] = rot.axis_angle_q(np.array([0, 0, 1.0]), 2 * np.pi * np.arange(frames) / frames)
+    q[:, 2] = rot.axis_angle_q(np.array([1.0, 0, 0]), np.full(frames, offset))
+    return q
+
+
+def test_phase_clips_start_at_evenly_spaced_phases_and_loop():
+    q = _spinning(8)
+    clips = pr.phase_clips(q, 4, 12)
+    assert [c.shape for c in clips] == [(12, 3, 4)] * 4
+    for k, c in enumerate(clips):
+        np.testing.assert_array_equal(c, q[(np.arange(12) + 2 * k) % 8])
+    with pytest.raises(MotionsError):
+        pr.phase_clips(q, 1, 12)
+
+
+def test_target_separation_known_answer():
+    # seeds k at phases k/4: joint 1 of two seeds differs by the wrapped 2π(l-k)/4, so the
+    # mean within-prompt distance is (4·π/2 + 2·π)/6/3 joints = (2π/3)/3; the two prompts'
+    # seed k differ only in joint 2's constant π/3: (π/3)/3. Ratio 0.5, whatever the length.
+    a, b = _spinning(40), _spinning(40, offset=np.pi / 3)
+    assert pr.target_separation({"a": a, "b": b}, frames=80, n=4) == pytest.approx(0.5, rel=1e-6)
+    assert pr.target_separation({"a": a, "b": a}, frames=80, n=4) == pytest.approx(0.0, abs=1e-6)

@@ -399,15 +399,17 @@ def _turn(skeleton: Skeleton, q: np.ndarray, joint: int, axis_world: np.ndarray,
     return out
 
 
-def stylize_character(motion: Motion, style: str, intensity: float = 1.0, frame: CharacterFrame | None = None
-                      ) -> Motion:
+def stylize_character(motion: Motion, style: str, intensity: float = 1.0, frame: CharacterFrame | None = None,
+                      profile: StyleProfile | None = None) -> Motion:
     """``motion`` in ``style`` (a key of :data:`PROFILES`) at ``intensity`` in [0, 1]:
-    a new Motion on the same skeleton (possibly of another length: ``tempo``)."""
+    a new Motion on the same skeleton (possibly of another length: ``tempo``).
+    ``profile`` replaces ``PROFILES[style]`` (a study of stronger or weaker profiles,
+    ``benchmarks/separation_ceiling.py``)."""
     if style not in PROFILES:
         raise MotionsError(f"no character style profile {style!r}; profiles are {sorted(PROFILES)}")
     if not 0.0 <= intensity <= 1.0:
         raise MotionsError(f"intensity must be in [0, 1], got {intensity}")
-    p = PROFILES[style]
+    p = PROFILES[style] if profile is None else profile
     if style == "neutral" or intensity == 0.0:
         return motion
     fr = frame or character_frame(motion.skeleton)

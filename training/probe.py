@@ -28,6 +28,13 @@ any skeleton, and are given relative to the source clip:
   tempo also shifts the phase, and the seeds' own phase differences count as "within") or
   with :func:`posture_distance` (``distance="posture"``: the angle between the two clips'
   per-joint mean poses, blind to phase; two seeds of one prompt hold the same posture).
+- ``target_separation``: the frame-aligned ``style_separation`` of each prompt's *training
+  target* itself (no model): seed k of every prompt is the target played on a loop from
+  the same phase, k/n of its cycle. It is what a model that reproduced its targets exactly,
+  and whose seeds only chose where in the cycle a clip starts, would score: the ceiling of
+  the frame-aligned figure for these targets (session 13: 0.5–1.2 on the probe study's
+  characters, below the 1.5 wanted, because a walk half a cycle on differs from itself in
+  every leg joint, while a style turns a few joints of the neck, tail and arms).
 
 numpy only, no torch.
 """
@@ -55,6 +62,7 @@ __all__ = [
     "quat_angle",
     "root_travel",
     "style_separation",
+    "target_separation",
 ]
 
 
@@ -195,3 +203,20 @@ def style_separation(clips_by_prompt: Mapping[str, Sequence[Motion]], distance: 
     if not within or not between:
         raise MotionsError("style_separation needs >= 2 clips per prompt")
     return float(np.mean(between) / max(np.mean(within), 1e-12))
+
+
+def phase_clips(target: Motion | np.ndarray, n: int, frames: int) -> list[np.ndarray]:
+    """``n`` clips of ``frames`` frames of ``target`` played on a loop, clip k starting at
+    frame ⌊k·F/n⌋ of its F frames (evenly spaced phases of its cycle)."""
+    q = _rot(target)
+    if n < 2 or frames < 1:
+        raise MotionsError(f"phase_clips: need n >= 2 and frames >= 1, got {n}, {frames}")
+    f = q.shape[0]
+    return [q[(np.arange(frames) + (k * f) // n) % f] for k in range(n)]
+
+
+def target_separation(targets: Mapping[str, Motion | np.ndarray], frames: int, n: int = 10) -> float:
+    """The frame-aligned :func:`style_separation` of clips cut from each prompt's target by
+    :func:`phase_clips` (``n`` seeds of ``frames`` frames, seed k at phase k/n in every
+    prompt): the figure of a perfect learner of the targets (module doc)."""
+    return style_separation({k: phase_clips(t, n, frames) for k, t in targets.items()})

@@ -18,12 +18,16 @@ from motions_training.evaluation.protocol import PROBE_METHOD, SOURCES, EvalConf
 log = logging.getLogger(__name__)
 
 
-def probe_group(source: Motion, clips_by_prompt: dict[str, list[Motion]]) -> dict:
+def probe_group(source: Motion, clips_by_prompt: dict[str, list[Motion]], styles: dict[str, str] | None = None
+                ) -> dict:
     """``{"prompts": {key: ProbeFigures.to_dict()}, "style_separation": float | None}`` of
     one (character, method), with ``style_separation_posture`` (the same ratio of
     ``probe.posture_distance``, blind to phase); the separation needs two prompts whose
-    samples differ."""
-    from motions_training.probe import probe, style_separation
+    samples differ. With ``styles`` (prompt key → style name) also
+    ``style_separation_targets``: ``probe.target_separation`` of the stylised branch's
+    training targets (``char_styles.stylize_character`` of the source, intensity 1), as many
+    seeds and frames as the samples have: the frame-aligned figure's ceiling."""
+    from motions_training.probe import probe, style_separation, target_separation
 
     out = {"prompts": {k: probe(source, ms).to_dict() for k, ms in clips_by_prompt.items()}, "style_separation": None,
            "style_separation_posture": None}
@@ -33,6 +37,14 @@ def probe_group(source: Motion, clips_by_prompt: dict[str, list[Motion]]) -> dic
             out["style_separation_posture"] = round(style_separation(clips_by_prompt, "posture"), 4)
         except MotionsError as e:
             log.warning("probe: no style separation (%s)", e)
+    if styles is not None and len(clips_by_prompt) >= 2:
+        from motions_training.char_styles import character_frame, stylize_character
+
+        frame = character_frame(source.skeleton)
+        targets = {k: stylize_character(source, styles[k], 1.0, frame) for k in clips_by_prompt}
+        n = min(len(ms) for ms in clips_by_prompt.values())
+        frames = min(m.num_frames for ms in clips_by_prompt.values() for m in ms)
+        out["style_separation_targets"] = round(target_separation(targets, frames, max(n, 2)), 4)
     return out
 
 
@@ -50,12 +62,15 @@ def probe_section(cfg: EvalConfig, out: Path, prompts: list[Prompt]) -> dict:
         motion = load_source(SOURCES[s_key])
         methods[s_key] = {m: probe_group(motion, _clips(out, s_key, m, [p.key for p in prompts], motion))
                           for m in cfg.methods}
-    keys = [p.key for p in probe_prompts(cfg)]
+    styles = {p.key: p.style for p in probe_prompts(cfg)}
+    keys = list(styles)
     study: dict[str, dict] = {}
     for b in cfg.probe_bundles:
         motion = load_source(bundle_source(b))
-        study[b] = {"kind": "committed bundle", **probe_group(motion, _clips(out, b, "bundle", keys, motion))}
+        study[b] = {"kind": "committed bundle",
+                    **probe_group(motion, _clips(out, b, "bundle", keys, motion), styles)}
     for s_key in cfg.probe_species:
         motion = load_source(SOURCES[s_key])
-        study[s_key] = {"kind": "default preset", **probe_group(motion, _clips(out, s_key, PROBE_METHOD, keys, motion))}
+        study[s_key] = {"kind": "default preset",
+                        **probe_group(motion, _clips(out, s_key, PROBE_METHOD, keys, motion), styles)}
     return {"definitions": "docs/evaluation.md, \"The motion probe\"", "methods": methods, "study": study}

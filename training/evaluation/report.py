@@ -82,13 +82,15 @@ def probe_tables(probe: dict) -> list[str]:
     head = ["| character | method | prompt | speed × | spread × | travel × | seed distance | style separation (frames) "
             "| style separation (posture) |", "|---|---|---|---|---|---|---|---|---|"]
 
-    def rows(name: str, method: str, g: dict) -> list[str]:
+    def rows(name: str, method: str, g: dict, targets: bool = False) -> list[str]:
         out = []
         for i, (pk, f) in enumerate(g["prompts"].items()):
-            sep = (f"{_fmt(g['style_separation'])} | {_fmt(g.get('style_separation_posture'))}" if i == 0
-                   else " | ")
+            sep = [_fmt(g["style_separation"]), _fmt(g.get("style_separation_posture"))]
+            if targets:
+                sep.append(_fmt(g.get("style_separation_targets")))
             out.append(f"| {name} | {method} | {pk} | {_fmt(f['speed_ratio'])} | {_fmt(f['spread_ratio'])} | "
-                       f"{_fmt(f.get('travel_ratio'))} | {_fmt(f['seed_distance'])} | {sep} |")
+                       f"{_fmt(f.get('travel_ratio'))} | {_fmt(f['seed_distance'])} | "
+                       + (" | ".join(sep) if i == 0 else " | " * (len(sep) - 1)) + " |")
         return out
 
     lines = ["### Protocol samples (α = 1)", ""] + head
@@ -97,9 +99,13 @@ def probe_tables(probe: dict) -> list[str]:
             lines += rows(s_key, m, g)
     if probe.get("study"):
         lines += ["", "### Probe study: committed bundles and default-preset species (text prompts, default α)", "",
-                  head[0].replace("| method |", "| model |"), head[1]]
+                  "The last column is the frame-aligned separation of the training targets themselves, with the "
+                  "samples' seeds and length and seed k at phase k/n of every target's cycle: what a perfect learner "
+                  "of the targets would score (`probe.target_separation`).", "",
+                  head[0].replace("| method |", "| model |") + " style separation of the targets (frames) |",
+                  head[1] + "---|"]
         for name, g in probe["study"].items():
-            lines += rows(name, g["kind"], g)
+            lines += rows(name, g["kind"], g, targets=True)
     return lines
 
 
