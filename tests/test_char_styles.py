@@ -50,7 +50,7 @@ def test_neutral_and_zero_intensity_are_the_identity(wuson):
 
 def test_a_given_profile_replaces_the_styles_own(horse):
     # a neutral profile under the name "old" changes nothing; the old profile with its
-    # posture angles doubled bends the neck twice as far (benchmarks/separation_ceiling.py)
+    # posture angles doubled bends the neck twice as far (benchmarks/target_separation.py)
     fr = cs.character_frame(horse.skeleton)
     same = cs.stylize_character(horse, "old", 1.0, fr, profile=cs.StyleProfile())
     np.testing.assert_allclose(same.local_rot, horse.local_rot, atol=1e-9)

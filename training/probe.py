@@ -31,8 +31,7 @@ any skeleton, and are given relative to the source clip:
 - ``target_separation``: the frame-aligned ``style_separation`` of each prompt's *training
   target* itself (no model): seed k of every prompt is the target played on a loop from
   the same phase, k/n of its cycle. It is what a model that reproduced its targets exactly,
-  and whose seeds only chose where in the cycle a clip starts, would score: the ceiling of
-  the frame-aligned figure for these targets (session 13: 0.5–1.2 on the probe study's
+  and whose seeds only chose where in the cycle a clip starts, would score (session 13: 0.5–1.2 on the probe study's
   characters, below the 1.5 wanted, because a walk half a cycle on differs from itself in
   every leg joint, while a style turns a few joints of the neck, tail and arms).
 

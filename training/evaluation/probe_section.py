@@ -26,7 +26,7 @@ def probe_group(source: Motion, clips_by_prompt: dict[str, list[Motion]], styles
     samples differ. With ``styles`` (prompt key → style name) also
     ``style_separation_targets``: ``probe.target_separation`` of the stylised branch's
     training targets (``char_styles.stylize_character`` of the source, intensity 1), as many
-    seeds and frames as the samples have: the frame-aligned figure's ceiling."""
+    seeds and frames as the samples have: what a perfect learner of the targets would score."""
     from motions_training.probe import probe, style_separation, target_separation
 
     out = {"prompts": {k: probe(source, ms).to_dict() for k, ms in clips_by_prompt.items()}, "style_separation": None,

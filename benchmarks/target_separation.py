@@ -1,5 +1,5 @@
 """How far the frame-aligned style separation can go with our style targets, no model
-involved (docs/training.md, "The frame-aligned separation's ceiling (session 13)").
+involved (docs/training.md, "The frame-aligned separation of a perfect learner (session 13)").
 
 For each probe-study character (its walk at 30 fps, as the evaluation loads it) the two
 probe prompts' training targets (``char_styles.stylize_character``, intensity 1) are cut
@@ -9,7 +9,7 @@ seeds only chose the phase, would score. ``--scales`` multiplies every posture a
 profiles (torso and head pitch, head tilt, arm raise and spread, tail, ears, roll; tempo,
 amplitude and stride unchanged) to show how strong a posture would have to be for 1.5.
 
-    python benchmarks/separation_ceiling.py [--styles old zombie] [--scales 1 2 3 4] [--seeds 10]
+    python benchmarks/target_separation.py [--styles old zombie] [--scales 1 2 3 4] [--seeds 10]
 
 Prints one markdown row per character: its frames and joints, then the separation at each
 scale.
