@@ -23,7 +23,8 @@ thing everywhere.
   clip, so that a generated clip that floats or sinks is judged against the source's floor).
 - Travel (``contact_travel``): the horizontal root velocity that would make the feet in
   contact stand still, i.e. minus the mean velocity of the contact feet, smoothed and
-  carried over frames without contact. It is zero for a clip whose feet are already planted
+  carried over frames without contact (in a clip animated in place, the lowest foot within
+  the height bound stands in there: a character whose feet hover under it stands). It is zero for a clip whose feet are already planted
   and the walking speed for a clip animated in place (the 0 A.D. and Wuson walks are).
 """
 
@@ -42,7 +43,7 @@ from motions_runtime.skeleton import Skeleton
 
 log = logging.getLogger(__name__)
 
-__all__ = ["HEIGHT_TOL", "MIN_HEIGHT_TOL", "LIFT_FRAC", "SPEED_TOL", "ground_joints", "foot_indices", "foot_contacts", "clean_contacts",
+__all__ = ["HEIGHT_TOL", "MIN_HEIGHT_TOL", "LIFT_FRAC", "SPEED_TOL", "IN_PLACE_SPEED", "ground_joints", "foot_indices", "foot_contacts", "clean_contacts",
            "contact_travel", "skating_speeds"]
 
 #: Highest contact height above the ground, in character lengths.
@@ -53,6 +54,9 @@ MIN_HEIGHT_TOL = 0.01
 LIFT_FRAC = 0.25
 #: Slowest contact-speed threshold for labels that use speed, character lengths / s.
 SPEED_TOL = 0.1
+#: A clip whose root moves slower than this (mean horizontal speed, character lengths / s)
+#: is animated in place (``contact_travel``; the probe's travel figure uses the same bound).
+IN_PLACE_SPEED = 0.05
 #: A hand stands on the ground when its rest height is within this fraction of the leg
 #: length of the feet's rest height.
 QUADRUPED_HAND_HEIGHT = 0.3
@@ -166,32 +170,46 @@ def _runs(col: np.ndarray) -> list[tuple[int, int, bool]]:
 
 def contact_travel(motion: Motion, feet: Sequence[int], contact: np.ndarray, *,
                    smooth_s: float = 0.05, positions: np.ndarray | None = None,
-                   ground: np.ndarray | None = None) -> np.ndarray:
+                   ground: np.ndarray | None = None, height_tol: float = HEIGHT_TOL) -> np.ndarray:
     """Horizontal root displacement per frame (F, 2) (world x, z, file units per frame) that
     would keep the planted foot still.
 
     The planted foot of a frame pair (f-1 -> f) is the lowest of the feet in ``contact`` at
     both frames, by height above its ground (``ground`` (K,), default its lowest height in
     the clip): in a walk animated in place the stance foot slides back while the swinging
-    one moves forward, and the stance foot is the lower one. The displacement is minus that
-    foot's, Gaussian-smoothed (``smooth_s`` seconds: enough to take out a frame's jitter,
-    little enough that the root follows an uneven stride; 0.15 s left the stance foot
-    sliding by the stride's unevenness), linearly interpolated across frames
-    without contact; 0 on frame 0, and everywhere when no foot is ever in contact."""
+    one moves forward, and the stance foot is the lower one. In a clip animated in place
+    (its root slower than :data:`IN_PLACE_SPEED`), a frame pair with no foot in contact
+    takes the lowest foot instead when it is within ``height_tol`` character lengths of its
+    ground: a foot that hovers just above the contact bound still carries the body, and a
+    character whose feet hover while they stay under it is standing, not gliding (session
+    13: a sampled chicken's feet hovered for 23 of 46 frames, and carrying the last contact's
+    pace across them slid the baked root back at 1.1 lengths/s). The displacement is minus
+    that foot's, Gaussian-smoothed (``smooth_s`` seconds: enough to take out a frame's
+    jitter, little enough that the root follows an uneven stride; 0.15 s left the stance
+    foot sliding by the stride's unevenness), linearly interpolated across the frame pairs
+    that have no such foot (a flight; in a travelling clip every pair without a contact);
+    0 on frame 0, and everywhere when there is none at all."""
     idx = np.asarray(list(feet), np.int64)
     f = motion.num_frames
     out = np.zeros((f, 2))
     if f < 2 or idx.size == 0:
         return out
-    pos = (motion.positions() if positions is None else positions)[:, idx]  # (F, K, 3)
+    allpos = motion.positions() if positions is None else positions
+    pos = allpos[:, idx]  # (F, K, 3)
     h = pos[..., 1] - (pos[..., 1].min(axis=0) if ground is None else np.asarray(ground, np.float64))
     d = np.diff(pos[..., [0, 2]], axis=0)  # (F-1, K, 2)
     both = contact[1:] & contact[:-1]
     have = both.any(axis=1)
+    mid = 0.5 * (h[1:] + h[:-1])  # (F-1, K)
+    low = np.argmin(np.where(both, mid, np.inf), axis=1)
+    unit = character_length(motion.skeleton)
+    root_speed = np.linalg.norm(np.diff(allpos[:, 0][:, [0, 2]], axis=0), axis=-1).mean() * motion.fps / unit
+    if root_speed < IN_PLACE_SPEED:
+        near = ~have & (mid.min(axis=1) <= height_tol * unit)
+        low = np.where(near, np.argmin(mid, axis=1), low)
+        have = have | near
     if not have.any():
         return out
-    hh = np.where(both, 0.5 * (h[1:] + h[:-1]), np.inf)
-    low = np.argmin(hh, axis=1)
     step = -d[np.arange(f - 1), low]  # (F-1, 2)
     t = np.arange(f - 1)
     fill = np.stack([np.interp(t, t[have], step[have, c]) for c in range(2)], axis=1)

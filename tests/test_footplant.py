@@ -295,3 +295,25 @@ def test_a_second_round_locks_the_contacts_the_first_one_made():
     assert metrics.foot_skating(one.slice(n, 2 * n + 1)) > 0.1
     assert metrics.foot_skating(two.slice(n, 2 * n + 1)) < 0.055
     assert metrics.foot_skating(fp.finish_clip(m, root_motion=RootMotion.BAKE, loop=True)) < 0.055
+
+
+def test_feet_that_hover_under_a_character_in_place_do_not_make_it_glide(walk):
+    """An in-place walk that stops: its last 30 frames hold one pose with the root raised so
+    that both feet hover above the contact bound (but within the 5 % height bound). Baking
+    gives that stretch no travel (the feet stand under the body); carrying the last
+    contact's pace across it, as before session 13, moved the root on at the walking pace."""
+    still = _in_place(walk)
+    n, hold = still.num_frames, 30
+    unit = character_length(still.skeleton)
+    c = ct.foot_contacts(still)
+    q = np.concatenate([still.local_rot, np.repeat(still.local_rot[-1:], hold, 0)])
+    p = np.concatenate([still.root_pos, np.repeat(still.root_pos[-1:], hold, 0)])
+    feet = ct.foot_indices(still, None)
+    low = still.positions()[:, feet, 1].min()
+    p[n:, 1] += (0.035 * unit) - (still.positions()[-1, feet, 1].min() - low)  # both feet 3.5 % up
+    m = still.replace(local_rot=q, root_pos=p)
+    assert not ct.foot_contacts(m)[n + 1:].any() and c.any()
+    travel = ct.contact_travel(m, feet, ct.foot_contacts(m, feet))
+    pace = np.linalg.norm(travel[1:n], axis=1).mean()
+    assert pace > 0.01 * unit                                            # the walk still travels
+    assert np.linalg.norm(travel[n + 8:], axis=1).max() < 0.05 * pace    # the stop does not

@@ -45,6 +45,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from motions_runtime.contacts import IN_PLACE_SPEED
 from motions_runtime.errors import MotionsError
 from motions_runtime.features import character_length
 from motions_runtime.looping import loop_poses
@@ -133,7 +134,8 @@ def posture_distance(a: Motion | np.ndarray, b: Motion | np.ndarray) -> float:
 
 
 #: a source whose root moves slower than this (character lengths per second) is in place
-IN_PLACE = 0.05
+#: (the runtime's bound, ``contacts.IN_PLACE_SPEED``)
+IN_PLACE = IN_PLACE_SPEED
 
 
 def root_travel(motion: Motion) -> float:
