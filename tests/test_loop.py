@@ -142,3 +142,25 @@ def test_two_gloo_processes_equal_one_process_with_the_same_global_batch(tmp_pat
     assert w1.keys() == w2.keys()
     for k in w1:
         np.testing.assert_allclose(w2[k].numpy(), w1[k].numpy(), rtol=1e-4, atol=1e-5, err_msg=k)
+
+
+def test_a_config_saved_before_the_later_fields_reads_as_it_was_trained(caplog):
+    from motions_runtime.errors import MotionsError
+    from motions_training.train_character import CharacterTrainConfig
+
+    # a session-11 run's config.json: no root weight, no foot-term options; a session-4 one
+    # also lacks the swing term, the velocity term, wrapping crops and the foot term
+    d = CharacterTrainConfig().to_dict()
+    for k in ("root_weight", "foot_weighting", "foot_grad"):
+        d.pop(k)
+    with caplog.at_level("WARNING"):
+        cfg = CharacterTrainConfig.from_dict(d)
+    assert (cfg.root_weight, cfg.foot_weighting, cfg.foot_grad) == (1.0, "uniform", "all")
+    assert "root_weight=1.0" in caplog.text
+    for k in ("nu_amp", "nu_vel", "cyclic", "nu_foot"):
+        d.pop(k)
+    cfg = CharacterTrainConfig.from_dict(d)
+    assert (cfg.nu_amp, cfg.nu_vel, cfg.cyclic, cfg.nu_foot) == (0.0, 0.0, False, 0.0)
+    d.pop("lr")   # not a later field: still refused, and named
+    with pytest.raises(MotionsError, match="lacks keys \\['lr'\\]"):
+        CharacterTrainConfig.from_dict(d)

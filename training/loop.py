@@ -52,18 +52,26 @@ class ConfigError(MotionsError):
 
 
 # ----------------------------------------------------------------------------- configs
-def config_from_dict(cls: type[C], d: Mapping[str, Any], where: str = "config") -> C:
+def config_from_dict(cls: type[C], d: Mapping[str, Any], where: str = "config",
+                     legacy: Mapping[str, Any] | None = None) -> C:
     """``cls(**d)`` for a frozen config dataclass, refusing what does not fit: unknown keys
     and missing keys are named (every field must be present: a config read back is the
-    config that was saved, never one with silently filled-in defaults)."""
+    config that was saved, never one with silently filled-in defaults). ``legacy`` names
+    fields added after configs were first saved, with the value that reproduces how a run
+    saved before the field existed was trained (not the field's default): such a missing
+    field is filled with it, and a warning names what was filled."""
     if not isinstance(d, Mapping):
         raise ConfigError(f"{where}: {cls.__name__} must be an object, got {type(d).__name__}")
     names = [f.name for f in dataclasses.fields(cls)]
     unknown = sorted(set(d) - set(names))
-    missing = [n for n in names if n not in d]
+    filled = {n: legacy[n] for n in names if n not in d and legacy and n in legacy}
+    missing = [n for n in names if n not in d and n not in filled]
     if unknown or missing:
         raise ConfigError(f"{where}: {cls.__name__} has unknown keys {unknown} and lacks keys {missing}")
-    return cls(**dict(d))
+    if filled:
+        log.warning("%s: saved before %s existed; read as it was trained: %s", where, ", ".join(filled),
+                    ", ".join(f"{k}={v!r}" for k, v in filled.items()))
+    return cls(**(dict(d) | filled))
 
 
 # ----------------------------------------------------------------------------- noising

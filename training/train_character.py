@@ -63,6 +63,17 @@ from motions_training.tsd_model import TSDConfig, TSDModel, tsd_config
 log = logging.getLogger(__name__)
 
 
+#: Fields added to CharacterTrainConfig after runs were saved without them, with the value
+#: that reproduces how such a run was trained (``--resume`` of an older run): the swing
+#: term, the velocity term and wrapping crops (session 5), the stance-foot term (session 11),
+#: the root weight and the foot term's two options (session 12). A run older than session 5
+#: also lacks session 3's fields, whose old behaviour has no single value here: it is refused.
+LEGACY_TRAIN_FIELDS: dict[str, object] = {
+    "nu_amp": 0.0, "nu_vel": 0.0, "cyclic": False, "nu_foot": 0.0,
+    "root_weight": 1.0, "foot_weighting": "uniform", "foot_grad": "all",
+}
+
+
 @dataclass(frozen=True)
 class CharacterTrainConfig:
     """Optimisation settings of stage 2 (saved in the run's config.json)."""
@@ -122,8 +133,9 @@ class CharacterTrainConfig:
 
     @classmethod
     def from_dict(cls, d: dict, where: str = "config.json train") -> "CharacterTrainConfig":
-        """Every field, no other key (``loop.config_from_dict``)."""
-        return L.config_from_dict(cls, d, where)
+        """Every field, no other key (``loop.config_from_dict``), except the fields of
+        :data:`LEGACY_TRAIN_FIELDS`, which a run saved before they existed lacks."""
+        return L.config_from_dict(cls, d, where, legacy=LEGACY_TRAIN_FIELDS)
 
     def tsd_overrides(self, layout: FeatureLayout) -> dict:
         """The TSD config fields this run sets over the preset (``tsd_config``): the
