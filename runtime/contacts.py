@@ -24,8 +24,9 @@ thing everywhere.
 - Travel (``contact_travel``): the horizontal root velocity that would make the feet in
   contact stand still, i.e. minus the mean velocity of the contact feet, smoothed and
   carried over frames without contact (in a clip animated in place, the lowest foot within
-  the height bound stands in there: a character whose feet hover under it stands). It is zero for a clip whose feet are already planted
-  and the walking speed for a clip animated in place (the 0 A.D. and Wuson walks are).
+  the height bound stands in there: a character whose feet hover under it stands). It is
+  zero for a clip whose feet are already planted and the walking speed for a clip animated
+  in place (the 0 A.D. and Wuson walks are).
 """
 
 from __future__ import annotations

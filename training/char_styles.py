@@ -404,7 +404,7 @@ def stylize_character(motion: Motion, style: str, intensity: float = 1.0, frame:
     """``motion`` in ``style`` (a key of :data:`PROFILES`) at ``intensity`` in [0, 1]:
     a new Motion on the same skeleton (possibly of another length: ``tempo``).
     ``profile`` replaces ``PROFILES[style]`` (a study of stronger or weaker profiles,
-    ``benchmarks/separation_ceiling.py``)."""
+    ``benchmarks/target_separation.py``)."""
     if style not in PROFILES:
         raise MotionsError(f"no character style profile {style!r}; profiles are {sorted(PROFILES)}")
     if not 0.0 <= intensity <= 1.0:

@@ -30,10 +30,12 @@ any skeleton, and are given relative to the source clip:
   per-joint mean poses, blind to phase; two seeds of one prompt hold the same posture).
 - ``target_separation``: the frame-aligned ``style_separation`` of each prompt's *training
   target* itself (no model): seed k of every prompt is the target played on a loop from
-  the same phase, k/n of its cycle. It is what a model that reproduced its targets exactly,
-  and whose seeds only chose where in the cycle a clip starts, would score (session 13: 0.5–1.2 on the probe study's
-  characters, below the 1.5 wanted, because a walk half a cycle on differs from itself in
-  every leg joint, while a style turns a few joints of the neck, tail and arms).
+  the same phase, k/n of its cycle. It is what a model that reproduced its targets
+  exactly, and whose seeds only chose where in the cycle a clip starts, would score
+  (session 13: 0.5–1.2 on the probe study's characters, below the 1.5 wanted, because a
+  walk half a cycle on differs from itself in every limb joint, while a style turns a few
+  joints of the neck, tail and arms). Not an upper bound: a model's seeds are not pure
+  phase shifts.
 
 numpy only, no torch.
 """

@@ -66,8 +66,9 @@ log = logging.getLogger(__name__)
 #: Fields added to CharacterTrainConfig after runs were saved without them, with the value
 #: that reproduces how such a run was trained (``--resume`` of an older run): the swing
 #: term, the velocity term and wrapping crops (session 5), the stance-foot term (session 11),
-#: the root weight and the foot term's two options (session 12). A run older than session 5
-#: also lacks session 3's fields, whose old behaviour has no single value here: it is refused.
+#: the root weight and the foot term's two options (session 12). A run saved before
+#: session 3 also lacks that session's fields (the style target, style dropout, ...): it is
+#: refused.
 LEGACY_TRAIN_FIELDS: dict[str, object] = {
     "nu_amp": 0.0, "nu_vel": 0.0, "cyclic": False, "nu_foot": 0.0,
     "root_weight": 1.0, "foot_weighting": "uniform", "foot_grad": "all",
