@@ -33,6 +33,13 @@ log = logging.getLogger(__name__)
 
 BANK_FILE = "style_bank.npz"
 
+#: How far two machines' label vectors of the same phrases may differ (max abs per
+#: component of a unit 384-d vector). The int8 text graph's integer kernels differ by CPU:
+#: measured 2026-12-21, a bank made on one x86 machine and re-encoded on an AMD EPYC with
+#: AVX512-VNNI differ by up to 2.2e-3 (cosine > 0.9999), far below what moves a lookup.
+#: Within it, :func:`rebank` keeps the bank as it is (its bytes do not depend on the CPU).
+LABEL_ATOL = 5e-3
+
 
 def style_phrases_for(styles: list[str] | tuple[str, ...]) -> dict[str, list[str]]:
     """The training phrases of each style name (``STYLES[name].labels``), in sorted order
@@ -107,6 +114,11 @@ def rebank(bundle: str | os.PathLike, encoders: str | os.PathLike | None = None)
     old = load_bank(m.file(m.style_bank["file"]))
     phrases = m.style_bank.get("phrases") or None
     new, phrases = bank_with_labels(old, text, phrases)
+    if np.allclose(new.label, old.label, atol=LABEL_ATOL, rtol=0):
+        new = old  # the same labels up to this CPU's int8 kernels: the bank's bytes stay
+        if m.encoders.get("sha256") == enc.sha256 and m.style_bank.get("phrases") == phrases:
+            log.info("%s: already banked with encoders %s (labels within %.0e here)", src, enc.sha256[:12], LABEL_ATOL)
+            return m
     d = json.loads((src / B.MANIFEST_NAME).read_text(encoding="utf-8"))
     tmp = _tmp_dir_beside(src)
     try:

@@ -87,12 +87,23 @@ class Tokenizer:
     all-MiniLM-L6-v2's file truncates at 128 tokens and pads every text to 128. With
     ``pad_to_longest=True`` (default) a batch is padded only to its longest text instead,
     which gives the same mean-pooled embeddings (padding is masked out) at a fraction of
-    the cost; ``False`` keeps the file's own padding. The file's truncation is kept.
+    the cost; ``False`` keeps the file's own padding length. The file's truncation is kept.
+
+    Works with both tokenizers APIs: 0.x (``Tokenizer.encode_batch``, padding and
+    truncation as dicts) and 1.x (encoding through ``Tokenizer.compile()``, padding and
+    truncation as objects). Padding is always done here, in numpy, from the file's pad id,
+    so no padding call of either API is used.
     """
 
-    def __init__(self, tokenizer: Any, path: str | None = None):
+    def __init__(self, tokenizer: Any, path: str | None = None, pad_to_longest: bool = True):
         self._tok = tokenizer
         self.path = path
+        pad = tokenizer.padding
+        self._pad_id = int(_setting(pad, "pad_id", 0)) if pad is not None else 0
+        fixed = _setting(pad, "length", None) if pad is not None else None
+        self._pad_length = None if (pad_to_longest or fixed is None) else int(fixed)
+        # 1.x encodes through a compiled tokenizer; 0.x encodes on the tokenizer itself
+        self._encoder = tokenizer.compile() if hasattr(tokenizer, "compile") else tokenizer
 
     @classmethod
     def from_file(cls, path: PathLike, pad_to_longest: bool = True) -> Tokenizer:
@@ -100,25 +111,31 @@ class Tokenizer:
         path = os.fspath(path)
         try:
             tok = tokenizers.Tokenizer.from_file(path)
+            return cls(tok, path, pad_to_longest)
         except Exception as e:  # the Rust binding raises a bare Exception on bad files
             raise PromptError(path, f"cannot read tokenizer: {e}") from e
-        if pad_to_longest and tok.padding is not None:
-            pad = tok.padding
-            tok.enable_padding(
-                direction=pad["direction"],
-                pad_id=pad["pad_id"],
-                pad_type_id=pad["pad_type_id"],
-                pad_token=pad["pad_token"],
-            )
-        elif tok.padding is None:
-            tok.enable_padding()  # pad to the longest text with id 0, [PAD]
-        return cls(tok, path)
 
     @property
     def max_length(self) -> int | None:
         """Truncation length of the file (tokens, including [CLS] and [SEP]), if any."""
         trunc = self._tok.truncation
-        return None if trunc is None else int(trunc["max_length"])
+        return None if trunc is None else int(_setting(trunc, "max_length", 0))
+
+    def _encode_unpadded(self, texts: list[str]) -> tuple[list[list[int]], list[bool]]:
+        """Token ids of each text, truncated as the file says, unpadded; and which overflowed."""
+        if hasattr(self._tok, "compile"):  # tokenizers 1.x: no padding per call
+            ids = [list(e.ids) for e in self._encoder.encode_batch(texts, padding=None)]
+            limit = self.max_length
+            long = [i for i, e in enumerate(ids) if limit is not None and len(e) >= limit]
+            over = [False] * len(texts)
+            if long:  # a text at the limit: did truncation cut it?
+                full = self._encoder.encode_batch([texts[i] for i in long], padding=None, truncation=None)
+                for i, e in zip(long, full):
+                    over[i] = len(e.ids) > len(ids[i])
+            return ids, over
+        self._tok.no_padding()  # tokenizers 0.x: padding is a setting of the tokenizer
+        encs = self._tok.encode_batch(texts)
+        return [list(e.ids) for e in encs], [bool(e.overflowing) for e in encs]
 
     def encode(self, texts: str | Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
         """Tokenise texts → ``(input_ids, attention_mask)``, both int64 (N, L).
@@ -135,13 +152,26 @@ class Tokenizer:
                 raise PromptError(None, f"text prompt {i} is a {type(t).__name__}, not a string")
             if not t.strip():
                 raise PromptError(None, f"text prompt {i} is empty")
-        encs = self._tok.encode_batch(texts)
-        for t, e in zip(texts, encs):
-            if e.overflowing:
-                log.warning("text prompt truncated to %d tokens: %.60r", len(e.ids), t)
-        ids = np.array([e.ids for e in encs], dtype=np.int64)  # (N, L)
-        mask = np.array([e.attention_mask for e in encs], dtype=np.int64)  # (N, L)
-        return ids, mask
+        ids, over = self._encode_unpadded(texts)
+        for t, e, o in zip(texts, ids, over):
+            if o:
+                log.warning("text prompt truncated to %d tokens: %.60r", len(e), t)
+        width = max(len(e) for e in ids)
+        if self._pad_length is not None:
+            width = max(width, self._pad_length)
+        out = np.full((len(ids), width), self._pad_id, dtype=np.int64)  # (N, L), right-padded
+        mask = np.zeros((len(ids), width), dtype=np.int64)  # (N, L)
+        for i, e in enumerate(ids):
+            out[i, : len(e)] = e
+            mask[i, : len(e)] = 1
+        return out, mask
+
+
+def _setting(obj: Any, name: str, default: Any) -> Any:
+    """A field of a tokenizers padding/truncation setting: a dict in 0.x, an object in 1.x."""
+    if isinstance(obj, dict):
+        return obj.get(name, default)
+    return getattr(obj, name, default)
 
 
 # --------------------------------------------------------------------------- images

@@ -50,7 +50,7 @@ def test_id_does_not_depend_on_installed_package_versions(encoders_dir):
 
 @pytest.mark.parametrize("bundle", BUNDLES, ids=[p.name for p in BUNDLES])
 def test_default_bundles_name_the_shipped_encoders_and_bank_with_them(bundle, encoders_dir):
-    from motions_export.rebank import label_vectors, load_bank
+    from motions_export.rebank import LABEL_ATOL, label_vectors, load_bank
 
     m = B.verify_bundle(bundle)
     assert m.encoders["sha256"] == SHIPPED_ID
@@ -59,7 +59,10 @@ def test_default_bundles_name_the_shipped_encoders_and_bank_with_them(bundle, en
     phrases = m.style_bank["phrases"]
     assert set(bank.styles) <= set(phrases) and all(phrases[s] for s in bank.styles)
     vec = label_vectors(TextEncoder.from_encoders(B.load_encoders_manifest(encoders_dir), threads=1), phrases)
-    np.testing.assert_allclose(bank.label, np.stack([vec[s] for s in bank.styles]), atol=1e-5)
+    # the int8 graph's kernels differ by CPU: equal within LABEL_ATOL, and the same nearest phrase
+    here = np.stack([vec[s] for s in bank.styles])
+    np.testing.assert_allclose(bank.label, here, atol=LABEL_ATOL, rtol=0)
+    assert np.min(np.sum(bank.label * here, axis=1)) > 0.999
 
 
 def test_rebank_repoints_a_bundle_and_is_idempotent(tmp_path, encoders_dir):
