@@ -103,7 +103,10 @@ def test_encoders_directory(encoders):
     # the ConSE table is the shipped text graph's own output (the runtime's TextEncoder)
     text = TextEncoder.from_encoders(m, threads=1)
     rows = [0, 417, 999]
-    np.testing.assert_allclose(text.embed([class_phrases()[i] for i in rows]), emb[rows], atol=1e-5)
+    # (within LABEL_ATOL: the int8 graph's integer kernels differ by CPU)
+    from motions_export.rebank import LABEL_ATOL
+
+    np.testing.assert_allclose(text.embed([class_phrases()[i] for i in rows]), emb[rows], atol=LABEL_ATOL, rtol=0)
     # the shipped int8 graph stays close to the torch fp32 encoder on new texts
     texts = ["a joyful skip", "an exhausted soldier trudging through deep mud"]
     z, ref = text.embed(texts), MiniLMEfficientNetEncoder().encode_text(texts)
