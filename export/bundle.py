@@ -31,7 +31,7 @@ import time
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 import onnx
@@ -285,6 +285,33 @@ def load_run(run: str | os.PathLike) -> CharacterRun:
     return CharacterRun(run, info, sm, snorm, model, ck, bank)
 
 
+#: The license of a bundle whose models saw no non-commercial data (the code's own).
+PERMISSIVE_LICENSE = "MIT"
+#: The license of a bundle trained on, or with targets fitted to,
+#: Bandai-Namco-Research-Motiondataset-2 (data/LICENSES.md).
+NONCOMMERCIAL_LICENSE = "CC BY-NC 4.0 (non-commercial: trained on Bandai-Namco-Research-Motiondataset-2)"
+
+
+def bundle_license(bank_styles: Iterable[str], style_model_styles: Iterable[str]) -> str:
+    """The license a bundle carries: non-commercial when its bank or its stage-1 model
+    holds a real style (``style_library.REAL_STYLES``: learned from Bandai-Namco mocap),
+    else :data:`PERMISSIVE_LICENSE`. Decided from what the models were trained on, so a
+    non-commercial model is never exported as permissive by a missing flag."""
+    from motions_training.style_library import REAL_STYLES
+
+    seen = set(bank_styles) | set(style_model_styles)
+    return NONCOMMERCIAL_LICENSE if seen & set(REAL_STYLES) - {"normal"} else PERMISSIVE_LICENSE
+
+
+def _style_model_styles(run: Path, info: dict) -> list[str]:
+    """The styles of the stage-1 run beside the model (its config.json), or []."""
+    cfg = _style_model_path(run, info).parent / "config.json"
+    try:
+        return list(json.loads(cfg.read_text(encoding="utf-8")).get("styles") or [])
+    except (OSError, json.JSONDecodeError):
+        return []
+
+
 def _default_name(info: dict) -> str:
     src = info["source"]
     stem = Path(src["file"]).stem
@@ -464,7 +491,8 @@ def export_bundle(
             "kind": B.BUNDLE_KIND,
             "name": name or _default_name(cr.info),
             "character": {"source_file": Path(src["file"]).name, "animation": src.get("animation"),
-                          "source_frames": spec.source_frames},
+                          "source_frames": spec.source_frames,
+                          "license": bundle_license(bank.styles, _style_model_styles(cr.run, cr.info))},
             **spec.to_manifest(),   # skeleton, fps, length_unit, feature_layout, norm, schedule, prediction, body_parts
             "style_norm": cr.style_norm.to_dict(),
             "sampler_defaults": dict(SAMPLER_DEFAULTS),

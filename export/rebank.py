@@ -42,11 +42,12 @@ LABEL_ATOL = 5e-3
 
 
 def style_phrases_for(styles: list[str] | tuple[str, ...]) -> dict[str, list[str]]:
-    """The training phrases of each style name (``STYLES[name].labels``), in sorted order
-    of the names; a style without phrases maps to []."""
-    from motions_training.style_ops import STYLES
+    """The training phrases of each style name (a real style's ``REAL_STYLES[name].labels``,
+    else the operator's ``STYLES[name].labels``), in sorted order of the names; a style
+    without phrases maps to []."""
+    from motions_training.style_library import style_phrases
 
-    return {n: list(STYLES[n].labels) if n in STYLES else [] for n in sorted(set(styles))}
+    return {n: list(style_phrases(n)) for n in sorted(set(styles))}
 
 
 def label_vectors(text: TextEncoder, phrases: dict[str, list[str]]) -> dict[str, np.ndarray]:

@@ -171,7 +171,8 @@ def _cmd_stylize(args) -> int:
                           guidance=args.guidance, in_place=args.in_place, encoders_dir=args.encoders,
                           progress=progress, noise=noise, on_noise=save_noise,
                           expect_bundle_sha256=args.expect_bundle_sha256,
-                          plant_feet=args.plant_feet, root_motion=args.root_motion, loop=args.loop)
+                          plant_feet=args.plant_feet, root_motion=args.root_motion, loop=args.loop,
+                          on_style=lambda code: _print_style(prompt, code))
     finally:
         for bar in bars:
             bar.close()
@@ -182,6 +183,24 @@ def _cmd_stylize(args) -> int:
     for p in written[1:]:
         print(f"wrote {p}")
     return 0
+
+
+def _print_style(prompt, code) -> None:
+    """The one line of what the prompt reached (stdout) and, for a weak match, one warning
+    (stderr), printed before sampling starts."""
+    from motions_runtime.prompt_encoding import PromptKind
+
+    r = code.report
+    if r is None:  # a bundle whose style encoder has no proj output
+        return
+    motion = prompt.kind is PromptKind.MOTION
+    where = "nearest bank styles, " if motion else ""
+    print(f"style: {r.describe()} ({prompt.describe()}, {where}match {r.match:.2f})", flush=True)
+    if r.weak:
+        typical = "the bundled human clips" if motion else "a training phrase"
+        print(f"motions-runtime: warning: the {prompt.kind.value} prompt matches no style well (best {r.match:.2f}, "
+              f"weak below {r.weak_below:.2f}, {typical} typically {r.typical:.2f}): the output may not show it",
+              file=sys.stderr, flush=True)
 
 
 def _fmt_bytes(n: int | None) -> str:
@@ -205,6 +224,8 @@ def _cmd_info(args) -> int:
                                     else (", " + ", ".join(names[6:]) if len(names) > 6 else ""))
     print(f"bundle     {info['name']}  ({info['path']})")
     print(f"id         sha256 {info['id']} (of manifest.json; pin it with --expect-bundle-sha256)")
+    lic = ch.get("license")
+    print(f"license    {lic if isinstance(lic, str) else 'MIT (exported before bundles named their license)'}")
     print(f"for        {ch.get('source_file')}, animation {ch.get('animation')!r}, {ch.get('source_frames')} frames "
           f"at {info['fps']:g} fps; default output {2 * int(ch.get('source_frames') or 0)} frames")
     print(f"skeleton   {sk['joints']} joints, roots {sk['roots']}: {shown}")

@@ -404,8 +404,9 @@ def stylize_character(motion: Motion, style: str, intensity: float = 1.0, frame:
     """``motion`` in ``style`` (a key of :data:`PROFILES`) at ``intensity`` in [0, 1]:
     a new Motion on the same skeleton (possibly of another length: ``tempo``).
     ``profile`` replaces ``PROFILES[style]`` (a study of stronger or weaker profiles,
-    ``benchmarks/target_separation.py``)."""
-    if style not in PROFILES:
+    ``benchmarks/target_separation.py``; a style fitted to real mocap,
+    ``real_styles.real_profiles``), and then ``style`` is only its name."""
+    if profile is None and style not in PROFILES:
         raise MotionsError(f"no character style profile {style!r}; profiles are {sorted(PROFILES)}")
     if not 0.0 <= intensity <= 1.0:
         raise MotionsError(f"intensity must be in [0, 1], got {intensity}")

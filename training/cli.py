@@ -71,6 +71,9 @@ def _parser() -> argparse.ArgumentParser:
                         "a folder of BVH files labelled by sub-folder (100STYLE layout) is read as real style data")
     s.add_argument("--style-data", type=Path, action="append", default=[],
                    help="a labelled style dataset folder (100STYLE layout: <Style>/<Style>_<Action>.bvh)")
+    s.add_argument("--real-style-data", type=Path, action="append", default=[],
+                   help="real style mocap in Bandai-Namco's layout (<set>_<content>_<style>_<take>.bvh): its 7 "
+                        "styles join the library (held out by take); the model is then non-commercial (CC BY-NC 4.0)")
     s.add_argument("--max-windows", type=int, default=None, help="cap the library size (for smoke runs)")
     s.add_argument("--resume", action="store_true", help="continue from RUN/checkpoint.safetensors")
     s.add_argument("--seed", type=int, default=0)
@@ -97,6 +100,13 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--drop-path", type=float, default=None, help="QnA stochastic depth (default: the preset's)")
     c.add_argument("--absolute-time", action="store_true", default=None,
                    help="the paper's absolute frame positions in D and the decoder (default: none)")
+    c.add_argument("--style-set", choices=["operators", "real"], default=None,
+                   help="where the styles' targets come from: operators (default: hand-written profiles, permissive) "
+                        "or real (the 7 real styles fitted to Bandai-Namco mocap: a non-commercial model, "
+                        "CC BY-NC 4.0; pair it with a stage-1 model trained with --real-style-data)")
+    c.add_argument("--real-style-data", type=Path, default=None,
+                   help="with --style-set real: the Bandai-Namco-Research-Motiondataset-2 folder "
+                        "(default: ../shared/data/human/bandai-namco-2)")
     c.add_argument("--resume", action="store_true")
 
     m = sub.add_parser("sample", help="generate stylised variations with a trained character model (torch)")
@@ -184,6 +194,7 @@ def _cmd_style(args, argv) -> int:
     data = None
     if dist.main and not ds_path.exists():
         data = prepare_style_dataset(args.data or _default_data(), style_dirs=args.style_data, cfg=cfg,
+                                     real_dirs=args.real_style_data,
                                      max_windows=args.max_windows)
         data.save(ds_path)
     dist.barrier()
@@ -270,7 +281,7 @@ def _cmd_character(args, argv) -> int:
             over["max_minutes"] = args.max_minutes
         if args.nu_tr is not None:
             over["nu_tr"] = args.nu_tr
-        for k in ("style_target", "p_uncond", "drop_path", "absolute_time"):
+        for k in ("style_target", "p_uncond", "drop_path", "absolute_time", "style_set"):
             if getattr(args, k) is not None:
                 over[k] = getattr(args, k)
         cfg = CharacterTrainConfig.from_dict(CharacterTrainConfig().to_dict() | over)
@@ -280,8 +291,13 @@ def _cmd_character(args, argv) -> int:
     run.mkdir(parents=True, exist_ok=True)
     if dist.main and not (run / "prompts.npz").exists():
         sm, sextra = load_checkpoint(style_path)
+        real = ()
+        if cfg.style_set == "real":
+            from motions_training.style_library import real_style_clips
+
+            real = real_style_clips(args.real_style_data or paths.shared_data_dir() / "human" / "bandai-namco-2")
         prompts = build_prompt_set(sm, style_norm(sextra, style_path), default_prompt_sources(paths.data_dir()),
-                                   MiniLMEfficientNetEncoder(), seed=cfg.seed)
+                                   MiniLMEfficientNetEncoder(), seed=cfg.seed, real_clips=real)
         prompts.save(run / "prompts.npz")
     dist.barrier()
     RunWriter(run, dist, log=False).write_config({"train": cfg.to_dict(), "source": src,

@@ -600,3 +600,114 @@ def load_bvh_style_folder(root: Path, *, fps: float = CANONICAL_FPS, window: int
             for w, piece in enumerate(pieces):
                 out.append(StyleSample(piece.replace(name=f"{source}#{w}"), style, action, labels, source))
     return out
+
+
+# =========================================================================== real styles
+@dataclass(frozen=True)
+class RealStyle:
+    """A style performed by actors in real mocap (Bandai-Namco-Research-Motiondataset-2).
+
+    Attributes:
+        name: the class label (the dataset's own style word).
+        labels: training phrases.
+        held_out_labels: paraphrases never trained on (the unseen-paraphrase checks).
+        replaces: the operator style of ``style_ops.STYLES`` with the same meaning, which a
+            library with real styles leaves out so that one meaning has one class.
+    """
+
+    name: str
+    labels: tuple[str, ...]
+    held_out_labels: tuple[str, ...]
+    replaces: str | None = None
+
+
+#: The 7 styles of Bandai-Namco-Research-Motiondataset-2, with text phrases.
+REAL_STYLES: dict[str, RealStyle] = {s.name: s for s in (
+    RealStyle("normal", ("normal", "a normal walk", "walking normally", "neutral", "an ordinary person walking"),
+              ("nothing special about the way they move", "a plain everyday gait"), "neutral"),
+    RealStyle("elderly", ("elderly", "an old man walking", "an elderly person", "old", "walks like a grandpa"),
+              ("a frail senior taking careful steps", "aged and slow on their feet"), "old"),
+    RealStyle("exhausted", ("exhausted", "tired", "an exhausted person walking", "worn out and weary",
+                            "dragging along after a long day"),
+              ("completely drained of energy", "fatigued, barely able to go on"), None),
+    RealStyle("youthful", ("youthful", "young", "a young child walking", "a youthful, playful walk", "like a kid"),
+              ("full of youthful spirit", "boyish and sprightly"), None),
+    RealStyle("feminine", ("feminine", "a feminine walk", "walking in a feminine way", "graceful and feminine",
+                           "a woman walking elegantly"),
+              ("ladylike and dainty", "a delicate, womanly gait"), None),
+    RealStyle("masculine", ("masculine", "a masculine walk", "walking in a masculine way", "manly and tough",
+                            "a macho swagger"),
+              ("broad and manly, like a tough guy", "a rugged, virile stride"), None),
+    RealStyle("active", ("active", "energetic", "an active, energetic walk", "lively and brisk",
+                         "full of energy"),
+              ("peppy and vigorous", "moving with lots of vim"), "energetic"),
+)}
+
+
+def style_phrases(name: str) -> tuple[str, ...]:
+    """The training phrases of a style: a real style's, else the operator's, else ()."""
+    if name in REAL_STYLES:
+        return REAL_STYLES[name].labels
+    return STYLES[name].labels if name in STYLES else ()
+
+
+def held_out_phrases(name: str) -> tuple[str, ...]:
+    """The never-trained paraphrases of a style (real or operator), else ()."""
+    if name in REAL_STYLES:
+        return REAL_STYLES[name].held_out_labels
+    return STYLES[name].held_out_labels if name in STYLES else ()
+
+
+def real_style_samples(clips: Iterable[tuple[Motion, str, str, str]], *, window: int = 60, stride: int = 30,
+                       fps: float = CANONICAL_FPS) -> list[StyleSample]:
+    """Windows of real style clips: ``(canonical motion, content, style, source name)``
+    tuples (a clip retargeted to ``canonical_skeleton()``; the style a key of
+    :data:`REAL_STYLES`), resampled to ``fps`` and cut into ``window``-frame windows every
+    ``stride`` frames; a clip shorter than a window is looped to one when it loops, else
+    skipped with a log line. Each window is labelled with its style's phrases; its
+    ``source`` is the clip's name, so ``split`` and a by-take split hold out whole takes."""
+    out: list[StyleSample] = []
+    for motion, content, style, source in clips:
+        if style not in REAL_STYLES:
+            raise StyleLibraryError(f"{source}: unknown real style {style!r}; known: {sorted(REAL_STYLES)}")
+        _check_canonical(motion, source)
+        m = _prepare(motion, fps, window, window, source)
+        if m is None:
+            continue
+        for w, piece in enumerate(m.windows(window, stride)):
+            out.append(StyleSample(piece.replace(name=f"{source}#{w}"), style, content,
+                                   REAL_STYLES[style].labels, source))
+    return out
+
+
+#: The suffix of a held-out real take's ``source`` name (``real_style_clips(split="all")``).
+HELD_OUT_MARK = ":held_out"
+
+
+def real_style_clips(root: Path, *, split: str = "train", contents: Sequence[str] = ("walk", "run"),
+                     fps: float = CANONICAL_FPS) -> list[tuple[Motion, str, str, str]]:
+    """The takes of a Bandai-Namco-layout folder (``real_styles.read_takes``), retargeted
+    to canonical and resampled to ``fps``: ``(motion, content, style, source)`` tuples for
+    :func:`real_style_samples` and the prompt set. ``split``: "train" (takes not held out,
+    ``real_styles.is_held_out``), "held_out", or "all" (held-out takes' sources end with
+    :data:`HELD_OUT_MARK`). A take that fails to read or retarget is skipped with a warning.
+    """
+    from motions_training.real_styles import is_held_out, read_takes
+
+    if split not in ("train", "held_out", "all"):
+        raise StyleLibraryError(f"split must be 'train', 'held_out' or 'all', got {split!r}")
+    retarget = _retargeter()
+    out = []
+    for take in read_takes(Path(root), contents=contents):
+        held = is_held_out(take)
+        if (split == "train" and held) or (split == "held_out" and not held):
+            continue
+        try:
+            canon = _as_motion(retarget(take.motion)).resample(fps)
+        except MotionsError as e:
+            log.warning("skipping %s: %s", take.path, e)
+            continue
+        source = f"real:{take.path.stem}" + (HELD_OUT_MARK if held else "")
+        out.append((canon.replace(name=source), take.content, take.style, source))
+    log.info("real style takes of %s (%s): %d", root, split, len(out))
+    return out

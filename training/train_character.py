@@ -71,7 +71,7 @@ log = logging.getLogger(__name__)
 #: refused.
 LEGACY_TRAIN_FIELDS: dict[str, object] = {
     "nu_amp": 0.0, "nu_vel": 0.0, "cyclic": False, "nu_foot": 0.0,
-    "root_weight": 1.0, "foot_weighting": "uniform", "foot_grad": "all",
+    "root_weight": 1.0, "foot_weighting": "uniform", "foot_grad": "all", "style_set": "operators",
 }
 
 
@@ -113,11 +113,18 @@ class CharacterTrainConfig:
     style_cond: bool = True          # body_parts: the style also conditions the encoder and root net
     drop_path: float | None = 0.1    # QnA stochastic depth for CPU budgets (None = the preset's 0.5, SinMDM's)
     absolute_time: bool = False      # ours: no absolute frame position in D or the decoder (True = paper)
+    # "operators": every style's target is a hand-written profile (char_styles.PROFILES);
+    # "real": the 7 real styles (style_library.REAL_STYLES) take profiles fitted to real
+    # mocap (real_styles.real_profiles, CC BY-NC 4.0 data: a non-commercial model) and
+    # replace the operators of the same meaning; the other operators keep theirs.
+    style_set: str = "operators"
     checkpoint_every: int = 250
     log_every: int = 25
     max_minutes: float | None = None  # stop (and save) when the wall-clock budget is spent
 
     def __post_init__(self) -> None:
+        if self.style_set not in STYLE_SETS:
+            raise MotionsError(f"style_set must be one of {STYLE_SETS}, got {self.style_set!r}")
         if self.style_target not in STYLE_TARGETS:
             raise MotionsError(f"style_target must be one of {STYLE_TARGETS}, got {self.style_target!r}")
         if not 0.0 <= self.p_uncond < 1.0:
@@ -152,6 +159,8 @@ class CharacterTrainConfig:
 
 #: the stylised branch's training objectives (CharacterTrainConfig.style_target)
 STYLE_TARGETS = ("body_parts", "paper")
+#: where the styles' targets come from (CharacterTrainConfig.style_set)
+STYLE_SETS = ("operators", "real")
 #: how FootLoss weighs a sample by its noise level (CharacterTrainConfig.foot_weighting)
 FOOT_WEIGHTINGS = ("signal", "uniform")
 #: what FootLoss's gradient reaches (CharacterTrainConfig.foot_grad)
@@ -215,13 +224,23 @@ def style_label_embeddings(text_emb: np.ndarray, text_style: np.ndarray, num_sty
 
 @torch.no_grad()
 def build_prompt_set(style_model: StyleModel, style_stats: NormStats, sources: list[Motion], text_encoder,
-                     *, window: int = 60, seed: int = 0) -> PromptSet:
+                     *, window: int = 60, seed: int = 0, real_clips: list | tuple = ()) -> PromptSet:
     """Every style operator applied to ``sources`` (canonical motions), cut into windows,
-    encoded by the frozen E; plus every training phrase of every style, embedded."""
-    from motions_training.style_library import build_style_library
+    encoded by the frozen E; plus every training phrase of every style, embedded.
+
+    ``real_clips``: real style clips, ``(canonical motion, content, style, source)`` tuples
+    (``real_styles.real_style_clips``): their windows join the set as the real styles'
+    prompts, and the operators those styles replace (``REAL_STYLES[..].replaces``) are
+    left out."""
+    from motions_training.style_library import (REAL_STYLES, build_style_library, real_style_samples,
+                                                style_phrases)
     from motions_training.style_ops import STYLES
 
-    samples = build_style_library(sources, window=window, stride=window, intensities=(1.0,), seed=seed)
+    replaced = {r.replaces for r in REAL_STYLES.values() if r.replaces} if real_clips else set()
+    samples = build_style_library(sources, window=window, stride=window, intensities=(1.0,), seed=seed,
+                                  styles=[n for n in STYLES if n not in replaced])
+    if real_clips:
+        samples += real_style_samples(real_clips, window=window, stride=window)
     if not samples:
         raise CharacterTrainError("no style prompt windows could be built from the prompt sources")
     styles = sorted({s.style for s in samples})
@@ -235,7 +254,7 @@ def build_prompt_set(style_model: StyleModel, style_stats: NormStats, sources: l
     proj = style_model.encoder.project_text(f_p)
     texts, tstyle = [], []
     for n in styles:
-        for lab in STYLES[n].labels if n in STYLES else ():
+        for lab in style_phrases(n):
             texts.append(lab)
             tstyle.append(sidx[n])
     emb = np.asarray(text_encoder.encode_text(texts), np.float32)
@@ -355,28 +374,40 @@ def source_features(motion: Motion, fps: float) -> tuple[np.ndarray, float]:
     return motion_to_features(m, unit, FeatureLayout.for_motion(m)), unit
 
 
-def styled_targets(motion: Motion, fps: float, unit: float, styles: list[str]) -> dict[str, np.ndarray]:
+def styled_targets(motion: Motion, fps: float, unit: float, styles: list[str],
+                   style_set: str = "operators") -> dict[str, np.ndarray]:
     """The stylised branch's targets: for each bank style with a character profile
     (``char_styles.PROFILES``), the source restyled in the character's body parts, as
     features (F_k, D) (not normalised). A canonical human gets the style library's own
-    operator (``style_ops.apply_style``) instead of the profile."""
+    operator (``style_ops.apply_style``) instead of the profile. With ``style_set="real"``
+    the real styles (``style_library.REAL_STYLES``) take the profiles fitted to real mocap
+    (``real_styles.real_profiles``) on every skeleton, the canonical human included."""
     from motions_training.char_styles import PROFILES, character_frame, stylize_character
 
     from motions_runtime.canonical import CANONICAL_JOINTS
     from motions_training.style_ops import STYLES, apply_style
 
+    real = {}
+    if style_set == "real":
+        from motions_training.real_styles import real_profiles
+
+        real = real_profiles()
     m = motion.resample(fps)
     layout = FeatureLayout.for_motion(m)
     canonical = tuple(m.skeleton.names) == CANONICAL_JOINTS
-    frame = None if canonical else character_frame(m.skeleton)
+    frame = character_frame(m.skeleton) if (real or not canonical) else None
     out = {}
     for name in styles:
-        if canonical and name in STYLES:       # a canonical human: the style library's own operator
+        if style_set == "real" and name == "normal":   # a neutral prompt leaves the source as it is
+            out[name] = motion_to_features(m, unit, layout)
+        elif name in real:                     # a real style: its fitted profile, on any skeleton
+            out[name] = motion_to_features(stylize_character(m, name, 1.0, frame, profile=real[name]), unit, layout)
+        elif canonical and name in STYLES:     # a canonical human: the style library's own operator
             out[name] = motion_to_features(apply_style(m, name, 1.0), unit, layout)
         elif name in PROFILES and not canonical:
             st = stylize_character(m, name, 1.0, frame)
             out[name] = motion_to_features(st, unit, layout)
-    log.info("style targets: %s", ", ".join(f"{k} ({v.shape[0]} frames)" for k, v in out.items()))
+    log.info("style targets (%s): %s", style_set, ", ".join(f"{k} ({v.shape[0]} frames)" for k, v in out.items()))
     return out
 
 
@@ -674,7 +705,7 @@ def _training_clips(motion: Motion, cfg: CharacterTrainConfig, styles: list[str]
                  *CYCLE_FRAMES, CANONICAL_FPS)
     feats, unit = source_features(motion, fps)
     _check_clip(feats.shape[0], fps)
-    styled_raw = styled_targets(motion, fps, unit, styles) if styles is not None else {}
+    styled_raw = styled_targets(motion, fps, unit, styles, cfg.style_set) if styles is not None else {}
     stats = NormStats.fit([feats, *styled_raw.values()])
     xn = stats.normalize(feats).astype(np.float32)
     styled = {k: stats.normalize(v).astype(np.float32) for k, v in styled_raw.items()}
