@@ -35,3 +35,9 @@ def read_json_file(path: str | os.PathLike, what: str):
         raise FormatError(path, f"cannot read the {what}: {e.strerror or e}") from None
     except json.JSONDecodeError as e:
         raise FormatError(path, f"not valid JSON: {e.msg} at line {e.lineno}") from None
+
+
+class ImplausibleMotionError(FormatError):
+    """A motion cannot be used as what it is used for (human motion with no upright pose
+    to tell up from, a quadruped given as a human, degenerate legs): names the file or
+    clip and what was measured."""

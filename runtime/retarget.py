@@ -278,13 +278,15 @@ def _snap(v: np.ndarray, max_deg: float | None) -> np.ndarray:
     return v
 
 
-def rest_facing(skeleton: Skeleton, joint_map: dict[str, str] | None = None) -> np.ndarray:
+def rest_facing(skeleton: Skeleton, joint_map: dict[str, str] | None = None, *,
+                up: np.ndarray | None = None) -> np.ndarray:
     """Rotation (3, 3) taking the source's world vectors to canonical axes: its rows are
     the source character's left, up and forward directions (in world coordinates, i.e.
-    after ``Skeleton.base``), found from the rest pose. Up is the world axis nearest to the
-    hips -> chest (or neck / head) direction; left is the right -> left hip direction plus
-    the right -> left shoulder one, made horizontal (snapped to a world axis when within
-    10 degrees); forward = left x up."""
+    after ``Skeleton.base``), found from the rest pose. Up is ``up`` (a unit world vector,
+    e.g. ``plausibility.HumanReading.up``, measured in the motion) or else the world axis
+    nearest to the hips -> chest (or neck / head) direction; left is the right -> left hip
+    direction plus the right -> left shoulder one, made horizontal (snapped to a world
+    axis when within 10 degrees); forward = left x up."""
     sk = skeleton
     jm = joint_map if joint_map is not None else auto_joint_map(sk)
     pos, _ = sk.rest_global()
@@ -294,7 +296,9 @@ def rest_facing(skeleton: Skeleton, joint_map: dict[str, str] | None = None) -> 
 
     hips = 0.5 * (p("l_hip") + p("r_hip"))
     top = next((n for n in ("spine3", "neck", "head", "spine2", "spine1") if n in jm), None)
-    if top is not None and np.linalg.norm(p(top) - hips) > 1e-9:
+    if up is not None:
+        up = _unit(np.asarray(up, np.float64))
+    elif top is not None and np.linalg.norm(p(top) - hips) > 1e-9:
         up = _snap(p(top) - hips, None)
     else:  # legs only: up is opposite the hips -> ankles direction
         up = _snap(hips - 0.5 * (p("l_ankle") + p("r_ankle")), None)
@@ -350,20 +354,31 @@ def _unit(x: np.ndarray) -> np.ndarray:
     return x / np.maximum(np.linalg.norm(x, axis=-1, keepdims=True), 1e-12)
 
 
-def retarget_to_canonical(motion: Motion, joint_map: dict[str, str] | None = None) -> Motion:
+def retarget_to_canonical(motion: Motion, joint_map: dict[str, str] | None = None, *,
+                          source: str | os.PathLike | None = None) -> Motion:
     """Copy a human motion onto ``canonical_skeleton()`` (see the module doc for the
-    method). ``joint_map`` is canonical name -> source name (default ``auto_joint_map``).
+    method). ``joint_map`` is canonical name -> source name (default ``auto_joint_map``);
+    ``source`` names the file in messages.
+
+    The motion is first checked as a human motion (``plausibility.prepare_human_motion``):
+    up is measured, a rest pose that is not an upright body (the Bandai-Namco files rest
+    along +X) is replaced by the motion's most upright frame, and what cannot be told
+    (no legs, no upright pose anywhere: a quadruped) raises ``ImplausibleMotionError``.
 
     Returns a ``Motion`` on the canonical skeleton at the source's fps: ``local_rot``
     (F, 24, 4), ``root_pos`` (F, 3) in metres, Y-up, the body facing +Z where the source
-    faces its rest-pose forward, feet on y = 0.
+    faces in its (upright) rest pose, feet on y = 0.
     """
+    from motions_runtime.plausibility import prepare_human_motion
+
+    if joint_map is not None:
+        _check_map(motion.skeleton, joint_map)  # a bad map is named before anything is measured on it
+    motion, jm, reading = prepare_human_motion(motion, joint_map, source=source)
     sk = motion.skeleton
-    jm = dict(joint_map) if joint_map is not None else auto_joint_map(sk)
     cmap = _check_map(sk, jm)
     can = canonical_skeleton()
     cpos0, _ = can.rest_global()
-    c_mat = rest_facing(sk, jm)
+    c_mat = rest_facing(sk, jm, up=reading.up)
     cq = rot.r_to_q(c_mat)
     spos0, sq0 = sk.rest_global()
     spos, sq = motion.fk()  # (F, J, 3), (F, J, 4) world

@@ -22,7 +22,9 @@ Reading (``read_bvh``)
     * ``fps = 1 / Frame Time``, snapped to the nearest integer when within 1e-4 of it
       (CMU writes ``.0083333``: 120 fps).
     * Rest rotations are identity; offsets stay in file units; ``Skeleton.unit``
-      (metres per file unit) is guessed from the rest height (``guess_unit``).
+      (metres per file unit) is guessed from the standing height measured in the motion
+      (``plausibility.unit_of_motion``, e.g. the Bandai-Namco files, whose rest pose lies
+      along +X: centimetres), else from the rest height (``guess_unit``).
 
 Writing (``write_bvh``)
     BVH rest poses have identity rotations. A skeleton with rest rotations, rest scales
@@ -75,7 +77,8 @@ _CHANNEL_LOOKUP = {c.lower(): c for c in _CHANNELS}
 
 
 # --------------------------------------------------------------------------- helpers
-def guess_unit(height: float, *, target: float = 1.7, candidates: dict[str, float] | None = None) -> float:
+def guess_unit(height: float, *, target: float = 1.7, candidates: dict[str, float] | None = None,
+               quiet: bool = False) -> float:
     """The candidate unit (metres per file unit) that makes ``height`` (file units) closest
     to ``target`` metres on a log scale.
 
@@ -83,15 +86,15 @@ def guess_unit(height: float, *, target: float = 1.7, candidates: dict[str, floa
     (metres, centimetres, millimetres, inches, feet and CMU's 0.45 inch). A warning is
     logged when even the best candidate leaves the height outside 1.0-2.5 m (a child, an
     animal, or an unusual unit: pass the unit explicitly then). A non-positive height
-    gives 1.0.
+    gives 1.0. ``quiet`` leaves the warning to the caller.
     """
     cands = UNIT_CANDIDATES if candidates is None else candidates
     if not (np.isfinite(height) and height > 0):
         return 1.0
     name, unit = min(cands.items(), key=lambda kv: abs(math.log(height * kv[1] / target)))
     metres = height * unit
-    if not (1.0 <= metres <= 2.5) and target == 1.7:
-        log.warning("rest height %.4g file units is %.3g m in the most plausible unit (%s); "
+    if not (1.0 <= metres <= 2.5) and target == 1.7 and not quiet:
+        log.warning("height %.4g file units is %.3g m in the most plausible unit (%s); "
                     "pass the unit explicitly if that is wrong", height, metres, name)
     return unit
 
@@ -155,8 +158,9 @@ def read_bvh(path: str | os.PathLike, *, unit: float | None = None, end_sites: b
 
     Args:
         path: the ``.bvh`` file.
-        unit: metres per file unit for ``Skeleton.unit``; ``None`` guesses it from the rest
-            height (``guess_unit``: CMU -> 0.0254/0.45, centimetre files -> 0.01, ...).
+        unit: metres per file unit for ``Skeleton.unit``; ``None`` guesses it from the
+            standing height in the motion, else the rest height (``guess_unit``: CMU ->
+            0.0254/0.45, centimetre files -> 0.01, ...).
         end_sites: keep ``End Site`` blocks as leaf joints named ``<parent>_end``.
 
     Returns:
@@ -441,15 +445,38 @@ def _build_motion(path: Path, joints: list[dict], data: np.ndarray, frame_time: 
         cols = np.array([c for _, c in items])  # (Jg, 3)
         q[:, idx] = rot.e_to_q(data[:, cols], order, degrees=True)  # (F, Jg, 4)
 
-    if unit is None:
-        unit = guess_unit(height)
+    guessed = unit is None
+    if guessed:
+        unit = guess_unit(height, quiet=True)  # the rest pose's guess, replaced below when the motion stands
     try:
         sk = Skeleton(tuple(names), parents, offsets, unit=float(unit))
         tr = tuple(sorted(moving))
-        return Motion(sk, q, root_pos, snap_fps(1.0 / frame_time), path.stem, tr,
-                      np.stack([moving[i] for i in tr], axis=1) if tr else None)
+        m = Motion(sk, q, root_pos, snap_fps(1.0 / frame_time), path.stem, tr,
+                   np.stack([moving[i] for i in tr], axis=1) if tr else None)
     except SkeletonError as e:
         raise FormatError(path, str(e)) from None
+    return _unit_from_motion(path, m, height) if guessed else m
+
+
+def _unit_from_motion(path: Path, m: Motion, rest_height: float) -> Motion:
+    """``m`` with ``Skeleton.unit`` from the standing height measured in the motion
+    (``plausibility.unit_of_motion``: median over the upright frames of the head above the
+    lowest foot), logged at INFO where it differs from the rest pose's guess; the rest
+    height's guess (``guess_unit``, with its warning) when the motion is not a
+    measurable human."""
+    from motions_runtime.plausibility import unit_of_motion
+
+    got = unit_of_motion(m, source=path)
+    if got is None:
+        guess_unit(rest_height)  # warns when even the best unit is implausible
+        return m
+    unit, name, metres = got
+    if math.isclose(unit, m.skeleton.unit, rel_tol=1e-9):
+        return m
+    log.info("%s: units: %s, from a standing height of %.0f cm in the motion (the rest pose's height of %.4g "
+             "units suggested %.4g m per unit)", path, name, 100 * metres, rest_height, m.skeleton.unit)
+    sk = m.skeleton
+    return m.replace(skeleton=Skeleton(sk.names, sk.parents, sk.offsets, unit=unit))
 
 
 # --------------------------------------------------------------------------- writing
