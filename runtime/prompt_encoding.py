@@ -24,6 +24,12 @@ Four kinds of prompt (:class:`Prompt`), two routes:
   - video: five evenly spaced frames (``prompts.load_video_frames``), each as an image,
     the mean of their five ConSE vectors renormalised to unit length.
 
+Every :class:`StyleCode` carries a ``report`` (``style_bank.LookupReport``): the styles the
+lookup of z reached with their summed weights, and the match strength (the best bank score
+of z), weak below ``style_bank.WEAK_MATCH``. For a motion prompt the report is the same
+lookup of the style encoder's ``proj`` output (the clip in the text space), weak below
+``style_bank.WEAK_MOTION_MATCH``; it explains the clip, its code is still E's own.
+
 The encoders directory (shared by all bundles, shipped with the package) is found by its
 id, which the bundle names (``encoders.sha256``): in ``encoders_dir`` if given, else in
 ``bundle.default_encoders_dirs()`` (``$MOTIONS_ENCODERS``, then the shipped encoders). It
@@ -51,7 +57,7 @@ from motions_runtime.bundle import (
 )
 from motions_runtime.errors import FormatError, MotionsError
 from motions_runtime.onnx_session import Graph, Optimization, TensorSpec
-from motions_runtime.style_bank import StyleBank
+from motions_runtime.style_bank import TYPICAL_MOTION_MATCH, WEAK_MOTION_MATCH, LookupReport, StyleBank
 
 log = logging.getLogger(__name__)
 
@@ -116,14 +122,18 @@ class Prompt:
 @dataclass(frozen=True, eq=False)
 class StyleCode:
     """What the denoiser is conditioned on: f_p (C,), μ (C,), σ (C,) float32, plus how it
-    was found: ``z`` (384,) the text-space vector (None for a motion prompt) and
-    ``nearest`` the style bank's nearest styles with their cosine (empty for motion)."""
+    was found: ``z`` (384,) the text-space vector (None for a motion prompt),
+    ``nearest`` the style bank's nearest styles with their cosine (empty for motion) and
+    ``report`` what the prompt reached in the bank (:class:`style_bank.LookupReport`; for a
+    motion prompt, the bank lookup of the clip's ``proj``, which informs but does not make
+    the code; None for a bundle whose style encoder has no ``proj`` output)."""
 
     f_p: np.ndarray
     mu: np.ndarray
     sigma: np.ndarray
     z: np.ndarray | None = None
     nearest: tuple[tuple[str, float], ...] = field(default=())
+    report: LookupReport | None = None
 
     def __post_init__(self) -> None:
         for name in ("f_p", "mu", "sigma"):
@@ -342,7 +352,16 @@ class PromptEncoder:
         feats = motion_to_features(canon, 1.0)  # (F, 147): canonical features, metres
         x = self.manifest.build_style_norm().normalize(feats)[None]  # (1, F, 147)
         out = self.style_encoder.run(motion=x)
-        return StyleCode(out["f_p"][0], out["mu"][0], out["sigma"][0])
+        report = None
+        if "proj" in out:  # (1, 384): the clip in the text space, compared with the bank as text is
+            report = self._report(out["proj"][0], weak_below=WEAK_MOTION_MATCH, typical=TYPICAL_MOTION_MATCH)
+            log.info("%s: nearest bank styles %s (match %.2f%s)", path, report.describe(), report.match,
+                     ", weak" if report.weak else "")
+        return StyleCode(out["f_p"][0], out["mu"][0], out["sigma"][0], report=report)
+
+    def _report(self, z: np.ndarray, **bounds: float) -> LookupReport:
+        sb = self.manifest.style_bank
+        return self.bank.report(z, k=int(sb["k"]), temperature=float(sb["temperature"]), **bounds)
 
     def encode(self, prompt: Prompt) -> StyleCode:
         """The style code of any prompt (module docstring)."""
@@ -359,7 +378,10 @@ class PromptEncoder:
         f_p, mu, sigma = self.bank.lookup(z, k=int(sb["k"]), temperature=float(sb["temperature"]))
         nearest = tuple(self.bank.nearest_styles(z, 3))
         log.info("%s: nearest styles %s", prompt.describe(), ", ".join(f"{n} ({c:.2f})" for n, c in nearest))
-        return StyleCode(f_p, mu, sigma, z=z, nearest=nearest)
+        report = self._report(z)
+        log.info("%s: reached %s (match %.2f%s)", prompt.describe(), report.describe(), report.match,
+                 ", weak" if report.weak else "")
+        return StyleCode(f_p, mu, sigma, z=z, nearest=nearest, report=report)
 
 
 def _unit(v: np.ndarray, what: str) -> np.ndarray:

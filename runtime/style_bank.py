@@ -36,6 +36,54 @@ from motions_runtime.errors import MotionsError
 LOOKUP_K = 8
 LOOKUP_TEMPERATURE = 0.05
 
+#: what a :class:`LookupReport` lists: at most REPORT_TOP styles, each with a summed lookup
+#: weight of at least REPORT_MIN_WEIGHT
+REPORT_TOP = 3
+REPORT_MIN_WEIGHT = 0.05
+
+#: Match strength (the best :meth:`StyleBank.scores` of a prompt) below which a prompt
+#: "matches no style well", and the typical match of what the bank was built from. Measured
+#: 2026-12-21 on the three bundled bundles (their banks are the same arrays) by
+#: ``.venv/bin/python benchmarks/style_match.py`` (docs/style-embedding.md, "Match strength").
+#: Text: the 75 training phrases score 0.420-0.870 (median 0.639), 46 gibberish and off-topic
+#: strings -0.018-0.358; the bound is the middle of that gap. Held-out paraphrases score
+#: 0.251-0.690: the 4 under the bound all reach a wrong style. Image and video prompts share
+#: the text space and its bounds (the two scikit-learn photos: 0.26-0.29, weak).
+WEAK_MATCH = 0.39
+TYPICAL_MATCH = 0.64
+#: Motion (the style encoder's ``proj`` of the clip, scored as a text vector is): the 19
+#: bundled human clips score 0.759-0.882 (median 0.85), random joint rotations 0.486-0.517;
+#: the bound is the middle of that gap. A pose held still scores 0.88: the motion match says
+#: that E sees a human motion, not that the clip has a style.
+WEAK_MOTION_MATCH = 0.64
+TYPICAL_MOTION_MATCH = 0.85
+
+
+@dataclass(frozen=True)
+class LookupReport:
+    """What a prompt reached in the bank (for the user; the style code is not changed).
+
+    ``styles``: ((style, weight), ...), the lookup's softmax weights summed per style,
+    heaviest first, at most ``REPORT_TOP`` of them with weight >= ``REPORT_MIN_WEIGHT``
+    (so they may sum to less than 1). ``match``: the best similarity of the prompt vector
+    to any bank entry (:meth:`StyleBank.scores`, the very score the lookup ranks by; a
+    cosine mix in [-1, 1]). ``weak_below`` / ``typical``: the route's calibrated bounds
+    (``WEAK_MATCH`` / ``TYPICAL_MATCH``, or the motion ones)."""
+
+    styles: tuple[tuple[str, float], ...]
+    match: float
+    weak_below: float = WEAK_MATCH
+    typical: float = TYPICAL_MATCH
+
+    @property
+    def weak(self) -> bool:
+        """True when the prompt matches no bank entry well (``match < weak_below``)."""
+        return self.match < self.weak_below
+
+    def describe(self) -> str:
+        """``"old 0.82, sad 0.11, tiptoe 0.07"``."""
+        return ", ".join(f"{s} {w:.2f}" for s, w in self.styles)
+
 
 @dataclass(frozen=True, eq=False)
 class StyleBank:
@@ -81,14 +129,31 @@ class StyleBank:
         w = self.text_weight
         return (1.0 - w) * (self.proj @ z) + w * (self.label @ z)
 
-    def lookup(self, z: np.ndarray, k: int = LOOKUP_K, temperature: float = LOOKUP_TEMPERATURE) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(f_p, μ, σ), each (C,), for a prompt vector z (384,) in the text space."""
+    def lookup_weights(self, z: np.ndarray, k: int = LOOKUP_K,
+                       temperature: float = LOOKUP_TEMPERATURE) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The lookup's neighbours of z (384,): top (k,) entry indices, best first, their
+        softmax weights w (k,) (sum 1), and the scores (N,) of every entry."""
         cos = self.scores(z)
         k = max(1, min(k, len(cos)))
         top = np.argsort(-cos)[:k]
         w = np.exp((cos[top] - cos[top].max()) / temperature)
-        w /= w.sum()
+        return top, w / w.sum(), cos
+
+    def lookup(self, z: np.ndarray, k: int = LOOKUP_K, temperature: float = LOOKUP_TEMPERATURE) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(f_p, μ, σ), each (C,), for a prompt vector z (384,) in the text space."""
+        top, w, _ = self.lookup_weights(z, k, temperature)
         return w @ self.f_p[top], w @ self.mu[top], w @ self.sigma[top]
+
+    def report(self, z: np.ndarray, k: int = LOOKUP_K, temperature: float = LOOKUP_TEMPERATURE, *,
+               weak_below: float = WEAK_MATCH, typical: float = TYPICAL_MATCH) -> LookupReport:
+        """What :meth:`lookup` of z (384,) reaches, by style, and how well z matches the bank."""
+        top, w, cos = self.lookup_weights(z, k, temperature)
+        by_style: dict[str, float] = {}
+        for i, wi in zip(top, w):
+            by_style[self.styles[i]] = by_style.get(self.styles[i], 0.0) + float(wi)
+        ranked = sorted(by_style.items(), key=lambda sw: -sw[1])
+        kept = tuple((s, wi) for s, wi in ranked[:REPORT_TOP] if wi >= REPORT_MIN_WEIGHT)
+        return LookupReport(kept, float(cos[top[0]]), float(weak_below), float(typical))
 
     def nearest_styles(self, z: np.ndarray, k: int = 5) -> list[tuple[str, float]]:
         """The styles of the k nearest bank entries with their score (for explanations)."""

@@ -9,7 +9,9 @@ bundle and a style prompt in, new named animations out.
    default bundle whose skeleton matches is used (:func:`find_bundle`);
 2. verify the bundle (sha256 of every file, ``bundle.verify_bundle``) before any graph is
    loaded;
-3. prompt → style code (f_p, μ, σ) (``prompt_encoding.PromptEncoder``);
+3. prompt → style code (f_p, μ, σ) (``prompt_encoding.PromptEncoder``), with a report of
+   the styles it reached and its match strength (``StyleCode.report``, given to
+   ``on_style``);
 4. sample ``variations`` clips of ``frames`` frames in one batch with the one sampler
    (``diffusion.sample``, DDIM or DDPM over the manifest's schedule), the denoiser being
    ``denoiser.onnx`` with ``s = t`` and the α blend (paper §4.3) for every row; all random
@@ -387,7 +389,8 @@ def stylize(character_path: str | os.PathLike, bundle_dir: str | os.PathLike | N
             optimization: Optimization = Optimization.ALL, noise: np.ndarray | None = None,
             on_noise: Callable[[np.ndarray], None] | None = None,
             expect_bundle_sha256: str | None = None, plant_feet: bool = True,
-            root_motion: str = "keep", loop: bool = False) -> list[Motion]:
+            root_motion: str = "keep", loop: bool = False,
+            on_style: Callable[[StyleCode], None] | None = None) -> list[Motion]:
     """Stylize a character with a prompt (module docstring).
 
     Args:
@@ -417,6 +420,9 @@ def stylize(character_path: str | os.PathLike, bundle_dir: str | os.PathLike | N
             feet), ``footplant.RootMotion``; ``in_place=True`` means ``in-place``.
         loop: sample a loop made in the sampler (``looping``): the clip gets one more frame,
             a copy of its first, so that it plays seamlessly from its last key to its first.
+        on_style: called once with the prompt's :class:`StyleCode` before sampling; its
+            ``report`` says which styles the prompt reached and how well it matches the
+            bank (``report.weak``), which the CLI prints.
 
     Returns:
         ``variations`` Motions on the character's skeleton at the bundle's fps, named
@@ -453,6 +459,8 @@ def stylize(character_path: str | os.PathLike, bundle_dir: str | os.PathLike | N
     settings = resolve_settings(manifest, frames=frames, variations=variations, seed=seed, alpha=alpha, steps=steps,
                                 sampler=sampler, eta=eta, in_place=in_place, guidance=guidance)
     code = PromptEncoder(manifest, encoders_dir, optimization=optimization).encode(prompt)
+    if on_style is not None:
+        on_style(code)
     denoiser = Graph.from_manifest_entry(manifest.path, manifest.graphs["denoiser"], optimization=optimization)
     bundle_sk = manifest.build_skeleton()
     # decode on the character's own skeleton (its base, offsets) when the joint order agrees
