@@ -17,7 +17,8 @@ measures, on the source's joint map (``retarget.auto_joint_map``):
   frames whose own pose is upright vote for the world axis nearest their feet -> top
   direction; the winner needs ``MIN_UPRIGHT_FRACTION`` of the frames, and the mean
   direction of its frames is snapped to it when within ``SNAP_DEG``. No upright frame
-  (a quadruped, a body lying down throughout) is an ``ImplausibleMotionError``.
+  (a quadruped), or a body that travels along that axis (lying down: crawling, sliding)
+  is an ``ImplausibleMotionError``.
 * **Re-rest.** A rest pose that is not upright is replaced by the upright frame with
   the greatest standing height (``re_rest``: FK of every frame unchanged).
 * **Standing height and unit.** The median over the upright frames (the rest pose when
@@ -28,8 +29,8 @@ measures, on the source's joint map (``retarget.auto_joint_map``):
 * **Bone lengths.** Both legs' hip -> knee -> ankle chains non-degenerate, and the leg
   length ``LEG_FRACTION`` of the standing height (adults 0.5-0.6): else an error.
 
-Corrections (re-rest, a unit other than the file's) are logged at INFO, naming what was
-found; what cannot be told is an ``ImplausibleMotionError`` (a ``FormatError`` naming the
+Corrections (a re-rest, a unit that makes the body implausibly tall or small) are logged
+at INFO, naming what was found; what cannot be told is an ``ImplausibleMotionError`` (a ``FormatError`` naming the
 file or clip in one line), never a silent guess.
 """
 
@@ -67,7 +68,7 @@ _AXES = np.concatenate([np.eye(3), -np.eye(3)])
 _AXIS_NAMES = ("+X", "+Y", "+Z", "-X", "-Y", "-Z")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class HumanReading:
     """What ``read_human_motion`` found (world units: file units times ``base``'s scale).
 
@@ -242,6 +243,14 @@ def read_human_motion(motion: Motion, joint_map: dict[str, str] | None = None, *
     if not (height > 0 and legs > 0.02 * height):
         raise ImplausibleMotionError(where, f"degenerate legs: hip -> knee -> ankle {legs:.3g} units for a standing "
                                             f"height of {height:.3g} units")
+    if problem:  # up came from the motion: a human travels across it, not along it
+        hips = pos[:, body.hips].mean(1)  # (F, 3)
+        d = hips[-1] - hips[0]
+        if np.linalg.norm(d) > legs and abs(float(d @ up)) > 0.5 * np.linalg.norm(d):
+            raise ImplausibleMotionError(
+                where, f"cannot tell which way is up: {problem} and the body's feet -> head axis ({_axis_name(up)}) "
+                       f"is the way it travels ({np.linalg.norm(d):.3g} units): lying down (crawling, sliding), "
+                       "not standing")
     frac = legs / height
     if not LEG_FRACTION[0] <= frac <= LEG_FRACTION[1]:
         raise ImplausibleMotionError(where, f"not a human body: the legs are {frac:.2f} of the standing height "
@@ -346,10 +355,12 @@ def prepare_human_motion(motion: Motion, joint_map: dict[str, str] | None = None
     where = _where(source, motion)
     r = read_human_motion(motion, joint_map, source=source)
     metres = r.standing_height * r.unit
-    file_unit = motion.skeleton.unit / _world_scale(motion.skeleton)
-    if not math.isclose(file_unit, r.unit, rel_tol=1e-6):
-        log.info("%s: units: %s, from a standing height of %.0f cm (the skeleton said %.4g m per unit, "
-                 "%.3g m tall)", where, r.unit_name, 100 * metres, file_unit, r.standing_height * file_unit)
+    said = motion.skeleton.unit / _world_scale(motion.skeleton)  # metres per world unit, as the reader said
+    said_ok = STANDING_RANGE_M[0] <= r.standing_height * said <= STANDING_RANGE_M[1]
+    if not said_ok:
+        log.info("%s: units: %.4g m per unit makes the body %.3g m tall; %s would make it %.0f cm (retargeting "
+                 "scales by leg length, so its output is the same)", where, said, r.standing_height * said,
+                 r.unit_name, 100 * metres)
     log.debug("%s: up %s, standing height %.0f cm, legs %.2f of it, upright in %.0f %% of frames", where, r.up_name,
               100 * metres, r.leg_length / r.standing_height, 100 * r.upright_fraction)
     if r.rest_frame is None:
@@ -357,7 +368,7 @@ def prepare_human_motion(motion: Motion, joint_map: dict[str, str] | None = None
         return motion, jm, r
     log.info("%s: %s: re-rested on frame %d (up %s from the motion, upright in %.0f %% of frames)", where,
              r.rest_problem, r.rest_frame, r.up_name, 100 * r.upright_fraction)
-    out = re_rest(motion, r.rest_frame, unit=r.unit)
+    out = re_rest(motion, r.rest_frame, unit=said if said_ok else r.unit)
     try:
         jm = dict(joint_map) if joint_map is not None else auto_joint_map(out.skeleton)
     except SkeletonError as e:

@@ -323,6 +323,7 @@ class PromptEncoder:
         """(f_p, μ, σ) of a human motion clip through ``style_encoder.onnx``."""
         from motions_runtime.features import motion_to_features
         from motions_runtime.formats import load_motion
+        from motions_runtime.errors import ImplausibleMotionError
         from motions_runtime.retarget import retarget_to_canonical
 
         path = Path(path)
@@ -343,7 +344,9 @@ class PromptEncoder:
                      "%g fps)", path, clip.num_frames, keep, max_len, fps)
             clip = clip.slice(start, start + keep)
         try:
-            canon = retarget_to_canonical(clip).resample(fps)
+            canon = retarget_to_canonical(clip, source=path).resample(fps)
+        except ImplausibleMotionError:
+            raise  # not a standing human (a quadruped, no up): names the file and what was measured
         except MotionsError as e:
             raise FormatError(path, f"cannot retarget the style motion to the canonical skeleton: {e}") from None
         if canon.num_frames > max_len:
