@@ -5,8 +5,12 @@ is matched to the 24 canonical joints by a joint map — ``auto_joint_map`` buil
 the body parts and the joint names, ``load_joint_map`` reads a JSON override — and its
 motion is copied joint by joint, aware of both rest poses:
 
-* **Facing.** From the source's rest pose: up is the world axis nearest to the hips ->
-  chest direction (so a Z-up ``base`` or file is handled), left is the right -> left
+* **Plausibility first.** ``plausibility.prepare_human_motion`` measures up, the standing
+  height and the unit in the motion, re-rests a skeleton whose rest pose is not an
+  upright body (the Bandai-Namco files rest along +X) on the motion's most upright frame,
+  and refuses what is not a standing human (``ImplausibleMotionError``).
+* **Facing.** From the source's (upright) rest pose: up is the measured up, the world axis
+  nearest to the feet -> head direction (so a Z-up ``base`` or file is handled), left is the right -> left
   hip + shoulder direction made horizontal; ``rest_facing`` returns the rotation ``C``
   (rows left, up, forward) that takes source world vectors to canonical axes (left +X,
   up +Y, forward +Z).
