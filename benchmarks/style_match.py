@@ -17,8 +17,9 @@ text encoder, the bundle's style encoder for motion) and its ``StyleCode.report`
 - images (context, not calibration): the two scikit-learn sample photos;
 - motion, human: the bundled human clips (``data/human``: BVH, DeepMimic) and the humanoid
   glTF characters' first clip;
-- motion, not motion: random joint rotations (5 seeds, the DeepMimic walk's length), and
-  for context the walk's first pose held still.
+- motion, not motion: random joint rotations (10 seeds, the DeepMimic walk's length; those
+  the runtime refuses as not human, ``ImplausibleMotionError``, are counted, not scored),
+  and for context the walk's first pose held still.
 
 Usage (from the repository root; about 40 s on 2 shared cores for the three bundles)::
 
@@ -73,7 +74,7 @@ def motion_prompts(tmp: Path) -> tuple[list[Path], list[Path], Path]:
     human += [project_path(p) for p in HUMAN_GLTF]
     walk = retarget_to_canonical(read_deepmimic(project_path("data/human/deepmimic/humanoid3d_walk.txt")))
     noise = []
-    for seed in range(5):
+    for seed in range(10):
         q = np.random.default_rng(seed).normal(size=walk.local_rot.shape)
         p = tmp / f"random_rotations_{seed}.bvh"
         write_bvh(p, walk.replace(local_rot=(q / np.linalg.norm(q, axis=-1, keepdims=True)).astype(np.float32)))
@@ -86,6 +87,7 @@ def motion_prompts(tmp: Path) -> tuple[list[Path], list[Path], Path]:
 
 def measure(bundle: Path, tmp: Path) -> dict:
     from motions_runtime.bundle import load_bundle_manifest
+    from motions_runtime.errors import FormatError
     from motions_runtime.prompt_encoding import Prompt, PromptEncoder
     from motions_training.style_ops import STYLES
 
@@ -119,13 +121,27 @@ def measure(bundle: Path, tmp: Path) -> dict:
     def motion_rows(paths: list[Path]) -> list[dict]:
         rows = []
         for p in paths:
-            r = pe.encode(Prompt.motion(p)).report
+            try:
+                r = pe.encode(Prompt.motion(p)).report
+            except FormatError as e:  # refused before the encoder (ImplausibleMotionError): no report
+                rows.append({"prompt": p.name, "refused": e.problem})
+                continue
             rows.append({"prompt": p.name, "match": round(r.match, 4), "top": r.styles[0][0], "weak": r.weak})
         return rows
 
     return {"bundle": bundle.name, "text_train": train, "text_held_out": held, "text_off_topic": off,
             "image": images, "motion_human": motion_rows(human), "motion_random": motion_rows(noise),
             "motion_still": motion_rows([still])}
+
+
+def dumps(obj, indent: str = "") -> str:
+    """JSON with one line per prompt row (dicts and lists of containers spread over lines)."""
+    if isinstance(obj, dict) and any(isinstance(v, (dict, list)) for v in obj.values()):
+        inner = ",\n".join(f"{indent} {json.dumps(k)}: {dumps(v, indent + ' ')}" for k, v in obj.items())
+        return "{\n" + inner + "\n" + indent + "}" + ("\n" if not indent else "")
+    if isinstance(obj, list) and obj and isinstance(obj[0], (dict, list)):
+        return "[\n" + ",\n".join(indent + " " + dumps(v, indent + " ") for v in obj) + "\n" + indent + "]"
+    return json.dumps(obj)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -145,7 +161,10 @@ def main(argv: list[str] | None = None) -> int:
             print("|---|---|---|---|---|---|---|")
             for key in ("text_train", "text_held_out", "text_off_topic", "image", "motion_human", "motion_random",
                         "motion_still"):
-                rows = res[key]
+                refused = [r for r in res[key] if "refused" in r]
+                rows = [r for r in res[key] if "refused" not in r]
+                if refused:
+                    print(f"| {key}: refused as not human (ImplausibleMotionError) | {len(refused)} | | | | | |")
                 if not rows:
                     continue
                 s = summary([r["match"] for r in rows])
@@ -162,7 +181,7 @@ def main(argv: list[str] | None = None) -> int:
     out = project_path("benchmarks/results/style_match.json")
     from motions_runtime.fileio import atomic_write_text
 
-    atomic_write_text(out, json.dumps({"command": "benchmarks/style_match.py", "bundles": results}, indent=1) + "\n")
+    atomic_write_text(out, dumps({"command": "benchmarks/style_match.py", "bundles": results}))
     print(f"\nwrote {out}")
     return 0
 

@@ -52,8 +52,9 @@ REPORT_MIN_WEIGHT = 0.05
 WEAK_MATCH = 0.39
 TYPICAL_MATCH = 0.64
 #: Motion (the style encoder's ``proj`` of the clip, scored as a text vector is): the 19
-#: bundled human clips score 0.759-0.882 (median 0.85), random joint rotations 0.486-0.517;
-#: the bound is the middle of that gap. A pose held still scores 0.88: the motion match says
+#: bundled human clips score 0.759-0.882 (median 0.85), random joint rotations 0.483-0.517
+#: (8 of 10 seeds; 2 are refused as not human before the encoder); the bound is the middle
+#: of that gap. A pose held still scores 0.88: the motion match says
 #: that E sees a human motion, not that the clip has a style.
 WEAK_MOTION_MATCH = 0.64
 TYPICAL_MOTION_MATCH = 0.85
