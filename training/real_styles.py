@@ -1,0 +1,375 @@
+"""Real style-labelled mocap: the Bandai-Namco reader, its held-out split, the real change in
+traits per style, and the style profiles fitted to it.
+
+The Bandai-Namco-Research-Motiondataset-2 subset in ``../shared/data/human/bandai-namco-2``
+(CC BY-NC 4.0: non-commercial) names its files ``<set>_<content>_<style>_<take>.bvh``:
+``dataset-2_walk_elderly_003.bvh``. ``read_real_styles`` reads any folder laid out that way
+into ``StyleRecord``s (path, set, content, style, take, Motion); the files are centimetres
+(``UNIT``: the reader's guess from the rest pose is wrong for a rest pose along +X).
+
+- **Split**: ``HELD_OUT`` fixes the held-out takes per content (walk 009-010, run 006, the
+  last take of the others); ``is_held_out`` says which and ``split`` divides records. The
+  profiles below are fitted on the other takes only.
+- **Real change** (``real_change``): per style, the mean ``style_traits.traits`` of the
+  style's takes minus the mean of the normal takes (of one content, held-out takes by
+  default), and ``scale``, the per-trait standard deviation over every take of that content
+  (all styles): changes are compared in units of ``scale``
+  (``style_change_cosine``, ``rank_of_style``).
+- **Fitted profiles** (``fit_profile``, ``real_profiles``): for each real style the
+  ``char_styles.StyleProfile`` whose ``stylize_character`` of a normal take changes its
+  traits as the real style does, fitted by Gauss-Newton on a finite-difference Jacobian
+  over the training takes (``FIT_FIELDS``, their bounds and a small pull towards neutral).
+  The fitted parameters ship as ``data/real_styles/bandai-namco-2-profiles.json`` (derived
+  from CC BY-NC 4.0 data: non-commercial); ``benchmarks/fit_real_profiles.py`` refits them.
+  A take is stylised in ``fitting_form``: rooted at its pelvis and with its mean pose as
+  the rest pose, because ``char_styles.character_frame`` reads directions from the rest
+  pose and Bandai-Namco's rest is a line along +X.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+import logging
+import os
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterable, Sequence
+
+import numpy as np
+
+from motions_runtime import rotations as rot
+from motions_runtime.errors import FormatError, MotionsError
+from motions_runtime.formats.bvh import read_bvh
+from motions_runtime.kinematics import fk
+from motions_runtime.motion import Motion
+from motions_runtime.paths import project_path, shared_data_dir
+from motions_runtime.skeleton import Skeleton
+from motions_runtime.style_traits import TRAIT_NAMES, traits
+
+from motions_training.char_styles import StyleProfile, stylize_character
+
+log = logging.getLogger(__name__)
+
+__all__ = ["UNIT", "REAL_STYLES", "NEUTRAL_STYLE", "HELD_OUT", "NEAREST_PROFILE", "FIT_FIELDS", "PROFILES_FILE",
+           "StyleRecord", "RealChange", "parse_name", "read_real_styles", "default_folder", "is_held_out", "split",
+           "real_change", "style_change_cosine", "rank_of_style", "fitting_form", "profile_change", "fit_profile",
+           "profile_to_dict", "profile_from_dict", "real_profiles"]
+
+#: Metres per file unit of the Bandai-Namco files (centimetres).
+UNIT = 0.01
+#: The dataset's styles; ``NEUTRAL_STYLE`` is the reference every change is measured from.
+REAL_STYLES: tuple[str, ...] = ("active", "elderly", "exhausted", "feminine", "masculine", "normal", "youthful")
+NEUTRAL_STYLE = "normal"
+#: Held-out takes per content; a content not listed holds out its last take (of two or more).
+HELD_OUT: dict[str, tuple[int, ...]] = {"walk": (9, 10), "run": (6,), "walk-turn-left": (2,),
+                                        "walk-turn-right": (2,), "wave-both-hands": (3,),
+                                        "raise-up-both-hands": (3,)}
+#: The operator profile (``char_styles.PROFILES``) that stands nearest to each real style.
+NEAREST_PROFILE: dict[str, str] = {"elderly": "old", "exhausted": "sad", "active": "energetic",
+                                   "youthful": "bouncy"}
+#: The committed fitted profiles (``real_profiles``).
+PROFILES_FILE = "data/real_styles/bandai-namco-2-profiles.json"
+PROFILES_FORMAT = "motions-real-profiles/1"
+
+_NAME = re.compile(r"^(?P<set>[^_]+)_(?P<content>[^_]+)_(?P<style>[^_]+)_(?P<take>\d+)$")
+
+
+@dataclass(frozen=True, eq=False)
+class StyleRecord:
+    """One labelled take: its file, name parts and motion (file units, ``UNIT`` m each)."""
+
+    path: Path
+    set: str
+    content: str
+    style: str
+    take: int
+    motion: Motion
+
+    @functools.cached_property
+    def traits(self) -> np.ndarray:
+        """``style_traits.traits(motion).vector()``, (len(TRAIT_NAMES),), computed once."""
+        return traits(self.motion).vector()
+
+    @property
+    def held_out(self) -> bool:
+        return is_held_out(self.content, self.take)
+
+
+def parse_name(path: str | os.PathLike) -> tuple[str, str, str, int] | None:
+    """(set, content, style, take) of a file named ``<set>_<content>_<style>_<take>.bvh``,
+    or None for a name that does not follow the layout."""
+    m = _NAME.match(Path(path).stem)
+    return None if m is None else (m["set"], m["content"], m["style"], int(m["take"]))
+
+
+def default_folder() -> Path:
+    """``<shared data>/human/bandai-namco-2``."""
+    return shared_data_dir() / "human" / "bandai-namco-2"
+
+
+def read_real_styles(folder: str | os.PathLike | None = None, *, contents: Iterable[str] | None = None,
+                     styles: Iterable[str] | None = None, unit: float = UNIT) -> list[StyleRecord]:
+    """Every ``<set>_<content>_<style>_<take>.bvh`` in ``folder`` (not recursive), sorted by
+    (content, style, take); other files are skipped.
+
+    Args:
+        folder: the dataset folder (default ``default_folder()``).
+        contents / styles: keep only these (None: all).
+        unit: metres per file unit, passed to ``read_bvh``.
+
+    Raises:
+        FormatError: the folder is missing or holds no such file (naming it), or a file
+        cannot be read (naming the file).
+    """
+    folder = Path(default_folder() if folder is None else folder)
+    if not folder.is_dir():
+        raise FormatError(folder, "no such folder of <set>_<content>_<style>_<take>.bvh files")
+    want_c = None if contents is None else set(contents)
+    want_s = None if styles is None else set(styles)
+    out = []
+    for p in sorted(folder.glob("*.bvh")):
+        parts = parse_name(p)
+        if parts is None:
+            log.debug("%s: not named <set>_<content>_<style>_<take>, skipped", p)
+            continue
+        s, c, st, take = parts
+        if (want_c is None or c in want_c) and (want_s is None or st in want_s):
+            out.append(StyleRecord(p, s, c, st, take, read_bvh(p, unit=unit)))
+    if not out:
+        raise FormatError(folder, f"no <set>_<content>_<style>_<take>.bvh file"
+                                  f"{' of ' + ', '.join(sorted(want_c)) if want_c else ''}"
+                                  f"{' in ' + ', '.join(sorted(want_s)) if want_s else ''}")
+    out.sort(key=lambda r: (r.content, r.style, r.take))
+    return out
+
+
+def is_held_out(content: str, take: int, takes: Sequence[int] | None = None) -> bool:
+    """Whether take ``take`` of ``content`` is held out (``HELD_OUT``; for a content not
+    listed, the last of ``takes`` when there are two or more)."""
+    if content in HELD_OUT:
+        return take in HELD_OUT[content]
+    return takes is not None and len(takes) >= 2 and take == max(takes)
+
+
+def split(records: Sequence[StyleRecord]) -> tuple[list[StyleRecord], list[StyleRecord]]:
+    """(training, held-out) records, disjoint by take within each (content, style)."""
+    takes: dict[str, set[int]] = {}
+    for r in records:
+        takes.setdefault(r.content, set()).add(r.take)
+    held = [is_held_out(r.content, r.take, sorted(takes[r.content])) for r in records]
+    return [r for r, h in zip(records, held) if not h], [r for r, h in zip(records, held) if h]
+
+
+@dataclass(frozen=True)
+class RealChange:
+    """The real change of traits per style for one content (module docstring).
+
+    Attributes:
+        content: the content measured (e.g. ``"walk"``).
+        change: style -> (len(TRAIT_NAMES),) mean traits of its takes minus the normal mean.
+        scale: (len(TRAIT_NAMES),) per-trait std over every take of the content.
+        neutral: (len(TRAIT_NAMES),) mean traits of the normal takes used.
+        takes: style -> number of takes averaged (normal included).
+    """
+
+    content: str
+    change: dict[str, np.ndarray]
+    scale: np.ndarray
+    neutral: np.ndarray
+    takes: dict[str, int]
+
+
+def real_change(records: Sequence[StyleRecord], content: str = "walk", which: str = "held_out") -> RealChange:
+    """Per style, mean traits(style takes) - mean traits(normal takes), on the ``which``
+    takes (``"held_out"``, ``"train"`` or ``"all"``) of ``content``; ``scale`` is taken over
+    every take of the content.
+
+    Raises:
+        MotionsError: no take of ``content``, no normal take among ``which``, or a bad ``which``.
+    """
+    if which not in ("held_out", "train", "all"):
+        raise MotionsError(f"which must be 'held_out', 'train' or 'all', got {which!r}")
+    of = [r for r in records if r.content == content]
+    if not of:
+        raise MotionsError(f"no take of {content!r} among {len(records)} records")
+    train, held = split(of)
+    use = {"held_out": held, "train": train, "all": of}[which]
+    by: dict[str, list[np.ndarray]] = {}
+    for r in use:
+        by.setdefault(r.style, []).append(r.traits)
+    if NEUTRAL_STYLE not in by:
+        raise MotionsError(f"no {NEUTRAL_STYLE!r} take of {content!r} among the {which} takes")
+    neutral = np.mean(by[NEUTRAL_STYLE], axis=0)
+    scale = np.std([r.traits for r in of], axis=0)
+    scale = np.where(scale > 1e-12, scale, 1.0)
+    change = {s: np.mean(v, axis=0) - neutral for s, v in sorted(by.items()) if s != NEUTRAL_STYLE}
+    return RealChange(content, change, scale, neutral, {s: len(v) for s, v in sorted(by.items())})
+
+
+def style_change_cosine(ours: np.ndarray, real: np.ndarray, scale: np.ndarray) -> float:
+    """Cosine between two trait changes (len(TRAIT_NAMES),) each divided by ``scale``; 0
+    when either is zero."""
+    a = np.asarray(ours, np.float64) / scale
+    b = np.asarray(real, np.float64) / scale
+    n = float(np.linalg.norm(a) * np.linalg.norm(b))
+    return float(a @ b / n) if n > 1e-12 else 0.0
+
+
+def rank_of_style(ours: np.ndarray, real_by_style: dict[str, np.ndarray], scale: np.ndarray, style: str) -> int:
+    """Rank (1 = best) of ``style``'s real change among every real change in
+    ``real_by_style`` (the six non-normal styles) by cosine with ``ours``."""
+    if style not in real_by_style:
+        raise MotionsError(f"no real change of {style!r}; styles are {sorted(real_by_style)}")
+    cos = {s: style_change_cosine(ours, v, scale) for s, v in real_by_style.items()}
+    return 1 + sum(c > cos[style] for s, c in cos.items() if s != style)
+
+
+# --------------------------------------------------------------------------- fitting
+def fitting_form(motion: Motion) -> Motion:
+    """The take as ``stylize_character`` needs it, with the same world joint positions:
+
+    - a static joint 0 (constant rotation and translation) whose only child is the animated
+      pelvis (Bandai-Namco's ``joint_Root`` above ``Hips``) is folded into that child, so
+      the root translation is the pelvis's and ``stride`` acts on it;
+    - the rest pose becomes the clip's mean pose (per joint, the normalised mean of the
+      hemisphere-aligned local rotations), so the character's rest directions
+      (``char_styles.character_frame``) are those of a standing body.
+    """
+    sk = motion.skeleton
+    q, p = np.asarray(motion.local_rot), np.asarray(motion.root_pos)
+    kids = sk.children(0)
+    if (len(sk.roots) == 1 and len(kids) == 1 and kids[0] in motion.translated and np.ptp(q[:, 0], axis=0).max() < 1e-9
+            and np.ptp(p, axis=0).max() < 1e-9):
+        c = kids[0]
+        lp = motion.local_translations()
+        pos, grot = fk(sk, q, p, world=False, local_pos=lp)
+        keep = list(range(1, sk.num_joints))                            # new index = old - 1
+        parents = np.array([-1 if j == c else int(sk.parents[j]) - 1 for j in keep])
+        sk2 = Skeleton(tuple(sk.names[j] for j in keep), parents, sk.offsets[keep], sk.rest_rot[keep],
+                       sk.rest_scale[keep], sk.base, sk.unit)
+        q2 = np.array(q[:, keep])
+        q2[:, 0] = grot[:, c]
+        old = [j for j in motion.translated if j != c]
+        jp = lp[:, old] if old else None
+        motion = Motion(sk2, q2, pos[:, c], motion.fps, motion.name, tuple(j - 1 for j in old), jp)
+        sk, q = sk2, q2
+    mean = rot.q_normalize(rot.q_continuous(q, axis=0).mean(axis=0))       # (J, 4)
+    offsets = np.array(sk.offsets)
+    offsets[0] = motion.root_pos[0]
+    rest = Skeleton(sk.names, sk.parents, offsets, mean, sk.rest_scale, sk.base, sk.unit)
+    return motion.replace(skeleton=rest)
+
+
+#: The ``StyleProfile`` parameters fitted to a real style, their neutral values and bounds.
+#: ``amp_arms`` / ``amp_legs`` / ``amp_torso`` are ``amplitude["arms"/"legs"/"torso"]``.
+FIT_FIELDS: dict[str, tuple[float, float, float]] = {
+    "tempo": (1.0, 0.6, 1.6), "amp_arms": (1.0, 0.3, 2.2), "amp_legs": (1.0, 0.4, 1.8),
+    "amp_torso": (1.0, 0.3, 2.5), "torso_pitch": (0.0, -30.0, 40.0), "head_pitch": (0.0, -30.0, 40.0),
+    "arm_raise": (0.0, -30.0, 60.0), "bounce": (0.0, 0.0, 0.06), "stride": (1.0, 0.4, 1.8)}
+#: Finite-difference steps of the Jacobian, per field. ``bounce`` adds to the clip's own bob,
+#: so its effect on ``hip_bounce`` is nearly quadratic at 0: a wide step sees its secant.
+_STEPS = {"tempo": 0.05, "amp_arms": 0.1, "amp_legs": 0.1, "amp_torso": 0.2, "torso_pitch": 4.0,
+          "head_pitch": 4.0, "arm_raise": 6.0, "bounce": 0.02, "stride": 0.1}
+
+
+def _profile(theta: np.ndarray) -> StyleProfile:
+    d = dict(zip(FIT_FIELDS, (float(x) for x in theta)))
+    amp = {"arms": d.pop("amp_arms"), "legs": d.pop("amp_legs"), "torso": d.pop("amp_torso")}
+    return StyleProfile(amplitude=amp, **d)
+
+
+def _field(p: StyleProfile, k: str) -> float:
+    if k.startswith("amp_"):
+        part = {"amp_arms": "left_arm", "amp_legs": "left_leg", "amp_torso": "torso"}[k]
+        return p.part_amplitude(part)
+    return float(getattr(p, k))
+
+
+def profile_change(sources: Sequence[Motion], profile: StyleProfile, name: str = "fitted") -> np.ndarray:
+    """Mean over ``sources`` (in ``fitting_form``) of traits(stylize_character(source,
+    profile)) - traits(source), (len(TRAIT_NAMES),)."""
+    out = [traits(stylize_character(m, name, profile=profile)).vector() - traits(m).vector() for m in sources]
+    return np.mean(out, axis=0)
+
+
+def fit_profile(sources: Sequence[Motion], target: np.ndarray, scale: np.ndarray, *, rounds: int = 4,
+                ridge: float = 0.05) -> tuple[StyleProfile, float]:
+    """The profile whose ``profile_change`` on ``sources`` best matches ``target`` (both in
+    units of ``scale``): Gauss-Newton with a finite-difference Jacobian re-measured every
+    round, parameters kept in ``FIT_FIELDS``' bounds, a ``ridge`` pull towards neutral (per
+    parameter, in units of a quarter of its range). Returns (profile, residual norm in units
+    of ``scale``)."""
+    names = list(FIT_FIELDS)
+    lo = np.array([FIT_FIELDS[k][1] for k in names])
+    hi = np.array([FIT_FIELDS[k][2] for k in names])
+    neutral = np.array([FIT_FIELDS[k][0] for k in names])
+    step = np.array([_STEPS[k] for k in names])
+    target = np.asarray(target, np.float64) / scale
+    theta = neutral.copy()
+
+    def resid(th: np.ndarray) -> np.ndarray:
+        return profile_change(sources, _profile(th)) / scale - target
+
+    r = resid(theta)
+    for k in range(rounds):
+        jac = np.empty((len(r), len(names)))
+        for i in range(len(names)):
+            h = step[i] if theta[i] + step[i] <= hi[i] else -step[i]
+            th = theta.copy()
+            th[i] += h
+            jac[:, i] = (resid(th) - r) / h
+        # minimise |r + J d|^2 + ridge |(theta + d - neutral) / (range / 4)|^2
+        w = np.diag(ridge / ((hi - lo) / 4) ** 2)
+        d = np.linalg.solve(jac.T @ jac + w, -(jac.T @ r) - w @ (theta - neutral))
+        new = np.clip(theta + d, lo, hi)
+        r_new = resid(new)
+        while np.linalg.norm(r_new) > np.linalg.norm(r) and np.linalg.norm(new - theta) > 1e-6:
+            new = 0.5 * (new + theta)                  # step back towards the last point
+            r_new = resid(new)
+        log.info("fit round %d: residual %.3f -> %.3f", k + 1, np.linalg.norm(r), np.linalg.norm(r_new))
+        if np.linalg.norm(r_new) >= np.linalg.norm(r):
+            break
+        theta, r = new, r_new
+    return _profile(theta), float(np.linalg.norm(r))
+
+
+def profile_to_dict(p: StyleProfile) -> dict[str, float]:
+    """The fitted fields of ``p`` (``FIT_FIELDS``) as a JSON-ready dict."""
+    return {k: round(_field(p, k), 4) for k in FIT_FIELDS}
+
+
+def profile_from_dict(d: dict, where: str = "profile") -> StyleProfile:
+    """Inverse of ``profile_to_dict``; ``MotionsError`` naming ``where`` for unknown or
+    missing fields and values outside ``FIT_FIELDS``' bounds."""
+    if not isinstance(d, dict) or set(d) != set(FIT_FIELDS):
+        got = sorted(d) if isinstance(d, dict) else type(d).__name__
+        raise MotionsError(f"{where}: a fitted profile has the fields {list(FIT_FIELDS)}, got {got}")
+    theta = []
+    for k, (_, lo, hi) in FIT_FIELDS.items():
+        v = d[k]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not lo <= float(v) <= hi:
+            raise MotionsError(f"{where}: {k} must be a number in [{lo}, {hi}], got {v!r}")
+        theta.append(float(v))
+    return _profile(np.array(theta))
+
+
+def real_profiles(path: str | os.PathLike | None = None) -> dict[str, StyleProfile]:
+    """The profiles fitted to the real styles (style -> ``StyleProfile``), read from
+    ``PROFILES_FILE`` (derived from CC BY-NC 4.0 data: non-commercial).
+
+    Raises:
+        FormatError: the file is missing, not JSON, of another format or a bad profile.
+    """
+    from motions_runtime.errors import read_json_file
+
+    p = project_path(PROFILES_FILE) if path is None else Path(path)
+    doc = read_json_file(p, "fitted real-style profiles")
+    if not isinstance(doc, dict) or doc.get("format") != PROFILES_FORMAT or not isinstance(doc.get("profiles"), dict):
+        raise FormatError(p, f"not a {PROFILES_FORMAT} file (a 'format' and a 'profiles' object)")
+    try:
+        return {s: profile_from_dict(v, f"profile {s!r}") for s, v in sorted(doc["profiles"].items())}
+    except MotionsError as e:
+        raise FormatError(p, str(e)) from None
