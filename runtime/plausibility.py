@@ -238,7 +238,10 @@ def read_human_motion(motion: Motion, joint_map: dict[str, str] | None = None, *
         ref = pos[frame]
     else:
         ref = pos0
-    height = float(np.median(heights[along])) if along.any() else float(body.standing(pos0, up))
+    if not problem:  # an upright rest is the standing pose (a clip may sit or crouch throughout)
+        height = float(body.standing(pos0, up))
+    else:
+        height = float(np.median(heights[along])) if along.any() else float(body.standing(pos0, up))
     legs = body.leg_length(ref)
     if not (height > 0 and legs > 0.02 * height):
         raise ImplausibleMotionError(where, f"degenerate legs: hip -> knee -> ankle {legs:.3g} units for a standing "
@@ -357,8 +360,8 @@ def prepare_human_motion(motion: Motion, joint_map: dict[str, str] | None = None
     metres = r.standing_height * r.unit
     said = motion.skeleton.unit / _world_scale(motion.skeleton)  # metres per world unit, as the reader said
     said_ok = STANDING_RANGE_M[0] <= r.standing_height * said <= STANDING_RANGE_M[1]
-    if not said_ok:
-        log.info("%s: units: %.4g m per unit makes the body %.3g m tall; %s would make it %.0f cm (retargeting "
+    if not said_ok:  # not a correction (the output does not depend on it): debug only
+        log.debug("%s: units: %.4g m per unit makes the body %.3g m tall; %s would make it %.0f cm (retargeting "
                  "scales by leg length, so its output is the same)", where, said, r.standing_height * said,
                  r.unit_name, 100 * metres)
     log.debug("%s: up %s, standing height %.0f cm, legs %.2f of it, upright in %.0f %% of frames", where, r.up_name,

@@ -100,6 +100,8 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--drop-path", type=float, default=None, help="QnA stochastic depth (default: the preset's)")
     c.add_argument("--absolute-time", action="store_true", default=None,
                    help="the paper's absolute frame positions in D and the decoder (default: none)")
+    c.add_argument("--canonical", action="store_true",
+                   help="retarget a human source to the canonical (SMPL-topology) skeleton first and train on that")
     c.add_argument("--style-set", choices=["operators", "real"], default=None,
                    help="where the styles' targets come from: operators (default: hand-written profiles, permissive) "
                         "or real (the 7 real styles fitted to Bandai-Namco mocap: a non-commercial model, "
@@ -286,7 +288,13 @@ def _cmd_character(args, argv) -> int:
                 over[k] = getattr(args, k)
         cfg = CharacterTrainConfig.from_dict(CharacterTrainConfig().to_dict() | over)
         src = {"file": _portable(args.source), "animation": args.animation}
+        if args.canonical:
+            src["canonical"] = True
     motion = load_motion(paths.project_path(src["file"]), src["animation"])
+    if src.get("canonical"):
+        from motions_runtime.retarget import retarget_to_canonical
+
+        motion = retarget_to_canonical(motion)
     dist = Dist.from_env()                     # under torchrun: rank 0 writes, every rank trains
     run.mkdir(parents=True, exist_ok=True)
     if dist.main and not (run / "prompts.npz").exists():

@@ -81,7 +81,7 @@ def collect_samples(data_dirs: Sequence[Path], style_dirs: Sequence[Path], cfg: 
     for sd in style_dirs:
         samples += load_bvh_style_folder(Path(sd), fps=cfg.fps, window=cfg.window, stride=cfg.stride)
     for rd in real_dirs:
-        samples += real_style_samples(real_style_clips(Path(rd), split="all", fps=cfg.fps), window=cfg.window,
+        samples += real_style_samples(real_style_clips(Path(rd), split="all", contents=None, fps=cfg.fps), window=cfg.window,
                                       stride=cfg.stride, fps=cfg.fps)
     return samples
 

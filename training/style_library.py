@@ -684,22 +684,23 @@ def real_style_samples(clips: Iterable[tuple[Motion, str, str, str]], *, window:
 HELD_OUT_MARK = ":held_out"
 
 
-def real_style_clips(root: Path, *, split: str = "train", contents: Sequence[str] = ("walk", "run"),
+def real_style_clips(root: Path, *, split: str = "train", contents: Sequence[str] | None = ("walk", "run"),
                      fps: float = CANONICAL_FPS) -> list[tuple[Motion, str, str, str]]:
-    """The takes of a Bandai-Namco-layout folder (``real_styles.read_takes``), retargeted
-    to canonical and resampled to ``fps``: ``(motion, content, style, source)`` tuples for
-    :func:`real_style_samples` and the prompt set. ``split``: "train" (takes not held out,
-    ``real_styles.is_held_out``), "held_out", or "all" (held-out takes' sources end with
-    :data:`HELD_OUT_MARK`). A take that fails to read or retarget is skipped with a warning.
+    """The takes of a Bandai-Namco-layout folder (``real_styles.read_real_styles``),
+    retargeted to canonical and resampled to ``fps``: ``(motion, content, style, source)``
+    tuples for :func:`real_style_samples` and the prompt set (``contents``: which contents,
+    None = all: walks, runs, turns and gestures). ``split``: "train" (takes not
+    held out, ``real_styles.is_held_out``), "held_out", or "all" (held-out takes' sources
+    end with :data:`HELD_OUT_MARK`). A take that fails to retarget is skipped with a warning.
     """
-    from motions_training.real_styles import is_held_out, read_takes
+    from motions_training.real_styles import read_real_styles
 
     if split not in ("train", "held_out", "all"):
         raise StyleLibraryError(f"split must be 'train', 'held_out' or 'all', got {split!r}")
     retarget = _retargeter()
     out = []
-    for take in read_takes(Path(root), contents=contents):
-        held = is_held_out(take)
+    for take in read_real_styles(Path(root), contents=contents):
+        held = take.held_out
         if (split == "train" and held) or (split == "held_out" and not held):
             continue
         try:
