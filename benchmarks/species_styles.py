@@ -218,7 +218,8 @@ class BundleProbe:
 
 def probe_bundle(bundle_dir: str | os.PathLike, character: str | os.PathLike | None = None, *,
                  prompts: Sequence[str] = PROMPTS, seeds: int = 4, steps: int | None = None,
-                 frames: int | None = None, encoders_dir: str | os.PathLike | None = None) -> BundleProbe:
+                 frames: int | None = None, encoders_dir: str | os.PathLike | None = None,
+                 plant_feet: bool = True) -> BundleProbe:
     """Sample ``seeds`` clips per prompt on one bundle and measure them (module docstring).
 
     Args:
@@ -228,6 +229,8 @@ def probe_bundle(bundle_dir: str | os.PathLike, character: str | os.PathLike | N
         seeds: clips per prompt (>= 2), one batch from seed 0 for every prompt.
         steps, frames: None for the bundle's defaults (sampler steps; 2× the source).
         encoders_dir: the prompt encoders (default: the shipped ones).
+        plant_feet: lock the feet as ``stylize`` does by default (False only to save time
+            where the figures are not read, e.g. a structural test).
 
     Raises:
         SpeciesStylesError, and the MotionsError subclasses of ``stylize``.
@@ -253,7 +256,8 @@ def probe_bundle(bundle_dir: str | os.PathLike, character: str | os.PathLike | N
     for text in prompts:
         codes: list[StyleCode] = []
         clips[text] = stylize(character, manifest.path, Prompt.text(text), frames=settings.frames, variations=seeds,
-                              seed=0, steps=settings.steps, encoders_dir=encoders_dir, on_style=codes.append)
+                              seed=0, steps=settings.steps, encoders_dir=encoders_dir, on_style=codes.append,
+                              plant_feet=plant_feet)
         rep = codes[0].report
         periods = tuple(cycle_period(c) for c in clips[text])
         found = [p for p in periods if p is not None]
