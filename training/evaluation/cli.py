@@ -14,10 +14,15 @@ from motions_training.evaluation.protocol import METHODS, QUICK, REPO, SOURCES, 
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``motions-eval``: the Table-1 protocol (``--quick``: the CI-sized version)."""
+    """``motions-eval``: the Table-1 protocol (``--quick``: the CI-sized version);
+    ``motions-eval real-style ...``: the "Real styles" section (:func:`real_style_main`)."""
     import argparse
 
     from motions_training import evaluation
+
+    args_in = list(sys.argv[1:] if argv is None else argv)
+    if args_in[:1] == ["real-style"]:
+        return real_style_main(args_in[1:])
 
     ap = argparse.ArgumentParser(prog="motions-eval", description=evaluation.__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="tiny models, two sources, two prompts, two samples (CI)")
@@ -74,6 +79,68 @@ def main(argv: list[str] | None = None) -> int:
     for m in sorted(res["mean_rank"], key=lambda m: res["mean_rank"][m]):
         print(f"{m:>16}: mean rank {res['mean_rank'][m]:.2f}")
     print(f"wrote {docs / (stem + '.md')} and {docs / (stem + '.json')}")
+    return 0
+
+
+def real_style_main(argv: list[str]) -> int:
+    """``motions-eval real-style --bundle DIR[:CHARACTER_FILE] ...``: does each bundle's output
+    move the way real people move a style (``evaluation.real_style_section``)? Merges key
+    ``real_style`` into ``<docs>/results.json`` and the "Real styles" section into
+    ``<docs>/results.md``, writes ``<docs>/real-style-<bundle>-<style>.png`` and prints the
+    gates per bundle. Name every bundle to compare (a permissive, operators-only bundle is the
+    baseline): the key is replaced as a whole."""
+    import argparse
+    import os
+    import time
+
+    from motions_training.evaluation import real_style_section as R
+
+    ap = argparse.ArgumentParser(prog="motions-eval real-style", description=real_style_main.__doc__.split("\n\n")[0])
+    ap.add_argument("--bundle", action="append", required=True, metavar="DIR[:CHARACTER_FILE]",
+                    help="a bundle and its character file (default: the manifest's character.source_file under "
+                         "the sample data); repeat for several")
+    ap.add_argument("--seeds", type=int, default=4, help="variations per prompt (default 4)")
+    ap.add_argument("--styles", nargs="+", default=None, choices=R.SCORED_STYLES, help="default: all six")
+    ap.add_argument("--frames", type=int, default=None, help="output length (default: the bundle's)")
+    ap.add_argument("--steps", type=int, default=None, help="sampler steps (default: the bundle's)")
+    ap.add_argument("--no-plant-feet", action="store_true", help="sample without foot planting")
+    ap.add_argument("--retrieval-contents", nargs="+", default=None,
+                    help="contents of the held-out takes used as retrieval prompts (default: all)")
+    ap.add_argument("--data", type=Path, default=None, help="the Bandai-Namco folder "
+                                                            "(default ../shared/data/human/bandai-namco-2)")
+    ap.add_argument("--docs", type=Path, default=None, help="where results.md/json and the PNGs go (default docs/)")
+    ap.add_argument("-v", "--verbose", action="store_true")
+    args = ap.parse_args(argv)
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
+                        format="%(levelname)s %(name)s: %(message)s")
+    docs = args.docs or REPO / "docs"
+    command = "motions-eval " + shlex.join(["real-style", *argv])
+    t0, load0 = time.perf_counter(), os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    try:
+        from tqdm import tqdm
+
+        specs = [R.parse_bundle_arg(b) for b in args.bundle]
+        cfg = R.SectionConfig(seeds=args.seeds, styles=tuple(args.styles or R.SCORED_STYLES), frames=args.frames,
+                              steps=args.steps, plant_feet=not args.no_plant_feet,
+                              retrieval_contents=args.retrieval_contents and tuple(args.retrieval_contents))
+        bar = tqdm(desc="real styles", unit="prompt", dynamic_ncols=True, disable=None)
+
+        def progress(done: int, total: int) -> None:
+            bar.total = total
+            bar.update(done - bar.n)
+
+        res = R.measure_real_styles(specs, cfg, folder=args.data, docs=docs, progress=progress)
+        bar.close()
+        mpath, jpath = R.write_section(res, docs, command=command, started=t0, load_before=load0)
+    except MotionsError as e:
+        print(f"motions-eval real-style: error: {e}", file=sys.stderr)
+        return 2
+    for name, b in res["bundles"].items():
+        print(f"{name} ({b['bank']} bank):")
+        for k, g in b["gates"].items():
+            print(f"  {R.GATES[k][0]:>52}: {g['value']}/{g['of']} (need {g['need']}) "
+                  f"{'pass' if g['pass'] else 'FAIL'}")
+    print(f"wrote the Real styles section of {mpath}, key {R.RESULTS_KEY!r} of {jpath}")
     return 0
 
 
