@@ -66,3 +66,15 @@ def test_the_committed_default_bundles_are_permissive():
         styles = d["style_bank"]["phrases"]
         assert not set(styles) & (set(sl.REAL_STYLES) - {"normal"}), m
         assert d["character"].get("license", "MIT") == "MIT", m
+
+
+def test_fitted_profiles_carry_a_stronger_posture_on_four_legs():
+    from motions_training.real_styles import STANDING_POSTURE_GAIN, real_profiles
+
+    prof = real_profiles()
+    assert set(prof) == set(sl.REAL_STYLES) - {"normal"}
+    el = prof["elderly"]
+    assert el.torso_pitch > 5  # real elderly walkers lean forward
+    st = el.standing
+    assert st["torso_pitch"] == pytest.approx(el.torso_pitch * STANDING_POSTURE_GAIN)
+    assert st["tail_pitch"] > 0 and st["ear_droop"] > 0  # a lowered neck tucks the tail, droops the ears

@@ -356,9 +356,27 @@ def profile_from_dict(d: dict, where: str = "profile") -> StyleProfile:
     return _profile(np.array(theta))
 
 
+#: On a character whose arms stand on the ground (a quadruped: ``char_styles.STANDING_ARM_POSTURE``)
+#: a human's torso pitch can only bend the neck, and its few degrees are lost against the
+#: neck's own swing; the posture a real style measures is carried over ×this, and the tail
+#: follows the neck (a lowered neck tucks it, a raised head lifts it). Ours, not measured:
+#: the same rule as the operators' ``standing`` fields (old: 32° on a biped, 45° + tail 45°
+#: on a quadruped).
+STANDING_POSTURE_GAIN = 2.5
+
+
+def standing_posture(p: StyleProfile) -> dict[str, object]:
+    """The ``StyleProfile.standing`` fields of a fitted profile (:data:`STANDING_POSTURE_GAIN`)."""
+    g = STANDING_POSTURE_GAIN
+    torso, head = p.torso_pitch * g, p.head_pitch * g
+    return {"torso_pitch": torso, "head_pitch": head, "tail_pitch": float(np.clip(torso + head, -45.0, 45.0)),
+            "ear_droop": float(np.clip(torso + head, 0.0, 40.0))}
+
+
 def real_profiles(path: str | os.PathLike | None = None) -> dict[str, StyleProfile]:
     """The profiles fitted to the real styles (style -> ``StyleProfile``), read from
-    ``PROFILES_FILE`` (derived from CC BY-NC 4.0 data: non-commercial).
+    ``PROFILES_FILE`` (derived from CC BY-NC 4.0 data: non-commercial), each with its
+    quadruped posture (:func:`standing_posture`).
 
     Raises:
         FormatError: the file is missing, not JSON, of another format or a bad profile.
@@ -370,6 +388,7 @@ def real_profiles(path: str | os.PathLike | None = None) -> dict[str, StyleProfi
     if not isinstance(doc, dict) or doc.get("format") != PROFILES_FORMAT or not isinstance(doc.get("profiles"), dict):
         raise FormatError(p, f"not a {PROFILES_FORMAT} file (a 'format' and a 'profiles' object)")
     try:
-        return {s: profile_from_dict(v, f"profile {s!r}") for s, v in sorted(doc["profiles"].items())}
+        fitted = {s: profile_from_dict(v, f"profile {s!r}") for s, v in sorted(doc["profiles"].items())}
     except MotionsError as e:
         raise FormatError(p, str(e)) from None
+    return {s: dataclasses.replace(f, standing=standing_posture(f)) for s, f in fitted.items()}
