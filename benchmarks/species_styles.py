@@ -65,7 +65,7 @@ from motions_runtime.prompt_encoding import Prompt, StyleCode
 from motions_runtime.stylize import resolve_settings, stylize
 from motions_training import probe as pr
 from motions_training.char_styles import gait_period
-from motions_training.style_library import REAL_STYLES, loop_to_length
+from motions_training.style_library import REAL_STYLES
 from motions_training.style_ops import STYLES
 
 log = logging.getLogger(__name__)
@@ -144,6 +144,19 @@ def source_clip(manifest: Manifest, character: Path) -> Motion:
                                  f"{src.num_frames} frames at {float(manifest.fps):g} fps, the bundle was trained "
                                  f"on {want}: not the bundle's character file?")
     return src
+
+
+def looped(motion: Motion, frames: int) -> Motion:
+    """The clip played on a loop for ``frames`` frames: rotations and joint translations
+    repeat; each repetition's root starts where the last one would have gone on to
+    (the horizontal step of the clip's net travel plus one frame), its height repeats."""
+    n = motion.num_frames
+    idx, rep = np.arange(frames) % n, np.arange(frames) // n          # (frames,) each
+    root = np.asarray(motion.root_pos, np.float64)                      # (n, 3)
+    step = (root[-1] - root[0] + (root[-1] - root[-2] if n > 1 else 0.0)) * np.array([1.0, 0.0, 1.0])
+    jp = None if motion.joint_pos is None else np.asarray(motion.joint_pos)[idx]
+    return motion.replace(local_rot=np.asarray(motion.local_rot)[idx], root_pos=root[idx] + rep[:, None] * step,
+                          joint_pos=jp)
 
 
 # --------------------------------------------------------------------------- figures
@@ -248,7 +261,7 @@ def probe_bundle(bundle_dir: str | os.PathLike, character: str | os.PathLike | N
     settings = resolve_settings(manifest, frames=frames, variations=seeds, seed=0, alpha=None, steps=steps,
                                 sampler=None, eta=None, in_place=False)
     src = source_clip(manifest, character)
-    source = loop_to_length(src, settings.frames).slice(0, settings.frames)  # (F, J) frames as the clips
+    source = looped(src, settings.frames)  # as many frames as the clips
     s_period = cycle_period(source)
     s_bounce = root_bounce(src)
     clips: dict[str, list[Motion]] = {}

@@ -90,3 +90,20 @@ def test_cli_refuses_a_training_phrase(capsys):
     assert rc == 2
     err = capsys.readouterr().err
     assert "'an old man walking' is a training or held-out phrase" in err and len(err.strip().splitlines()) == 1
+
+
+def test_looped_source_keeps_joint_translations():
+    """The horse's walk animates joint translations: the looped source repeats them with the
+    rotations, and its root goes on travelling instead of jumping back."""
+    m = load_bundle_manifest(REPO / "models" / "bundles" / "horse-walk")
+    src = S.source_clip(m, S.find_character(m))
+    assert src.joint_pos is not None and src.joint_pos.shape[1] > 0
+    n = src.num_frames
+    out = S.looped(src, 2 * n + 3)
+    assert out.num_frames == 2 * n + 3
+    np.testing.assert_allclose(out.local_rot[n:2 * n], src.local_rot, atol=1e-12)
+    np.testing.assert_allclose(out.joint_pos[2 * n:], src.joint_pos[:3], atol=1e-12)
+    np.testing.assert_allclose(out.root_pos[n:2 * n, 1], src.root_pos[:, 1], atol=1e-12)
+    jump = np.linalg.norm(out.root_pos[n, [0, 2]] - out.root_pos[n - 1, [0, 2]])
+    steps = np.linalg.norm(np.diff(src.root_pos[:, [0, 2]], axis=0), axis=1)
+    assert jump <= steps.max() + 1e-9
