@@ -487,13 +487,16 @@ def section_markdown(res: dict) -> str:
                                       f"{'within' if v['within'] else 'outside'})" for p, v in b["neutral"].items())
               + ".", ""]
         mr, tr = b["retrieval"]["motion"], b["retrieval"]["text"]
-        by: dict[str, list[str]] = {}
-        for t in mr["takes"]:
-            by.setdefault(t["style"], []).append(str(t["reached"]))
-        L += [f"Retrieval: {mr['hits']} of {mr['total']} held-out takes reach their style; reached, per style: "
-              + "; ".join(f"{s} → {', '.join(v)}" for s, v in by.items()) + ".",
-              f"Held-out paraphrases: {tr['phrases_hit']} of {tr['phrases']} ("
-              + "; ".join(f"{d['text']!r} → {d['reached']}" for d in tr["detail"]) + ").", ""]
+        contents = sorted({t["content"] for t in mr["takes"]})
+        L += [f"Retrieval: {mr['hits']} of {mr['total']} held-out takes reach their style (top-1 style of the "
+              f"lookup report per take; – none):", "",
+              "| style | hits | " + " | ".join(contents) + " |", "|---|---|" + "---|" * len(contents)]
+        for style in sorted({t["style"] for t in mr["takes"]}):
+            mine = [t for t in mr["takes"] if t["style"] == style]
+            cells = [", ".join(str(t["reached"] or "–") for t in mine if t["content"] == c) for c in contents]
+            L.append(f"| {style} | {sum(t['hit'] for t in mine)}/{len(mine)} | " + " | ".join(cells) + " |")
+        L += ["", f"Held-out paraphrases: {tr['phrases_hit']} of {tr['phrases']} reach their style ("
+              + "; ".join(f"{d['text']!r} → {d['reached'] or '–'}" for d in tr["detail"]) + ").", ""]
         for style, png in b["sheets"].items():
             L += [f"{style}: ![{name} {style}]({png})", ""]
     return "\n".join(L).rstrip() + "\n"
