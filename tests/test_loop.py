@@ -5,8 +5,10 @@ batch."""
 
 import json
 import os
-import socket
+import time
+import warnings
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -78,17 +80,26 @@ def test_character_spec_round_trip_and_strict_keys():
 
 
 # ----------------------------------------------------------------------------- torchrun
+# The 2-process run, made so that it cannot flake (it aborted once on CI with SIGABRT and
+# "terminate called without an active exception" right after gloo started: a C++ std::thread
+# destroyed while still joinable, which is what a gloo rank does when its process exits
+# without destroy_process_group, e.g. after failing to connect):
+# - no port race: the parent process holds the TCPStore on a port the kernel picked (port 0)
+#   for the whole run, and the ranks join it as clients (TORCHELASTIC_USE_AGENT_STORE, as
+#   torchrun's agent does), instead of a port probed, released and re-bound later;
+# - gloo binds to the loopback interface (GLOO_SOCKET_IFNAME=lo) instead of whatever address
+#   the machine's hostname resolves to;
+# - every rank destroys its process group on the way out, also after an error;
+# - the run has a deadline (DDP_TIMEOUT_S) and its processes are killed past it; an abort by
+#   SIGABRT is retried once in fresh processes on a fresh store, and named if it recurs.
+DDP_TIMEOUT_S = 180.0
+
+
 @dataclass(frozen=True)
 class _Job:
     run: str
     world: int
     port: int
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _train_sinmdm(run: str) -> None:
@@ -113,17 +124,43 @@ def _train_sinmdm(run: str) -> None:
 
 
 def _rank(rank: int, job: _Job) -> None:
-    """One process of a torchrun-style job (the environment torchrun sets)."""
+    """One process of a torchrun-style job (the environment torchrun's agent sets)."""
     os.environ.update({"RANK": str(rank), "WORLD_SIZE": str(job.world), "LOCAL_RANK": str(rank),
-                       "MASTER_ADDR": "127.0.0.1", "MASTER_PORT": str(job.port)})
+                       "MASTER_ADDR": "127.0.0.1", "MASTER_PORT": str(job.port),
+                       "TORCHELASTIC_USE_AGENT_STORE": "True", "GLOO_SOCKET_IFNAME": "lo"})
     torch.set_num_threads(1)
-    _train_sinmdm(job.run)
-    torch.distributed.destroy_process_group()
+    try:
+        _train_sinmdm(job.run)
+    finally:
+        if torch.distributed.is_initialized():
+            torch.distributed.destroy_process_group()
+
+
+def _run_two_ranks(run: Path, timeout_s: float) -> None:
+    """Train ``_train_sinmdm`` in 2 gloo processes writing ``run``; raise what a rank raised
+    (``ProcessRaisedException`` / ``ProcessExitedException``), fail the test past
+    ``timeout_s`` seconds (killing both processes)."""
+    from torch.distributed import TCPStore
+
+    store = TCPStore("127.0.0.1", 0, 2, is_master=True, wait_for_workers=False)  # held until we return
+    ctx = torch.multiprocessing.spawn(_rank, args=(_Job(str(run), 2, store.port),), nprocs=2, join=False)
+    deadline = time.monotonic() + timeout_s
+    try:
+        while not ctx.join(timeout=max(0.5, deadline - time.monotonic())):
+            if time.monotonic() >= deadline:
+                pytest.fail(f"the 2-process gloo run did not finish within {timeout_s:.0f} s "
+                            f"(store port {store.port}; both processes killed)")
+    finally:
+        for proc in ctx.processes:
+            if proc.is_alive():
+                proc.kill()
+                proc.join(5)
 
 
 @pytest.mark.slow
 def test_two_gloo_processes_equal_one_process_with_the_same_global_batch(tmp_path, monkeypatch):
     from safetensors.torch import load_file
+    from torch.multiprocessing import ProcessExitedException
 
     for k in ("RANK", "WORLD_SIZE", "LOCAL_RANK"):
         monkeypatch.delenv(k, raising=False)
@@ -133,12 +170,20 @@ def test_two_gloo_processes_equal_one_process_with_the_same_global_batch(tmp_pat
         _train_sinmdm(str(tmp_path / "one"))
     finally:
         torch.set_num_threads(threads)
-    torch.multiprocessing.spawn(_rank, args=(_Job(str(tmp_path / "two"), 2, _free_port()),), nprocs=2, join=True)
-    one, two = ([json.loads(x) for x in (tmp_path / r / "log.jsonl").read_text().splitlines()] for r in ("one", "two"))
-    assert [r["step"] for r in one] == [r["step"] for r in two] == [1, 2, 3, 4]
-    np.testing.assert_allclose([r["loss"] for r in two], [r["loss"] for r in one], rtol=1e-4, atol=1e-5)
+    for attempt in (1, 2):
+        two = tmp_path / f"two-{attempt}"
+        try:
+            _run_two_ranks(two, DDP_TIMEOUT_S)
+            break
+        except ProcessExitedException as e:
+            if e.signal_name != "SIGABRT" or attempt == 2:
+                pytest.fail(f"gloo rank {e.error_index} (pid {e.error_pid}) died on attempt {attempt}: {e}")
+            warnings.warn(f"gloo rank {e.error_index} aborted (SIGABRT) on attempt 1; retried once", stacklevel=1)
+    one, two_log = ([json.loads(x) for x in (d / "log.jsonl").read_text().splitlines()] for d in (tmp_path / "one", two))
+    assert [r["step"] for r in one] == [r["step"] for r in two_log] == [1, 2, 3, 4]
+    np.testing.assert_allclose([r["loss"] for r in two_log], [r["loss"] for r in one], rtol=1e-4, atol=1e-5)
     w1 = load_file(str(tmp_path / "one" / "model.safetensors"))
-    w2 = load_file(str(tmp_path / "two" / "model.safetensors"))
+    w2 = load_file(str(two / "model.safetensors"))
     assert w1.keys() == w2.keys()
     for k in w1:
         np.testing.assert_allclose(w2[k].numpy(), w1[k].numpy(), rtol=1e-4, atol=1e-5, err_msg=k)
