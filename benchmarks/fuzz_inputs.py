@@ -23,6 +23,8 @@ What each kind runs:
     manifest    ``motions-runtime info`` in-process (stdout/stderr captured) and the
                 sampler settings the manifest implies (``stylize.resolve_settings``)
     image, gif  ``prompts.load_image`` / ``prompts.load_video_frames``
+    bank        ``style_bank.load_bank`` (a bundle's ``style_bank.npz``: .npy headers that
+                declare huge shapes or other dtypes over the same data, dropped arrays)
 
 Usage (from the repository root)::
 
@@ -63,7 +65,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "data"
 BUNDLE = ROOT / "models" / "bundles" / "wuson-walk"
-KINDS = ("glb", "gltf", "bvh", "deepmimic", "egg", "manifest", "image", "gif")
+KINDS = ("glb", "gltf", "bvh", "deepmimic", "egg", "manifest", "image", "gif", "bank")
 MEMORY_OK = 1 << 30  # peak RSS a case may reach (1 GiB)
 
 
@@ -127,6 +129,7 @@ def build_seeds(folder: Path) -> dict[str, dict[str, bytes]]:
     frames = [Image.new("RGB", (20, 12), (40 * i, 90, 200 - 30 * i)) for i in range(4)]
     frames[0].save(buf, format="GIF", save_all=True, append_images=frames[1:], duration=50, loop=0)
     seeds["gif"] = {"style.gif": buf.getvalue()}
+    seeds["bank"] = {"style_bank.npz": (BUNDLE / "style_bank.npz").read_bytes()}
     z = zlib.compressobj(1)
     chunk = b" 0" * (1 << 19)
     seeds["_bomb"] = {"bomb": z.compress(b"<Table> {") + b"".join(z.compress(chunk) for _ in range(70)) + z.flush()}
@@ -140,7 +143,8 @@ INTERESTING_TEXT = ["NaN", "Infinity", "-Infinity", "1e309", "-1e309", "nan", "i
                     "10000000", "1000000000", "-5", "1000", "1e6", "3.5", "\u0000", "\udcff"]
 HOSTILE_URIS = ["/etc/passwd", "../outside.bin", "..%2F..%2Fetc%2Fpasswd", "/dev/zero", "file:///etc/passwd",
                 "C:\\Windows\\win.ini", "link_out.bin", "fifo.bin", "sub", "data:application/octet-stream;base64,@@",
-                "char.bin%00", "http://example.com/x.bin", ""]
+                "char.bin%00", "http://example.com/x.bin", "", ".hidden.bin", "sub/.git/x.bin", "%2Echar.bin",
+                "char.txt", "char.bin.json", "char.bin"]
 
 
 def _deep(n: int, leaf=0):
@@ -338,6 +342,17 @@ def make_case(index: int, kind: str, seeds: dict, rng: random.Random) -> Case:
         files[target] = mutate_bytes(files[target], rng)
         return Case(index, kind, files, "bytes")
     if kind == "bvh":
+        if r < 0.1:  # a joint flood: thousands of JOINT blocks (over limits.MAX_JOINTS = 4096)
+            n = rng.choice([100, 5000, 20000])
+            text = files[main].decode()
+            m = text.index("MOTION")
+            close = text.rindex("}", 0, m)
+            files[main] = (text[:close] + "JOINT flood{OFFSET 0 1 0}\n" * n + text[close:]).encode()
+            return Case(index, kind, files, f"{n} extra joints")
+        if r < 0.15:  # a data flood: far more values than Frames declares
+            n = rng.choice([10, 1000, 200000])
+            files[main] = files[main] + b"0 " * (n * 96) + b"\n"
+            return Case(index, kind, files, f"{n} x 96 extra values")
         if r < 0.7:
             files[main] = mutate_tokens(files[main].decode(), rng).encode("utf-8", "surrogatepass")
             return Case(index, kind, files, "token edit")
@@ -364,10 +379,60 @@ def make_case(index: int, kind: str, seeds: dict, rng: random.Random) -> Case:
             # a header that declares a huge image over a tiny compressed body
             files[main] = _png(w, h, pixels=b"\0" * 64) if w and h else _png(24, 16)[:16] + struct.pack(">II", w, h)
             return Case(index, kind, files, f"PNG header {w}x{h}")
+        if r < 0.3:  # cut: without IEND (Pillow decoded such a file), or inside IDAT
+            cut = rng.choice([12, 4, 30, len(files[main]) // 2])
+            files[main] = files[main][:-cut]
+            return Case(index, kind, files, f"PNG cut by {cut} bytes")
+        files[main] = mutate_bytes(files[main], rng)
+        return Case(index, kind, files, "bytes")
+    if kind == "bank":
+        if r < 0.6:
+            files[main], what = mutate_npz(files[main], rng)
+            return Case(index, kind, files, what)
         files[main] = mutate_bytes(files[main], rng)
         return Case(index, kind, files, "bytes")
     files[main] = mutate_bytes(files[main], rng)  # gif
     return Case(index, kind, files, "bytes")
+
+
+HOSTILE_SHAPES = [(10 ** 9, 384), (60, 10 ** 7), (2 ** 40, 2 ** 40), (), (60,), (61, 384), (0, 384), (60, 384, 2),
+                  (1,), (10 ** 6, 1)]
+HOSTILE_DESCRS = ["|O", "<i8", "<U1000000", "<f8", "|b1", "<c16", "V8"]
+
+
+def mutate_npz(data: bytes, rng: random.Random) -> tuple[bytes, str]:
+    """Structure-aware edits of an ``.npz`` (a zip of ``.npy`` files): one member's header
+    declares another shape or dtype over its unchanged data, or a member is dropped."""
+    import zipfile
+
+    from numpy.lib import format as npf
+
+    with zipfile.ZipFile(io.BytesIO(data)) as zf:
+        members = {n: zf.read(n) for n in zf.namelist()}
+    name = rng.choice(sorted(members))
+    op = rng.random()
+    if op < 0.2:
+        del members[name]
+        what = f"no {name}"
+    else:
+        f = io.BytesIO(members[name])
+        npf.read_magic(f)
+        shape, fortran, dtype = npf.read_array_header_1_0(f)
+        body = members[name][f.tell():]
+        d = {"descr": npf.dtype_to_descr(dtype), "fortran_order": fortran, "shape": shape}
+        if op < 0.6:
+            d["shape"] = rng.choice(HOSTILE_SHAPES)
+        else:
+            d["descr"] = rng.choice(HOSTILE_DESCRS)
+        out = io.BytesIO()
+        npf.write_array_header_1_0(out, d)  # magic, version and header
+        members[name] = out.getvalue() + body
+        what = f"{name} header {d['descr']} {d['shape']}"
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as zf:
+        for n, b in members.items():
+            zf.writestr(n, b)
+    return buf.getvalue(), what
 
 
 # =============================================================================== targets
@@ -432,6 +497,11 @@ def run_target(kind: str, folder: Path) -> str:
         from motions_runtime.prompts import load_video_frames
 
         load_video_frames(folder / "style.gif")
+        return "ok"
+    if kind == "bank":
+        from motions_runtime.style_bank import load_bank
+
+        load_bank(folder / "style_bank.npz")
         return "ok"
     raise ValueError(kind)
 

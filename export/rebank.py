@@ -27,6 +27,7 @@ import numpy as np
 from motions_runtime import bundle as B
 from motions_runtime.errors import FormatError
 from motions_runtime.prompt_encoding import TextEncoder
+from motions_runtime import style_bank
 from motions_runtime.style_bank import StyleBank
 
 log = logging.getLogger(__name__)
@@ -91,11 +92,7 @@ def save_bank(bank: StyleBank, path: Path) -> None:
 
 
 def load_bank(path: Path) -> StyleBank:
-    try:
-        with np.load(path, allow_pickle=False) as d:
-            return StyleBank.from_arrays({k: d[k] for k in d.files})
-    except (OSError, ValueError, KeyError) as e:
-        raise B.BundleError(path, f"cannot read the style bank: {e}") from None
+    return style_bank.load_bank(path)
 
 
 def rebank(bundle: str | os.PathLike, encoders: str | os.PathLike | None = None) -> B.Manifest:

@@ -155,6 +155,11 @@ def _is_int(v) -> bool:
     return isinstance(v, int) and not isinstance(v, bool)
 
 
+def _is_sha256(v) -> bool:
+    """A sha256 hex digest: 64 hex digits."""
+    return isinstance(v, str) and len(v) == 64 and all(c in "0123456789abcdefABCDEF" for c in v)
+
+
 def _num_rows(v, width: int | None) -> bool:
     """A list of finite numbers (``width`` None) or of lists of ``width`` finite numbers."""
     if not isinstance(v, list):
@@ -272,10 +277,13 @@ def check_manifest_values(path: Path, d: Mapping[str, Any]) -> None:
     else:
         if "max_len" in node:
             pos_int(f"{where}.max_len", node["max_len"])
+    need(_is_sha256(get("encoders", "sha256")), "encoders.sha256", "a sha256 hex digest (the encoders id)",
+         d["encoders"]["sha256"])
+    pos_int("encoders.text_dim", get("encoders", "text_dim"))
     for rel, digest in d["files"].items():
         if not isinstance(rel, str) or not rel or Path(rel).is_absolute() or ".." in Path(rel).parts or "\\" in rel:
             raise BundleError(path, f"files: {rel!r} is not a relative path inside the directory")
-        need(isinstance(digest, str) and len(digest) == 64, f"files.{rel}", "a sha256 hex digest", digest)
+        need(_is_sha256(digest), f"files.{rel}", "a sha256 hex digest", digest)
 
 
 def _manifest_path(path: PathLike) -> Path:

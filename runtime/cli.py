@@ -72,6 +72,9 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--noise-out", type=Path, default=None, metavar="X_T.npy",
                    help="save the initial noise x_T used (float64 (variations, frames, features) .npy)")
     s.add_argument("-o", "--out", type=Path, required=True, help="output .glb (never the input)")
+    s.add_argument("--allow-external", action="store_true",
+                   help="let a .glb read the buffer / image files its uris name (inside its folder; a .gltf always "
+                        "reads its own); every external file read is listed")
     s.add_argument("--bvh", type=Path, default=None, help="also write BVH: OUT_0.bvh, OUT_1.bvh, ... "
                                                           "(the name itself for one variation)")
     s.add_argument("--expect-bundle-sha256", metavar="HEX", default=None,
@@ -122,6 +125,18 @@ def _prompt(args):
 
 
 def _cmd_stylize(args) -> int:
+    """``stylize`` in a scope that records the external files the character's glTF reads
+    (a .glb reads none unless --allow-external), then lists them."""
+    from motions_runtime.formats.gltf.container import external_files
+
+    with external_files(allow_glb=args.allow_external) as ext:
+        rc = _stylize_in_scope(args)
+    for f in ext.read:
+        print(f"read external file {f}")
+    return rc
+
+
+def _stylize_in_scope(args) -> int:
     from motions_runtime.progress import ProgressBar
     from motions_runtime.stylize import (StylizeError, check_outputs_writable, default_name, output_paths,
                                          stylize, write_outputs)

@@ -14,6 +14,11 @@ class SkeletonError(MotionsError):
     """A skeleton or motion array is inconsistent (shapes, parents, names, NaN)."""
 
 
+class SettingError(MotionsError):
+    """An environment variable the runtime reads (e.g. ``MOTIONS_MAX_TEXT_BYTES``) has a value
+    it cannot use: names the variable, the value and what it must be."""
+
+
 class FormatError(MotionsError):
     """A file cannot be read or written: names the file and what is wrong with it."""
 

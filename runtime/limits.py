@@ -7,7 +7,8 @@ tiny hostile file gives one clear ``FormatError`` / ``BundleError`` instead of e
 memory. The limits are far above every real asset we know (the largest, the 0 A.D.
 infantry GLB, is 32 MB with 247 clips; the longest clip ~3 minutes) and far below what
 would take a machine down; a user with a bigger asset can raise them through the
-environment variable named beside each (an integer or float), read once at import.
+environment variable named beside each (an integer or float), read once, on first use; a value
+that is not a positive number is a ``SettingError``, never silently ignored.
 
 The figures are module constants so that tests and the docs name one number.
 """
@@ -15,64 +16,108 @@ The figures are module constants so that tests and the docs name one number.
 from __future__ import annotations
 
 import os
+import sys
+from typing import TYPE_CHECKING
 
 
 def _env_num(name: str, default, kind=int):
-    """``default``, or the value of ``$name`` when it parses as a positive ``kind``."""
-    v = os.environ.get(name)
-    if v is None:
+    """``default``, or the value of ``$name`` (unset or empty: the default). A value that is
+    not a positive finite ``kind`` (``abc``, ``0``, ``-5``, ``1e6`` for an integer) is a
+    ``SettingError`` naming the variable: a limit the user meant to set is never silently
+    replaced by the default."""
+    v = os.environ.get(name, "")
+    if not v.strip():
         return default
     try:
         x = kind(v)
     except ValueError:
-        return default
-    return x if x > 0 else default
+        x = None
+    if x is None or not 0 < x < float("inf"):
+        from motions_runtime.errors import SettingError
+
+        what = "integer" if kind is int else "number"
+        raise SettingError(f"${name}={v[:40]!r} is not a positive {what} (unset it for the default, {default})")
+    return x
 
 
-MAX_INPUT_BYTES: int = _env_num("MOTIONS_MAX_INPUT_BYTES", 512 << 20)
-"""Largest binary input read (a .glb, an external glTF buffer, an image), bytes (512 MiB)."""
+# The limits a user may raise through the environment: constant -> (variable, default,
+# kind). They are module attributes like the fixed ones below (``limits.MAX_TEXT_BYTES``),
+# read from the environment all at once on the first access of any of them (module
+# ``__getattr__``), so that a bad value is a ``SettingError`` where the program uses limits
+# (one line from the CLI), not a traceback while the package is imported.
+_FROM_ENV: dict[str, tuple[str, int | float, type]] = {
+    # Largest binary input read (a .glb, an external glTF buffer, an image), bytes (512 MiB).
+    "MAX_INPUT_BYTES": ("MOTIONS_MAX_INPUT_BYTES", 512 << 20, int),
+    # Largest text input (BVH, .egg, decompressed .egg.pz, DeepMimic JSON, glTF JSON, URDF),
+    # bytes (64 MiB; the largest CMU BVH is 3.4 MB). Parsing text into tokens costs ~10x its size.
+    "MAX_TEXT_BYTES": ("MOTIONS_MAX_TEXT_BYTES", 64 << 20, int),
+    # Most joints a skeleton may have (0 A.D. rigs have ~100, Mixamo 65, SMPL 24).
+    "MAX_JOINTS": ("MOTIONS_MAX_JOINTS", 4096, int),
+    # Most frames a read clip may have after resampling (9.3 h at 30 fps).
+    "MAX_FRAMES": ("MOTIONS_MAX_FRAMES", 1_000_000, int),
+    # Most frames x joints of one read or resampled clip: its (F, J, 4) float64 rotations are
+    # then at most 128 MB (e.g. 40 000 frames of a 100-joint rig, 22 min at 30 fps).
+    "MAX_FRAME_VALUES": ("MOTIONS_MAX_FRAME_VALUES", 4_000_000, int),
+    # Most frames ``stylize`` generates per clip (``--frames`` / ``--seconds``): 5.5 min at
+    # 30 fps. The sampler's memory is linear in frames (about 90 KB per frame on the bundled
+    # characters), so this bounds it near 1 GB.
+    "MAX_OUTPUT_FRAMES": ("MOTIONS_MAX_OUTPUT_FRAMES", 10_000, int),
+    # Largest key time / clip duration read, seconds (one day).
+    "MAX_SECONDS": ("MOTIONS_MAX_SECONDS", 86_400.0, float),
+    # Most elements of one glTF accessor (count), in any case never more than its bytes allow.
+    "MAX_ACCESSOR_ELEMENTS": ("MOTIONS_MAX_ACCESSOR_ELEMENTS", 100_000_000, int),
+    # Most pixels of a prompt image or video frame, checked from the file's header before it
+    # is decoded (Pillow's own bomb limit is 89 M and only warns; 40 M = e.g. 8000 x 5000,
+    # 120 MB as RGB).
+    "MAX_IMAGE_PIXELS": ("MOTIONS_MAX_IMAGE_PIXELS", 40_000_000, int),
+    # Most frames a prompt video may declare.
+    "MAX_VIDEO_FRAMES": ("MOTIONS_MAX_VIDEO_FRAMES", 100_000, int),
+    # Most entries (phrases) of a bundle's style bank, checked from the .npz headers before
+    # any array is loaded (the shipped banks have ~100-300).
+    "MAX_BANK_ENTRIES": ("MOTIONS_MAX_BANK_ENTRIES", 100_000, int),
+}
 
-MAX_TEXT_BYTES: int = _env_num("MOTIONS_MAX_TEXT_BYTES", 64 << 20)
-"""Largest text input (BVH, .egg, decompressed .egg.pz, DeepMimic JSON, glTF JSON, URDF),
-bytes (64 MiB; the largest CMU BVH is 3.4 MB). Parsing text into tokens costs ~10x its size."""
+if TYPE_CHECKING:  # what __getattr__ gives, for type checkers and readers
+    MAX_INPUT_BYTES: int
+    MAX_TEXT_BYTES: int
+    MAX_JOINTS: int
+    MAX_FRAMES: int
+    MAX_FRAME_VALUES: int
+    MAX_OUTPUT_FRAMES: int
+    MAX_SECONDS: float
+    MAX_ACCESSOR_ELEMENTS: int
+    MAX_IMAGE_PIXELS: int
+    MAX_VIDEO_FRAMES: int
+    MAX_BANK_ENTRIES: int
 
-MAX_JOINTS: int = _env_num("MOTIONS_MAX_JOINTS", 4096)
-"""Most joints a skeleton may have (0 A.D. rigs have ~100, Mixamo 65, SMPL 24)."""
 
-MAX_FRAMES: int = _env_num("MOTIONS_MAX_FRAMES", 1_000_000)
-"""Most frames a read clip may have after resampling (9.3 h at 30 fps)."""
+def env_limits() -> dict[str, int | float]:
+    """Every environment-settable limit, constant name -> value, read and checked now
+    (``SettingError`` naming the first variable that is set to something unusable)."""
+    return {name: _env_num(var, default, kind) for name, (var, default, kind) in _FROM_ENV.items()}
 
-MAX_FRAME_VALUES: int = _env_num("MOTIONS_MAX_FRAME_VALUES", 4_000_000)
-"""Most frames x joints of one read or resampled clip: its (F, J, 4) float64 rotations are
-then at most 128 MB (e.g. 40 000 frames of a 100-joint rig, 22 min at 30 fps)."""
 
-MAX_OUTPUT_FRAMES: int = _env_num("MOTIONS_MAX_OUTPUT_FRAMES", 10_000)
-"""Most frames ``stylize`` generates per clip (``--frames`` / ``--seconds``): 5.5 min at
-30 fps. The sampler's memory is linear in frames (about 90 KB per frame on the bundled
-characters), so this bounds it near 1 GB."""
+def __getattr__(name: str):
+    if name in _FROM_ENV:
+        globals().update(env_limits())
+        return globals()[name]
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def _limit(name: str):
+    """A limit's current value (as ``limits.NAME`` reads it; tests may patch it)."""
+    return getattr(sys.modules[__name__], name)
+
 
 MAX_BUNDLE_DIM: int = 100_000
 """Largest dimension a bundle manifest may declare (source_frames, feature and model widths,
 schedule steps)."""
-
-MAX_SECONDS: float = _env_num("MOTIONS_MAX_SECONDS", 86_400.0, float)
-"""Largest key time / clip duration read, seconds (one day)."""
 
 MIN_FRAME_TIME: float = 1e-4
 """Smallest frame time accepted (10 kHz); smaller ones (``Frame Time: 1e-300``) are errors."""
 
 MAX_FRAME_TIME: float = 10.0
 """Largest frame time accepted (0.1 Hz)."""
-
-MAX_ACCESSOR_ELEMENTS: int = _env_num("MOTIONS_MAX_ACCESSOR_ELEMENTS", 100_000_000)
-"""Most elements of one glTF accessor (count), in any case never more than its bytes allow."""
-
-MAX_IMAGE_PIXELS: int = _env_num("MOTIONS_MAX_IMAGE_PIXELS", 40_000_000)
-"""Most pixels of a prompt image or video frame (Pillow's own bomb limit is 89 M and only
-warns; 40 M = e.g. 8000 x 5000, 120 MB as RGB)."""
-
-MAX_VIDEO_FRAMES: int = _env_num("MOTIONS_MAX_VIDEO_FRAMES", 100_000)
-"""Most frames a prompt video may declare."""
 
 MAX_JSON_DEPTH: int = 64
 """Deepest nesting of a glTF or manifest JSON document (glTF needs ~8)."""
@@ -99,11 +144,12 @@ def check_clip(path, frames: int, joints: int, what: str = "clip") -> None:
     over ``MAX_FRAMES`` / ``MAX_FRAME_VALUES`` / ``MAX_JOINTS``: call before allocating."""
     from motions_runtime.errors import FormatError
 
-    if joints > MAX_JOINTS:
-        raise FormatError(path, f"{what}: {joints} joints is over the limit of {MAX_JOINTS}")
-    if frames > MAX_FRAMES or frames * max(joints, 1) > MAX_FRAME_VALUES:
-        raise FormatError(path, f"{what}: {frames} frames x {joints} joints is over the limit of {MAX_FRAMES} "
-                                f"frames and {MAX_FRAME_VALUES} frame-joints (docs/reliability.md)")
+    max_joints, max_frames, max_values = _limit("MAX_JOINTS"), _limit("MAX_FRAMES"), _limit("MAX_FRAME_VALUES")
+    if joints > max_joints:
+        raise FormatError(path, f"{what}: {joints} joints is over the limit of {max_joints}")
+    if frames > max_frames or frames * max(joints, 1) > max_values:
+        raise FormatError(path, f"{what}: {frames} frames x {joints} joints is over the limit of {max_frames} "
+                                f"frames and {max_values} frame-joints (docs/reliability.md)")
 
 
 def read_fd_upto(fd: int, n: int) -> bytes:
@@ -149,7 +195,7 @@ def read_text(path, limit: int = None, what: str = "file", errors: str = "strict
     undecodable bytes are a ``FormatError`` unless ``errors="replace"``."""
     from motions_runtime.errors import FormatError
 
-    data = read_bytes(path, MAX_TEXT_BYTES if limit is None else limit, what)
+    data = read_bytes(path, _limit("MAX_TEXT_BYTES") if limit is None else limit, what)
     try:
         return data.decode("utf-8-sig", errors=errors)
     except UnicodeDecodeError as e:

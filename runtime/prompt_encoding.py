@@ -57,7 +57,7 @@ from motions_runtime.bundle import (
 )
 from motions_runtime.errors import FormatError, MotionsError
 from motions_runtime.onnx_session import Graph, Optimization, TensorSpec
-from motions_runtime.style_bank import TYPICAL_MOTION_MATCH, WEAK_MOTION_MATCH, LookupReport, StyleBank
+from motions_runtime.style_bank import TYPICAL_MOTION_MATCH, WEAK_MOTION_MATCH, LookupReport, StyleBank, load_bank
 
 log = logging.getLogger(__name__)
 
@@ -219,11 +219,7 @@ class PromptEncoder:
     def bank(self) -> StyleBank:
         if self._bank is None:
             path = self.manifest.file(self.manifest.style_bank["file"])
-            try:
-                with np.load(path, allow_pickle=False) as d:
-                    self._bank = StyleBank.from_arrays({k: d[k] for k in d.files})
-            except (OSError, ValueError, KeyError) as e:
-                raise BundleError(path, f"cannot read the style bank: {e}") from None
+            self._bank = load_bank(path)  # headers checked before any array is read
             text_dim = int(self.manifest.encoders["text_dim"])
             if self._bank.proj.shape[1] != text_dim:
                 raise BundleError(path, f"style bank vectors have {self._bank.proj.shape[1]} dims, "

@@ -222,20 +222,35 @@ def load_image(path: PathLike, crop_fraction: float = CROP_FRACTION) -> np.ndarr
 
     EXIF orientation is applied, palette/grey/CMYK images become RGB, transparency is
     composited over white, then :func:`prepare_image` centre-crops and resizes.
+
+    Checked before anything is decoded: the file (regular, at most ``limits.MAX_INPUT_BYTES``)
+    and its pixel count from the header (at most ``limits.MAX_IMAGE_PIXELS``, without
+    Pillow's DecompressionBombWarning); a PNG must be whole (every chunk's CRC and a whole
+    IEND chunk: Pillow decodes one cut after its image data). A large image is decoded at a reduced
+    scale where the format allows it (JPEG) and shrunk by an integer box filter to at
+    least ``2 · 224`` pixels across the crop before it becomes a float array, so memory
+    stays near the decoded bytes.
     """
     Image = _require("PIL.Image", "pillow", "image loading")
     ImageOps = _require("PIL.ImageOps", "pillow", "image loading")
     path = os.fspath(path)
     _check_image_file(path, "image")
     try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", Image.DecompressionBombWarning)  # checked just below, by our limit
-            im = Image.open(path)
-        with im:
-            _check_pixels(path, im.size)  # the header only: nothing is decoded yet
-            im = ImageOps.exif_transpose(im)
-            im = im.convert("RGBA") if ("A" in im.getbands() or "transparency" in im.info) else im.convert("RGB")
-            pixels = np.asarray(im)
+        with _open_image(Image, path) as im:
+            if im.format == "PNG":
+                im.verify()  # reads to IEND checking CRCs; the image must be reopened after it
+                _check_png_end(path)
+        with _open_image(Image, path) as im:
+            reduce = _reduce_factor(im.size, crop_fraction)
+            if reduce > 1 and im.format == "JPEG":
+                im.draft("RGB", (im.size[0] // reduce, im.size[1] // reduce))  # decode at 1/2, 1/4 or 1/8
+                reduce = _reduce_factor(im.size, crop_fraction)
+            if reduce > 1:  # shrink first: the copies below are then small
+                im = im.reduce(reduce) if im.mode in _REDUCIBLE else _to_rgb(im).reduce(reduce)
+            ImageOps.exif_transpose(im, in_place=True)
+            pixels = np.asarray(_to_rgb(im))
+    except PromptError:
+        raise
     except FileNotFoundError as e:
         raise PromptError(path, "image file not found") from e
     except _DECODE_ERRORS + (Image.DecompressionBombError,) as e:
@@ -245,6 +260,50 @@ def load_image(path: PathLike, crop_fraction: float = CROP_FRACTION) -> np.ndarr
         return prepare_image(pixels, crop_fraction)
     except PromptError as e:
         raise PromptError(path, e.problem) from e
+
+
+#: Pillow modes ``Image.reduce`` takes
+_REDUCIBLE = ("L", "LA", "RGB", "RGBA", "RGBX", "La", "RGBa", "I", "F")
+
+
+def _to_rgb(im: Any) -> Any:
+    """RGBA where the image has transparency, else RGB (palette, grey, CMYK, ...)."""
+    return im.convert("RGBA") if ("A" in im.getbands() or "transparency" in im.info) else im.convert("RGB")
+
+
+def _open_image(Image: Any, path: str):
+    """``Image.open(path)`` (lazy: the header only) with its size checked against
+    ``limits.MAX_IMAGE_PIXELS``; Pillow's own DecompressionBombWarning is silenced, since
+    this check is stricter and speaks first. ``PromptError`` over the limit."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+        im = Image.open(path)
+    try:
+        _check_pixels(path, im.size)
+    except PromptError:
+        im.close()
+        raise
+    return im
+
+
+#: a PNG's last chunk, whole: length 0, "IEND", its CRC
+_PNG_IEND = b"\0\0\0\0IEND\xaeB`\x82"
+
+
+def _check_png_end(path: str, tail: int = 4096) -> None:
+    """``PromptError`` unless the PNG's whole IEND chunk lies in its last ``tail`` bytes
+    (``Image.verify`` stops at IEND's type, before its CRC: a file cut there passed)."""
+    with open(path, "rb") as f:
+        f.seek(max(0, os.fstat(f.fileno()).st_size - tail))
+        if _PNG_IEND not in f.read(tail):
+            raise PromptError(path, "cannot read image: truncated PNG (no whole IEND chunk at its end)")
+
+
+def _reduce_factor(size: Sequence[int], crop_fraction: float, size_out: int = IMAGE_SIZE) -> int:
+    """The integer factor an image of ``size`` (w, h) can be shrunk by while its centre
+    crop keeps at least ``2 · size_out`` pixels across (1: not shrunk)."""
+    side = min(int(size[0]), int(size[1])) * crop_fraction
+    return max(1, int(side // (2 * size_out)))
 
 
 #: What Pillow / imageio raise on corrupt or truncated files (their plugins parse headers
@@ -387,11 +446,12 @@ def _check_first_frame(path: str) -> None:
     except ImportError:
         return
     try:
-        with Image.open(path) as im:
-            size = im.size
+        with _open_image(Image, path):
+            pass
+    except PromptError:
+        raise
     except _DECODE_ERRORS + (Image.DecompressionBombError,):
         return  # not a Pillow format (MP4, ...): imageio's properties are checked instead
-    _check_pixels(path, size)
 
 
 def _count_frames(iio: Any, path: str) -> int:

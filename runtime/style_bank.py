@@ -24,6 +24,7 @@ term ranks the entries within and across them. w = 0 is the pure cross-modal loo
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -172,3 +173,91 @@ class StyleBank:
         return cls(d["proj"], d["f_p"], d["mu"], d["sigma"], tuple(str(s) for s in d["styles"]),
                    d["label"] if "label" in keys else None,
                    float(d["text_weight"]) if "text_weight" in keys else 0.0)
+
+
+# --------------------------------------------------------------------------- reading
+#: the arrays of a bank file (``StyleBank.to_arrays``) -> their number of dimensions;
+#: the first five are required
+BANK_ARRAYS: dict[str, int] = {"proj": 2, "f_p": 2, "mu": 2, "sigma": 2, "styles": 1, "label": 2, "text_weight": 0}
+
+
+def check_bank_headers(path, zf) -> None:
+    """Refuse a bank file by what its ``.npy`` headers declare, before any array is read:
+    every required array present, floats (styles: text) of the expected rank, one row per
+    entry, at most ``limits.MAX_BANK_ENTRIES`` entries and ``MAX_BUNDLE_DIM`` columns, and
+    no array declaring more bytes than its zip member holds (or than ``MAX_INPUT_BYTES`` in
+    all). ``zf`` is the open ``zipfile.ZipFile``; raises ``BundleError`` naming ``path``."""
+    from numpy.lib import format as npf
+
+    from motions_runtime import limits
+    from motions_runtime.bundle import BundleError
+
+    members = {i.filename.removesuffix(".npy"): i for i in zf.infolist() if i.filename.endswith(".npy")}
+    missing = [k for k in list(BANK_ARRAYS)[:5] if k not in members]
+    if missing:
+        raise BundleError(path, f"style bank: missing arrays {missing}")
+    rows, total = {}, 0
+    for key, ndim in BANK_ARRAYS.items():
+        if key not in members:
+            continue
+        with zf.open(members[key]) as f:
+            version = npf.read_magic(f)
+            if version not in ((1, 0), (2, 0)):
+                raise BundleError(path, f"style bank: {key} has .npy format version {version}")
+            read = npf.read_array_header_1_0 if version == (1, 0) else npf.read_array_header_2_0
+            shape, _, dtype = read(f)
+            header = f.tell()
+        text = key == "styles"
+        if dtype.hasobject or dtype.kind != ("U" if text else "f") or len(shape) != ndim:
+            raise BundleError(path, f"style bank: {key} must be {ndim}-d {'text' if text else 'floats'}, "
+                                    f"got {len(shape)}-d {dtype}")
+        nbytes = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize if all(0 <= s < 2**40 for s in shape) else -1
+        total += max(nbytes, 0)
+        if nbytes < 0 or nbytes > members[key].file_size - header or total > limits.MAX_INPUT_BYTES:
+            raise BundleError(path, f"style bank: {key} declares shape {shape} of {dtype}, more than the file holds "
+                                    f"or the limit of {limits.MAX_INPUT_BYTES} bytes")
+        if ndim:
+            rows[key] = shape[0]
+        if ndim == 2 and not 1 <= shape[1] <= limits.MAX_BUNDLE_DIM:
+            raise BundleError(path, f"style bank: {key} has {shape[1]} columns, outside 1..{limits.MAX_BUNDLE_DIM}")
+    n = rows["proj"]
+    if not 1 <= n <= limits.MAX_BANK_ENTRIES:
+        raise BundleError(path, f"style bank: {n} entries is outside 1..{limits.MAX_BANK_ENTRIES} "
+                                f"($MOTIONS_MAX_BANK_ENTRIES)")
+    odd = {k: r for k, r in rows.items() if r != n}
+    if odd:
+        raise BundleError(path, f"style bank: proj has {n} rows but {odd}")
+
+
+def read_bank_arrays(path) -> dict[str, np.ndarray]:
+    """The arrays of a bank file (``style_bank.npz``), their headers checked first
+    (:func:`check_bank_headers`); unknown members are not read. ``BundleError`` naming
+    ``path`` for anything unreadable."""
+    import zipfile
+    import zlib
+
+    from motions_runtime import limits
+    from motions_runtime.bundle import BundleError
+
+    try:
+        limits.check_size(path, os.stat(path).st_size, limits.MAX_INPUT_BYTES, "style bank")
+        with zipfile.ZipFile(path) as zf:
+            check_bank_headers(path, zf)
+        with np.load(path, allow_pickle=False) as d:
+            return {k: d[k] for k in BANK_ARRAYS if k in d.files}
+    except MotionsError:  # BundleError, FormatError: they name the file already
+        raise
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error) as e:
+        first = (str(e).strip().splitlines() or [type(e).__name__])[0][:120]  # numpy's may span lines
+        raise BundleError(path, f"cannot read the style bank: {first}") from None
+
+
+def load_bank(path) -> StyleBank:
+    """The :class:`StyleBank` of a bank file (:func:`read_bank_arrays`); ``BundleError``."""
+    from motions_runtime.bundle import BundleError
+
+    arrays = read_bank_arrays(path)
+    try:
+        return StyleBank.from_arrays(arrays)
+    except MotionsError as e:
+        raise BundleError(path, str(e)) from None

@@ -50,6 +50,7 @@ from motions_runtime.onnx_session import Graph, Optimization
 from motions_runtime.prompt_encoding import Prompt, PromptEncoder, PromptKind, StyleCode
 from motions_runtime.skeleton import Skeleton
 from motions_runtime.spec import MIN_FRAMES  # the shortest clip generated (training's limit too)
+from motions_runtime.style_bank import read_bank_arrays
 
 log = logging.getLogger(__name__)
 
@@ -186,21 +187,18 @@ def check_outputs_writable(character_path: str | os.PathLike, out_path: str | os
     file is made and removed), that every name in ``names`` is a valid animation name
     (UTF-8, no control characters) and that none clashes with an animation of the
     character. Returns what :func:`output_paths` returns."""
-    import tempfile
-
+    from motions_runtime.fileio import check_writable
     from motions_runtime.formats.gltf import animation_names
 
     names = list(names)
     out, bvhs = output_paths(character_path, out_path, bvh_path, len(names))
     for n in names:
         _check_name(n)
-    for folder in sorted({p.parent for p in [out, *bvhs]}):
+    for p in [out, *bvhs]:  # the name fits the file system, the writer's temporary file can be made
         try:
-            fd, tmp = tempfile.mkstemp(prefix=".motions-write-check.", suffix=".tmp", dir=folder)
-            os.close(fd)
-            os.unlink(tmp)
+            check_writable(p)
         except OSError as e:
-            raise StylizeError(f"{folder}: cannot write the output there: {e.strerror or e}") from None
+            raise StylizeError(f"{p}: cannot write the output there: {e.strerror or e}") from None
     for p in [out, *bvhs]:
         if p.exists() and (p.is_dir() or not os.access(p, os.W_OK)):
             raise StylizeError(f"{p}: exists and cannot be replaced")
@@ -556,10 +554,9 @@ def bundle_info(bundle_dir: str | os.PathLike) -> dict:
     bank_path = m.path / m.style_bank["file"]
     if sizes.get(m.style_bank["file"]) is not None:
         try:
-            with np.load(bank_path, allow_pickle=False) as d:
-                s = [str(x) for x in d["styles"]]
+            s = [str(x) for x in read_bank_arrays(bank_path)["styles"]]  # headers checked first
             entries, styles = len(s), sorted(set(s))
-        except (OSError, ValueError, KeyError):
+        except MotionsError:
             pass
     return {
         "path": str(m.path), "id": m.sha256, "name": m.name, "created_by": m.created_by, "format_version": m.format_version,

@@ -1,5 +1,5 @@
 """A 300-case sample of the input fuzzer (benchmarks/fuzz_inputs.py, issue 12): every
-mutated glb / gltf / bvh / DeepMimic / egg / manifest / image / GIF either loads or fails
+mutated glb / gltf / bvh / DeepMimic / egg / manifest / image / GIF / style bank either loads or fails
 with one one-line ``MotionsError``, within the per-case CPU and memory caps, without
 changing its input or leaving a partial output. The 10 000-case run and its table are in
 docs/reliability.md; each failure it found is a test in test_hostile_*.py."""

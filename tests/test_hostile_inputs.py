@@ -12,6 +12,7 @@ import shutil
 import signal
 import struct
 import sys
+import urllib.parse
 import zlib
 from pathlib import Path
 
@@ -424,3 +425,354 @@ def test_info_shows_odd_informative_fields_without_a_traceback(tmp_path, capsys,
     out = capsys.readouterr()
     assert rc in (0, 2)
     assert "Traceback" not in out.err and len(out.err.strip().splitlines()) <= 1
+
+
+# ------------------------------------------------------------------ every limit before the allocation
+@pytest.mark.parametrize("edit, match", [
+    (_set("encoders.text_dim", "384"), "encoders.text_dim must be an integer"),
+    (_set("encoders.sha256", None), "encoders.sha256 must be a sha256 hex digest"),
+    (_set("encoders.sha256", "z" * 64), "encoders.sha256 must be a sha256 hex digest"),
+    (lambda d: d["encoders"].pop("text_dim"), "encoders: missing key 'text_dim'"),
+])
+def test_manifest_encoders_section_is_checked(tmp_path, capsys, edit, match):
+    b = _bundle_copy(tmp_path, edit)
+    with pytest.raises(BundleError, match=match) as e:
+        load_bundle_manifest(b)
+    _one_line(e)
+    assert main(["info", str(b)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and match in err[0]
+
+
+@pytest.mark.parametrize("value", ["abc", "0", "-5", "1e6", "nan"])
+def test_bad_limit_in_the_environment_is_one_line_error(value):
+    import subprocess
+
+    env = dict(os.environ, MOTIONS_MAX_TEXT_BYTES=value)
+    r = subprocess.run([sys.executable, "-m", "motions_runtime.cli", "info", str(BUNDLE)], env=env,
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert r.stderr.strip() == (f"motions-runtime: error: $MOTIONS_MAX_TEXT_BYTES={value!r} is not a positive "
+                                f"integer (unset it for the default, {64 << 20})")
+
+
+def test_limits_from_the_environment(monkeypatch):
+    from motions_runtime.errors import SettingError
+
+    monkeypatch.setenv("MOTIONS_MAX_SECONDS", "inf")
+    with pytest.raises(SettingError, match=r"\$MOTIONS_MAX_SECONDS='inf' is not a positive number"):
+        limits.env_limits()
+    monkeypatch.setenv("MOTIONS_MAX_SECONDS", "2.5")
+    monkeypatch.setenv("MOTIONS_MAX_JOINTS", " 12 ")
+    monkeypatch.setenv("MOTIONS_MAX_FRAMES", "")  # empty: the default
+    got = limits.env_limits()
+    assert (got["MAX_SECONDS"], got["MAX_JOINTS"], got["MAX_FRAMES"]) == (2.5, 12, 1_000_000)
+
+
+def _bvh_with_joints(n: int) -> str:
+    return ("HIERARCHY\nROOT Hips\n{\n OFFSET 0 0 0\n CHANNELS 3 Xposition Yposition Zposition\n"
+            + "JOINT j{OFFSET 0 1 0}\n" * n + "}\nMOTION\nFrames: 1\nFrame Time: 0.0333\n0 0 0\n")
+
+
+def test_bvh_joint_limit_stops_the_parser_where_it_is_passed(tmp_path, monkeypatch):
+    monkeypatch.setattr(limits, "MAX_JOINTS", 50)
+    p = tmp_path / "flood.bvh"
+    p.write_text(_bvh_with_joints(200_000))  # 4.6 MB of joints
+    with pytest.raises(FormatError, match=r"more than 50 joints and End Sites \(line 55\)") as e:
+        read_bvh(p)  # line 55: the 51st joint (line 5 holds the root's CHANNELS): the rest is never held
+    _one_line(e)
+    p.write_text(_bvh_with_joints(49))
+    assert read_bvh(p).skeleton.num_joints == 50
+
+
+def test_bvh_data_far_beyond_the_declared_frames(tmp_path):
+    p = tmp_path / "data.bvh"
+    p.write_text(BVH_HEAD + "Frames: 2\nFrame Time: 0.0333\n" + "0 0 0\n" * 2 + "1 " * 100_000 + "\n")
+    with pytest.raises(FormatError, match="holds more than 5 frames of 3 values but the header declares Frames: 2"):
+        read_bvh(p)
+    p.write_text(BVH_HEAD + "Frames: 2\nFrame Time: 0.0333\n" + "0 0 0\n" * 3)  # one frame more: kept as before
+    assert read_bvh(p).num_frames == 2
+
+
+def _npz(path: Path, members: dict[str, bytes]) -> Path:
+    import zipfile
+
+    with zipfile.ZipFile(path, "w") as zf:
+        for name, data in members.items():
+            zf.writestr(name, data)
+    return path
+
+
+def _bank_members(edit=None) -> dict[str, bytes]:
+    """The shipped Wuson bank's .npy members, one header rewritten by ``edit(name, header)``
+    (the data left as it is)."""
+    import io
+    import zipfile
+
+    from numpy.lib import format as npf
+
+    out = {}
+    with zipfile.ZipFile(BUNDLE / "style_bank.npz") as zf:
+        for name in zf.namelist():
+            data = zf.read(name)
+            if edit is not None:
+                f = io.BytesIO(data)
+                npf.read_magic(f)
+                shape, fortran, dtype = npf.read_array_header_1_0(f)
+                header = {"descr": npf.dtype_to_descr(dtype), "fortran_order": fortran, "shape": shape}
+                if edit(name, header):
+                    buf = io.BytesIO()
+                    npf.write_array_header_1_0(buf, header)
+                    data = buf.getvalue() + data[f.tell():]
+            out[name] = data
+    return out
+
+
+def _header(name, key, value):
+    def edit(n, h):
+        if n == name:
+            h[key] = value
+            return True
+    return edit
+
+
+@pytest.mark.parametrize("edit, match", [
+    (_header("proj.npy", "shape", (10 ** 9, 384)), r"proj declares shape \(1000000000, 384\)"),  # 1.5 TB
+    (_header("label.npy", "shape", (60, 10 ** 7)), r"label declares shape"),
+    (_header("mu.npy", "descr", "|O"), "mu must be 2-d floats, got 2-d object"),
+    (_header("styles.npy", "descr", "<f4"), "styles must be 1-d text"),
+    (_header("sigma.npy", "shape", (61, 64)), r"sigma declares shape \(61, 64\) of float32, more than the file"),
+    (_header("sigma.npy", "shape", (59, 64)), r"proj has 60 rows but \{'sigma': 59\}"),
+    (_header("f_p.npy", "shape", (60,)), "f_p must be 2-d floats, got 1-d"),
+])
+def test_style_bank_headers_are_checked_before_loading(tmp_path, monkeypatch, edit, match):
+    from motions_runtime.style_bank import load_bank
+
+    loads = []
+    monkeypatch.setattr(np.lib.format, "read_array", lambda *a, **k: loads.append(1) or (_ for _ in ()).throw(
+        AssertionError("an array was read")))
+    p = _npz(tmp_path / "style_bank.npz", _bank_members(edit))
+    with pytest.raises(BundleError, match=match) as e:
+        load_bank(p)
+    _one_line(e)
+    assert not loads
+
+
+def test_style_bank_entry_limit_and_missing_arrays(tmp_path, monkeypatch):
+    from motions_runtime.style_bank import load_bank
+
+    assert len(load_bank(BUNDLE / "style_bank.npz").styles) == 60
+    monkeypatch.setattr(limits, "MAX_BANK_ENTRIES", 59)
+    with pytest.raises(BundleError, match=r"60 entries is outside 1..59 \(\$MOTIONS_MAX_BANK_ENTRIES\)"):
+        load_bank(BUNDLE / "style_bank.npz")
+    members = _bank_members()
+    del members["mu.npy"]
+    with pytest.raises(BundleError, match=r"missing arrays \['mu'\]"):
+        load_bank(_npz(tmp_path / "b.npz", members))
+    (tmp_path / "c.npz").write_bytes((BUNDLE / "style_bank.npz").read_bytes()[:5000])
+    with pytest.raises(BundleError, match="cannot read the style bank") as e:
+        load_bank(tmp_path / "c.npz")
+    _one_line(e)
+
+
+def _png_bytes(w: int, h: int, mode: str = "RGB") -> bytes:
+    import io
+
+    from PIL import Image
+
+    rng = np.random.default_rng(0)
+    buf = io.BytesIO()
+    Image.fromarray(rng.integers(0, 256, (h, w, len(mode)), dtype=np.uint8), mode).save(buf, "PNG")
+    return buf.getvalue()
+
+
+def test_truncated_png_is_refused(tmp_path):
+    pytest.importorskip("PIL")
+    data = _png_bytes(64, 48)
+    assert data.endswith(b"IEND\xaeB`\x82")
+    p = tmp_path / "cut.png"
+    for cut in (12, 4, 40, len(data) // 2):  # no IEND (Pillow decodes that one), a cut IEND, cut IDAT
+        p.write_bytes(data[:-cut])
+        with pytest.raises(PromptError, match="cut.png: cannot read image") as e:
+            load_image(p)
+        _one_line(e)
+    p.write_bytes(data)
+    assert load_image(p).shape == (224, 224, 3)
+
+
+def test_huge_image_header_speaks_before_pillow(tmp_path, recwarn):
+    pytest.importorskip("PIL")
+    import warnings
+
+    p = tmp_path / "bomb.png"
+    p.write_bytes(_png_header(10000, 9500))  # 95 M pixels: over Pillow's own warning limit (89 M)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a DecompressionBombWarning would be raised here
+        with pytest.raises(PromptError) as e:
+            load_image(p)
+    assert str(e.value) == f"{p}: image of 10000 x 9500 pixels is outside 1..{limits.MAX_IMAGE_PIXELS} pixels " \
+                           f"(docs/reliability.md)"
+
+
+def test_large_image_is_shrunk_before_it_becomes_floats(tmp_path):
+    """A 2400 x 1800 image is box-reduced (factor 3) before the float conversion; the
+    prompt it gives differs from the full-resolution path by little."""
+    pytest.importorskip("PIL")
+    from PIL import Image
+
+    from motions_runtime.prompts import CROP_FRACTION, _reduce_factor, prepare_image
+
+    assert _reduce_factor((2400, 1800), CROP_FRACTION) == 3 and _reduce_factor((640, 480), CROP_FRACTION) == 1
+    y, x = np.mgrid[0:1800, 0:2400]
+    a = np.stack([x * 255 // 2400, y * 255 // 1800, (x + y) % 256], -1).astype(np.uint8)
+    p = tmp_path / "large.png"
+    Image.fromarray(a).save(p)
+    got, full = load_image(p), prepare_image(a)
+    assert got.shape == full.shape == (224, 224, 3)
+    assert np.abs(got - full).mean() < 0.01
+
+
+@pytest.mark.skipif(not hasattr(signal, "SIGTERM") or sys.platform == "win32", reason="POSIX signals")
+def test_signal_as_the_temporary_file_is_created_leaves_nothing(tmp_path, monkeypatch):
+    """SIGTERM (here: the exception its handler raises) the instant ``os.open`` has made
+    the temporary file, before ``atomic_path`` has the descriptor: the file is removed."""
+    from motions_runtime import fileio
+
+    real_open = os.open
+
+    def open_then_signal(path, flags, mode=0o777):
+        os.close(real_open(path, flags, mode))
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(fileio.os, "open", open_then_signal)
+    with pytest.raises(KeyboardInterrupt):
+        fileio.atomic_write_bytes(tmp_path / "out.glb", b"glTF")
+    monkeypatch.undo()
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.skipif(not os.path.exists("/dev/null") or sys.platform == "win32", reason="POSIX devices")
+def test_output_through_a_symlink_to_a_device_gets_the_umask_mode(tmp_path):
+    from motions_runtime.fileio import atomic_write_bytes
+
+    link = tmp_path / "out.glb"
+    link.symlink_to("/dev/null")
+    old = os.umask(0o022)
+    try:
+        atomic_write_bytes(link, b"glTF")
+    finally:
+        os.umask(old)
+    assert not link.is_symlink() and link.read_bytes() == b"glTF"
+    assert link.stat().st_mode & 0o777 == 0o644  # not /dev/null's 0666
+    assert Path("/dev/null").is_char_device()
+
+
+def test_output_names_up_to_the_file_system_limit(tmp_path, capsys, monkeypatch):
+    import motions_runtime.stylize as S
+    from motions_runtime.fileio import atomic_write_bytes, check_writable
+
+    for n in (251, 255):
+        p = tmp_path / ("a" * (n - 4) + ".glb")
+        check_writable(p)
+        atomic_write_bytes(p, b"glTF")
+        assert p.read_bytes() == b"glTF"
+    assert sorted(len(q.name) for q in tmp_path.iterdir()) == [251, 255]
+    src = _tiny_character(tmp_path)
+    out, _ = S.check_outputs_writable(src, tmp_path / ("d" * 251 + ".glb"), None, ["x_0"])  # before sampling
+    assert len(out.name) == 255 and not out.exists()
+    with pytest.raises(OSError, match="256 bytes long"):
+        check_writable(tmp_path / ("b" * 252 + ".glb"))
+    monkeypatch.setattr(S, "stylize", lambda *a, **k: (_ for _ in ()).throw(AssertionError("sampled")))
+    rc, err, _ = _cli(capsys, "stylize", str(src), "--style", "walk", "-o", str(tmp_path / ("c" * 252 + ".glb")))
+    assert rc == 2 and len(err) == 1 and "File name too long" in err[0]
+
+
+# ------------------------------------------------------------------ no file rides along
+def _gltf_with_external_buffer(tmp_path: Path, uri: str = "char.bin", glb: bool = False) -> Path:
+    """The tiny character as a .gltf (or a .glb) whose buffer 0 is the file ``uri`` beside it."""
+    doc, blob = _glb(_tiny_character(tmp_path))
+    folder = tmp_path / "char"
+    target = folder / urllib.parse.unquote(uri)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    target.write_bytes(blob)
+    doc = dict(doc, buffers=[{"uri": uri, "byteLength": len(blob)}])
+    if glb:
+        js = json.dumps(doc).encode()
+        js += b" " * (-len(js) % 4)
+        p = folder / "char.glb"
+        p.write_bytes(b"glTF" + struct.pack("<II", 2, 20 + len(js)) + struct.pack("<I", len(js)) + b"JSON" + js)
+        return p
+    p = folder / "char.gltf"
+    p.write_text(json.dumps(doc))
+    return p
+
+
+@pytest.mark.parametrize("uri, match", [
+    (".secret.bin", "names a hidden file or a file in a hidden folder"),
+    (".cache/x.bin", "names a hidden file or a file in a hidden folder"),
+    ("sub/%2Essh/key.bin", "names a hidden file or a file in a hidden folder"),
+    ("notes.txt", "does not end with .bin"),
+    ("char.bin.json", "does not end with .bin"),
+])
+def test_gltf_reads_only_its_resources(tmp_path, uri, match):
+    p = _gltf_with_external_buffer(tmp_path, uri)
+    with pytest.raises(FormatError, match=f"buffer 0: uri .* {match}") as e:
+        read_gltf(p, fps=20)
+    _one_line(e)
+
+
+def test_gltf_image_uris_need_an_image_extension(tmp_path):
+    p = _gltf_with_external_buffer(tmp_path)
+    doc = json.loads(p.read_text())
+    for uri, ok in (("skin.PNG", True), ("t/skin.ktx2", True), ("skin.bin", False), ("id_rsa", False),
+                    (".hidden.png", False)):
+        p.write_text(json.dumps(dict(doc, images=[{"uri": uri}])))
+        if ok:
+            assert read_gltf(p, fps=20).skeleton.num_joints == 4
+        else:
+            with pytest.raises(FormatError, match="image 0: uri"):
+                read_gltf(p, fps=20)
+
+
+def test_external_files_are_recorded_and_logged(tmp_path, caplog):
+    from motions_runtime.formats.gltf.container import external_files
+
+    p = _gltf_with_external_buffer(tmp_path)
+    with caplog.at_level("INFO", logger="motions_runtime.formats.gltf"), external_files() as ext:
+        read_gltf(p, fps=20)
+        read_gltf(p, fps=20)
+    assert ext.read == [(p.parent / "char.bin").resolve()]  # once, though read twice
+    assert f"read the external file {(p.parent / 'char.bin').resolve()} (buffer 0)" in caplog.text
+
+
+def test_glb_reads_no_external_file_unless_allowed(tmp_path):
+    from motions_runtime.formats.gltf.container import _load, external_files
+
+    p = _gltf_with_external_buffer(tmp_path, glb=True)
+    with pytest.raises(FormatError, match=r"buffer 0: uri 'char.bin' names an external file, which a .glb does not "
+                                          r"read") as e:
+        read_gltf(p, fps=20)
+    _one_line(e)
+    assert len(_load(p, allow_external=True).buffers[0]) > 0
+    with external_files(allow_glb=True) as ext:
+        assert read_gltf(p, fps=20).skeleton.num_joints == 4
+    assert ext.read == [(p.parent / "char.bin").resolve()]
+
+
+def test_stylize_lists_the_external_files_it_read(tmp_path, capsys, monkeypatch):
+    import motions_runtime.stylize as S
+
+    gltf = _gltf_with_external_buffer(tmp_path)
+    monkeypatch.setattr(S, "stylize", _fake_stylize(gltf))
+    rc, err, out = _cli(capsys, "stylize", str(gltf), "--style", "walk", "-o", str(tmp_path / "o.glb"))
+    assert rc == 0, err
+    assert f"read external file {(gltf.parent / 'char.bin').resolve()}" in out.splitlines()
+    (tmp_path / "g").mkdir()
+    glb = _gltf_with_external_buffer(tmp_path / "g", glb=True)
+    rc, err, _ = _cli(capsys, "stylize", str(glb), "--style", "walk", "-o", str(tmp_path / "g.glb"))
+    assert rc == 2 and len(err) == 1 and "which a .glb does not read" in err[0]
+    assert not (tmp_path / "g.glb").exists()
+    rc, err, out = _cli(capsys, "stylize", str(glb), "--allow-external", "--style", "walk", "-o",
+                        str(tmp_path / "g.glb"))
+    assert rc == 0, err
+    assert f"read external file {(glb.parent / 'char.bin').resolve()}" in out.splitlines()

@@ -46,6 +46,7 @@ import math
 import os
 import re
 from pathlib import Path
+from typing import Iterator
 
 import numpy as np
 
@@ -108,31 +109,38 @@ def snap_fps(fps: float, tol: float = 1e-4) -> float:
 
 
 class _Tokens:
-    """Whitespace tokens of the hierarchy part with their (1-based) line numbers."""
+    """Whitespace tokens of the hierarchy part with their (1-based) line numbers, scanned
+    lazily (one token of look-ahead): memory stays that of the joints parsed so far, so the
+    joint limit stops a hostile hierarchy before its tokens are all held."""
 
     def __init__(self, path: Path, lines: list[str], stop: int):
         self.path = path
-        self.toks: list[tuple[str, int]] = []
+        self._it = self._scan(lines, stop)
+        self._cur: tuple[str, int] | None = next(self._it, None)
+        self.last_line = stop
+
+    @staticmethod
+    def _scan(lines: list[str], stop: int) -> Iterator[tuple[str, int]]:
         for i in range(stop):
             for t in lines[i].split():
+                if "{" not in t and "}" not in t:
+                    yield t, i + 1
+                    continue
                 # Some writers glue braces to names ("Hips{"): split them off.
                 for part in re.split(r"([{}])", t):
                     if part:
-                        self.toks.append((part, i + 1))
-        self.i = 0
-        self.last_line = stop
+                        yield part, i + 1
 
     def peek(self) -> str | None:
-        return self.toks[self.i][0] if self.i < len(self.toks) else None
+        return None if self._cur is None else self._cur[0]
 
     def line(self) -> int:
-        return self.toks[self.i][1] if self.i < len(self.toks) else self.last_line
+        return self.last_line if self._cur is None else self._cur[1]
 
     def next(self, what: str) -> tuple[str, int]:
-        if self.i >= len(self.toks):
+        if self._cur is None:
             raise FormatError(self.path, f"unexpected end of the hierarchy, expected {what} (line {self.last_line})")
-        t = self.toks[self.i]
-        self.i += 1
+        t, self._cur = self._cur, next(self._it, None)
         return t
 
     def expect(self, word: str) -> int:
@@ -202,6 +210,10 @@ def _parse_hierarchy(path: Path, tk: _Tokens) -> list[dict]:
     while tk.peek() is not None:
         t, ln = tk.next("ROOT, JOINT, End Site or '}'")
         key = t.upper()
+        if key in ("ROOT", "JOINT", "END") and len(joints) >= limits.MAX_JOINTS:
+            # checked as the parser meets each joint, before it is held
+            raise FormatError(path, f"more than {limits.MAX_JOINTS} joints and End Sites (line {ln}): over the limit "
+                                    f"($MOTIONS_MAX_JOINTS, docs/reliability.md)")
         if key in ("ROOT", "JOINT"):
             if key == "JOINT" and not stack:
                 raise FormatError(path, f"JOINT outside of a ROOT block (line {ln})")
@@ -315,7 +327,13 @@ def _parse_frames(path: Path, lines: list[str], start: int, frames: int, n_chann
     if n_channels == 0:
         return np.zeros((frames, 0))
     body = "\n".join(lines[start:])
-    toks = body.split()
+    # at most twice the declared values are split off (a writer may add a frame or two; see
+    # below): data far beyond the header is refused without holding its tokens
+    cap = 2 * frames * n_channels + n_channels
+    toks = body.split(None, cap)
+    if len(toks) > cap:
+        raise FormatError(path, f"the motion data holds more than {cap // n_channels} frames of {n_channels} values "
+                                f"but the header declares Frames: {frames}")
     try:
         flat = np.array(toks, dtype=np.float64)
     except ValueError:

@@ -2,26 +2,46 @@
 relative uri confined to the file's folder) and accessor decoding with ``numpy.frombuffer``.
 
 Part of ``motions_runtime.formats.gltf`` (see the package docstring). Every read of a file
-from a stranger goes through here: sizes are bounded by ``motions_runtime.limits`` and a
-buffer or image uri must name a regular file inside the character's folder
-(``confined_path`` / ``read_confined``).
+from a stranger goes through here: sizes are bounded by ``motions_runtime.limits``, and no
+file rides along (docs/reliability.md, "Files a character names"):
+
+- a ``.glb`` is self-contained: a buffer or image uri that is not ``data:`` is refused
+  unless the caller allows it (``_load(allow_external=True)``, or the scope of
+  :func:`external_files` with ``allow_glb=True``: ``motions-runtime stylize --allow-external``);
+- a ``.gltf`` (and an allowed ``.glb``) reads only the buffers its uris name and checks the
+  images they name (never read, copied as uris), each a relative path inside the file's
+  folder (``confined_path`` / ``read_confined``), never a hidden file or a file under a
+  hidden folder, with a resource's extension (``BUFFER_EXTENSIONS``, ``IMAGE_EXTENSIONS``);
+- every external file read is logged at INFO and recorded in the current
+  :func:`external_files` scope, so that ``stylize`` can list them.
 """
 
 from __future__ import annotations
 
 import base64
+import contextlib
+import contextvars
 import json
+import logging
 import os
 import stat
 import struct
 import urllib.parse
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Iterator
 
 import numpy as np
 
 from motions_runtime import limits
 from motions_runtime.errors import FormatError
 from motions_runtime.formats.gltf.schema import _DTYPES, _NCOMP, _check_schema
+
+logger = logging.getLogger(__package__)  # one logger for the package: "motions_runtime.formats.gltf"
+
+#: the extensions a buffer / an image uri may end with (what those resources are)
+BUFFER_EXTENSIONS = (".bin",)
+IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".webp", ".ktx2")
 
 _GLB_MAGIC = b"glTF"
 _CHUNK_JSON = 0x4E4F534A
@@ -157,12 +177,53 @@ class _Raw:
         return b, off + int(a.get("byteOffset", 0)), stride or elem, elem
 
 
-def _load(path: str | os.PathLike) -> _Raw:
-    """Parse a ``.glb`` or ``.gltf`` file; raises ``FormatError`` for anything else."""
+@dataclass
+class ExternalFiles:
+    """The external-file policy of a scope (:func:`external_files`) and what it read:
+    ``allow_glb``: a ``.glb`` may read the files its uris name; ``read``: every external
+    file read in the scope, in order, each once (resolved paths)."""
+
+    allow_glb: bool = False
+    read: list[Path] = field(default_factory=list)
+
+
+_SCOPE: contextvars.ContextVar[ExternalFiles | None] = contextvars.ContextVar("motions_gltf_external", default=None)
+
+
+@contextlib.contextmanager
+def external_files(allow_glb: bool = False) -> Iterator[ExternalFiles]:
+    """A scope in which every glTF read records the external files it reads (the yielded
+    :class:`ExternalFiles`' ``read``) and in which a ``.glb`` may read them if ``allow_glb``
+    (outside any scope it may not)."""
+    scope = ExternalFiles(allow_glb)
+    token = _SCOPE.set(scope)
+    try:
+        yield scope
+    finally:
+        _SCOPE.reset(token)
+
+
+def _load(path: str | os.PathLike, *, allow_external: bool | None = None) -> _Raw:
+    """Parse a ``.glb`` or ``.gltf`` file; raises ``FormatError`` for anything else.
+
+    ``allow_external``: may a ``.glb`` read the external files its uris name (None: what the
+    current :func:`external_files` scope allows, else no). A ``.gltf`` always may, within
+    the rules of :func:`confined_path`."""
     p = Path(path)
     data = limits.read_bytes(p, limits.MAX_INPUT_BYTES, "file")
+    scope = _SCOPE.get()
     buffers: list[bytes] = []
-    if data[:4] == _GLB_MAGIC:
+    glb = data[:4] == _GLB_MAGIC
+    if allow_external is None:
+        allow_external = scope is not None and scope.allow_glb
+    external_ok = allow_external or not glb
+
+    def refuse_glb_uri(what: str, uri: str) -> None:
+        if not external_ok:
+            raise FormatError(p, f"{what}: uri {uri[:80]!r} names an external file, which a .glb does not read "
+                                 f"(a .glb is self-contained; allow it with --allow-external)")
+
+    if glb:
         if len(data) < 20:
             raise FormatError(p, "truncated GLB header")
         version, length = struct.unpack_from("<II", data, 4)
@@ -216,7 +277,12 @@ def _load(path: str | os.PathLike) -> _Raw:
             except (IndexError, ValueError):
                 raise FormatError(p, f"buffer {i} has a malformed data URI") from None
         else:
-            blob = read_confined(p, uri, f"buffer {i}", n)
+            real = confined_path(p, uri, f"buffer {i}", BUFFER_EXTENSIONS)  # its rules first, then the .glb's
+            refuse_glb_uri(f"buffer {i}", uri)
+            blob = read_confined(p, uri, f"buffer {i}", n, BUFFER_EXTENSIONS)
+            logger.info("%s: read the external file %s (buffer %d)", p, real, i)
+            if scope is not None and real not in scope.read:
+                scope.read.append(real)
         if len(blob) < n:
             raise FormatError(p, f"buffer {i} holds {len(blob)} bytes, byteLength says {n}")
         buffers.append(blob)
@@ -226,18 +292,21 @@ def _load(path: str | os.PathLike) -> _Raw:
         if uri is not None and not (isinstance(uri, str) and uri.startswith("data:")):
             if not isinstance(uri, str):
                 raise FormatError(p, f"image {i}: uri must be a string, got {type(uri).__name__}")
-            confined_path(p, uri, f"image {i}")  # never read; copied as a uri into the output
+            confined_path(p, uri, f"image {i}", IMAGE_EXTENSIONS)  # never read; copied as a uri into the output
+            refuse_glb_uri(f"image {i}", uri)
     return _Raw(p, doc, buffers)
 
 
-def confined_path(path: str | os.PathLike, uri: str, what: str) -> Path:
+def confined_path(path: str | os.PathLike, uri: str, what: str, extensions: tuple[str, ...] | None = None) -> Path:
     """The file that a relative glTF ``uri`` names, if it lies inside the folder of ``path``.
 
     The uri is percent-decoded and must be a relative path without ``..``, without a URL
-    scheme (``file:``, ``http:``, a drive letter), without a NUL, and, once symbolic links
-    are resolved, must still name something inside the folder: a file from a stranger must
-    not read (and copy into the output) whatever the user can read. Raises ``FormatError``
-    naming ``path`` and ``what`` (e.g. ``"buffer 0"``) otherwise."""
+    scheme (``file:``, ``http:``, a drive letter), without a NUL, with no component that
+    starts with ``.`` (a hidden file or folder: ``.ssh/id_rsa``, ``.env``), ending with one
+    of ``extensions`` (case-insensitive; None: any), and, once symbolic links are resolved,
+    must still name something inside the folder: a file from a stranger must not read (and
+    copy into the output) whatever the user can read. Raises ``FormatError`` naming
+    ``path`` and ``what`` (e.g. ``"buffer 0"``) otherwise."""
     p = Path(path)
     rel = urllib.parse.unquote(uri)
     if not rel or "\0" in rel or any(ord(ch) < 32 for ch in rel):
@@ -249,19 +318,24 @@ def confined_path(path: str | os.PathLike, uri: str, what: str) -> Path:
         raise FormatError(p, f"{what}: uri {uri!r} leaves the character's folder (absolute or '..')")
     folder = p.parent.resolve()
     inner = [x for x in parts if x not in ("", ".")]
+    if any(x.startswith(".") for x in inner):
+        raise FormatError(p, f"{what}: uri {uri!r} names a hidden file or a file in a hidden folder")
+    if extensions is not None and not (inner and inner[-1].lower().endswith(extensions)):
+        raise FormatError(p, f"{what}: uri {uri!r} does not end with {' / '.join(extensions)}")
     # decided without touching anything outside the folder (links are checked as text)
     if not limits.path_inside(folder, "/".join(inner)):
         raise FormatError(p, f"{what}: uri {uri!r} is a symbolic link out of the character's folder")
     return folder.joinpath(*inner).resolve()
 
 
-def read_confined(path: str | os.PathLike, uri: str, what: str, length: int) -> bytes:
+def read_confined(path: str | os.PathLike, uri: str, what: str, length: int,
+                  extensions: tuple[str, ...] | None = None) -> bytes:
     """The first ``length`` bytes of the regular file that ``uri`` names inside the folder of
     ``path`` (see ``confined_path``). FIFOs, devices and folders are refused without
     blocking (the file is opened non-blocking and checked with ``fstat``); a file shorter
     than ``length`` gives its bytes (the caller reports the shortfall)."""
     p = Path(path)
-    real = confined_path(p, uri, what)
+    real = confined_path(p, uri, what, extensions)
     flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NOCTTY", 0)
     try:
         fd = os.open(real, flags)
