@@ -74,6 +74,9 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--real-style-data", type=Path, action="append", default=[],
                    help="real style mocap in Bandai-Namco's layout (<set>_<content>_<style>_<take>.bvh): its 7 "
                         "styles join the library (held out by take); the model is then non-commercial (CC BY-NC 4.0)")
+    s.add_argument("--init-from", type=Path, default=None,
+                   help="start from this stage-1 model's weights (fine-tune it on the library), e.g. "
+                        "models/style/model.safetensors")
     s.add_argument("--max-windows", type=int, default=None, help="cap the library size (for smoke runs)")
     s.add_argument("--resume", action="store_true", help="continue from RUN/checkpoint.safetensors")
     s.add_argument("--seed", type=int, default=0)
@@ -214,7 +217,7 @@ def _cmd_style(args, argv) -> int:
             bar.set_postfix(loss=f"{vals['loss']:.4f}", sim=f"{vals['sim']:.3f}")
 
     try:
-        final = train_style(run, data, cfg, resume=args.resume, progress=progress)
+        final = train_style(run, data, cfg, resume=args.resume, progress=progress, init_from=args.init_from)
     finally:
         bar.close()
     print(f"wrote {final}")

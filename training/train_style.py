@@ -202,8 +202,13 @@ class _WithProjection(torch.nn.Module):
 
 # ----------------------------------------------------------------------------- loop
 def train_style(run: Path, data: StyleDataset, cfg: StyleTrainConfig, *, model_config: StyleModelConfig | None = None,
-                resume: bool = False, progress: Callable[[int, int, dict], None] | None = None) -> Path:
+                resume: bool = False, progress: Callable[[int, int, dict], None] | None = None,
+                init_from: Path | None = None) -> Path:
     """Train (or resume) stage 1 in ``run``; returns the final ``model.safetensors`` path.
+
+    ``init_from``: a stage-1 model whose weights start a new run (fine-tuning it on
+    ``data``, e.g. the permissive model on a library with real styles); its config is
+    the run's model config.
 
     Under ``torchrun`` every process trains on its share of the global batch
     ``cfg.batch`` (:class:`motions_training.loop.Dist`) and rank 0 writes the run."""
@@ -221,6 +226,9 @@ def train_style(run: Path, data: StyleDataset, cfg: StyleTrainConfig, *, model_c
         model, extra = load_checkpoint(ckpt)
         step = int(extra["step"])
         rng = np.random.default_rng([cfg.seed, step])
+    elif init_from is not None:
+        model, _ = load_checkpoint(Path(init_from))
+        log.info("stage 1 starts from the weights of %s", init_from)
     else:
         mc = model_config or CONFIGS[cfg.model]
         if mc.encoder.in_dim != CANONICAL_LAYOUT.dim:
