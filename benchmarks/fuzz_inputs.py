@@ -1,10 +1,10 @@
 #!/usr/bin/env python
-"""Mutation fuzzer of the runtime's readers and writers (issue 12, docs/reliability.md).
+"""Mutation fuzzer of the runtime's readers and writers (docs/reliability.md).
 
 Seeds are small real files built from the bundled sample data (a GLB character, the same
 as a ``.gltf`` with an external buffer, a cropped CMU BVH, a cropped DeepMimic clip and its
-URDF, the Panda3D walk ``.egg.pz``, a character bundle's ``manifest.json``, a PNG and an
-animated GIF). Each case mutates one seed: byte flips / inserts / deletes / truncation,
+URDF, the Panda3D walk ``.egg.pz``, a character bundle's ``manifest.json`` and its
+``style_bank.npz``, a PNG and an animated GIF). Each case mutates one seed: byte flips / inserts / deletes / truncation,
 structure-aware JSON edits (a value replaced by one of the wrong type or an extreme number,
 a key dropped, deep nesting), numeric-token edits of the text formats (``Frames:
 10000000``, ``Frame Time: 1e-300``), hostile uris, PNG headers of huge images with valid

@@ -1,7 +1,9 @@
-"""Hostile inputs (issue 12): resource limits checked before allocating, one schema check
+"""Hostile inputs (docs/reliability.md): resource limits checked before allocating, one schema check
 for glTF JSON and the bundle manifest, degenerate rest data, and the CLI's one-line
 failures (Ctrl-C, SIGTERM, unwritable output, name clashes, bad prompts and names, pinned
-bundle ids). Each case is one the issue or the fuzzer (benchmarks/fuzz_inputs.py) found."""
+bundle ids), style banks refused by their headers, the files a glTF may name, and outputs
+that cannot leave a temporary file behind. Each case is one a report or the fuzzer
+(benchmarks/fuzz_inputs.py) found."""
 
 from __future__ import annotations
 
