@@ -49,3 +49,21 @@ def test_every_package_folder_is_listed_in_pyproject():
             rel = init.parent.relative_to(REPO / folder)
             name = ".".join((import_name,) + rel.parts)
             assert name in listed, f"{init.parent} is a package but {name!r} is not in pyproject.toml"
+
+
+def test_the_wheel_ships_nothing_noncommercial(tmp_path):
+    """`pip install .` is the permissive install: the wheel holds the default bundles and the
+    sample data, never the non-commercial models or the profiles fitted to CC BY-NC data."""
+    import subprocess
+    import sys
+    import zipfile
+
+    out = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
+                          "-w", str(tmp_path), str(REPO)], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr[-2000:]
+    (wheel,) = tmp_path.glob("motions-*.whl")
+    names = zipfile.ZipFile(wheel).namelist()
+    assert any(n.startswith("motions_models/bundles/") for n in names)
+    assert any(n.startswith("motions_data/") for n in names)
+    bad = [n for n in names if "real_styles/" in n or "style-nc" in n or "bundles-nc" in n]
+    assert not bad, bad[:5]
