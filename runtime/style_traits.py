@@ -27,7 +27,8 @@ torso_pitch         deg     mean angle of pelvis -> shoulder centre from up, + t
 head_forward        H       mean (head - shoulder centre) . forward
 hand_height         H       mean (hand - pelvis) . up, both hands
 arm_swing           H       std over frames of (hand - pelvis) . forward, mean of both hands
-cadence             1/s     steps per second: sign changes of the feet's fore-aft separation
+cadence             1/s     steps per second: twice the peak frequency of the spectrum of the feet's
+                            fore-aft separation (strides of 0.25-2.5 Hz)
 hip_bounce          H       std of the pelvis height after removing its linear trend
 limb_speed          rad/s   mean angular speed of the limb bones (arm and leg segments)
 travel_speed        H/s     mean horizontal pelvis displacement over one-second windows
@@ -200,17 +201,28 @@ def _forward(pos: np.ndarray, lm: Landmarks, fps: float, height: float) -> np.nd
     return f / n if n > 1e-9 * height else np.array([0.0, 0.0, 1.0])
 
 
-def _step_count(sep: np.ndarray, band: float) -> tuple[int, int, int]:
-    """Sign changes of ``sep`` (F,) with hysteresis ``band``: (count, first, last frame)."""
-    state, count, first, last = 0, 0, -1, -1
-    for f, s in enumerate(sep):
-        new = 1 if s > band else -1 if s < -band else state
-        if state and new != state:
-            count += 1
-            first = f if first < 0 else first
-            last = f
-        state = new
-    return count, first, last
+#: Stride frequencies (Hz) the cadence's spectral peak is looked for in (a step is half a stride).
+STRIDE_HZ = (0.25, 2.5)
+
+
+def _cadence(sep: np.ndarray, fps: float) -> float:
+    """Steps per second from the feet's fore-aft separation ``sep`` (F,): twice the stride
+    frequency at the peak of its Hann-windowed, zero-padded spectrum in :data:`STRIDE_HZ`.
+
+    Counting sign changes gave 0 or 2-3x the real rate on generated clips whose feet
+    hesitate or jitter around the crossing; the spectrum's peak reads the clip's main
+    rhythm, and on the real takes it agrees with the step count (docs/evaluation.md).
+    0 when the feet do not alternate (their separation swings less than ``STEP_BAND``)."""
+    x = sep - sep.mean()
+    if len(x) < 4 or np.ptp(x) < STEP_BAND:
+        return 0.0
+    n = max(4096, 1 << int(np.ceil(np.log2(len(x) * 8))))
+    power = np.abs(np.fft.rfft(x * np.hanning(len(x)), n=n)) ** 2
+    freq = np.fft.rfftfreq(n, 1.0 / fps)
+    band = (freq >= STRIDE_HZ[0]) & (freq <= STRIDE_HZ[1])
+    if not band.any() or power[band].max() <= 0:
+        return 0.0
+    return float(2.0 * freq[band][np.argmax(power[band])])
 
 
 def traits(motion: Motion, positions: np.ndarray | None = None) -> Traits:
@@ -248,8 +260,7 @@ def traits(motion: Motion, positions: np.ndarray | None = None) -> Traits:
     else:
         hand_h = swing = 0.0
     sep = (pos[:, lm.feet[0]] - pos[:, lm.feet[1]]) @ fwd / h
-    n, first, last = _step_count(sep - np.median(sep), STEP_BAND)
-    cadence = (n - 1) * fps / (last - first) if n >= 2 and last > first else 0.0
+    cadence = _cadence(sep, fps)
     t = np.arange(len(pel)) / fps
     y = pel[:, 1]
     trend = np.polyval(np.polyfit(t, y, 1), t)
