@@ -78,3 +78,26 @@ def test_fitted_profiles_carry_a_stronger_posture_on_four_legs():
     st = el.standing
     assert st["torso_pitch"] == pytest.approx(el.torso_pitch * STANDING_POSTURE_GAIN)
     assert st["tail_pitch"] > 0 and st["ear_droop"] > 0  # a lowered neck tucks the tail, droops the ears
+
+
+def test_resume_keeps_the_stage1_model_the_run_was_trained_with(tmp_path, capsys):
+    """``motions-train character --resume`` once fell back to the default stage-1 model,
+    swapping the frozen decoder of a run trained with another; it now keeps the recorded one
+    and refuses a different --style-model by name."""
+    import json
+
+    from conftest import REPO
+    from motions_training.cli import main
+    from motions_training.train_character import CharacterTrainConfig
+
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.json").write_text(json.dumps({
+        "train": CharacterTrainConfig().to_dict(), "source": {"file": "data/characters/zeroad/fox.glb",
+                                                              "animation": "walk"},
+        "style_model": "models/style-nc/model.safetensors"}))
+    assert (REPO / "models/style-nc/model.safetensors").is_file()
+    rc = main(["character", "x", "--out", str(run), "--resume", "--style-model", str(REPO / "models/style")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "trained with the stage-1 model models/style-nc/model.safetensors" in err
+    assert "cannot switch it" in err

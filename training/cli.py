@@ -271,6 +271,14 @@ def _cmd_character(args, argv) -> int:
         if not cfg_path.exists():
             raise CharacterTrainError(f"{run}: nothing to resume (no config.json)")
         info = json.loads(cfg_path.read_text())
+        # a run continues with the stage-1 model it was trained with (its frozen D is part of
+        # the model): the default, or another --style-model, would silently swap it
+        recorded = (_style_model_path(paths.project_path(info["style_model"])) if info.get("style_model")
+                    else style_path)
+        if args.style_model is not None and style_path.resolve() != recorded.resolve():
+            raise CharacterTrainError(f"{run} was trained with the stage-1 model {info['style_model']}; "
+                                      f"--resume cannot switch it to {args.style_model}")
+        style_path = recorded
         cfg = CharacterTrainConfig.from_dict(info["train"] | ({"steps": args.steps} if args.steps else {}))
         src = info["source"]
     else:
