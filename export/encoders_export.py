@@ -69,8 +69,11 @@ IMAGE_WEIGHTS = "int8"
 #: the int8 graphs are refused below these (cosine to torch fp32, over the measured sets)
 MIN_TEXT_COSINE = 0.99
 MIN_IMAGE_COSINE = 0.95
-#: tolerance of class_text_emb.npy (ORT floats) when a rebuild is compared with the shipped file
-CLASS_EMB_ATOL = 1e-5
+#: tolerance of class_text_emb.npy (the int8 text graph's output, ORT floats) when a rebuild
+#: is compared with the shipped file: that graph's integer kernels differ by CPU (measured
+#: 2026-12-21: 3.25e-3 on an AMD EPYC with AVX512-VNNI against the machine that built it);
+#: the same bound as ``rebank.LABEL_ATOL``
+CLASS_EMB_ATOL = 5e-3
 
 PARITY_TEXTS = (
     ("an old man walking", "a proud soldier marching with long strides", "sad"),

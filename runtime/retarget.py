@@ -359,7 +359,7 @@ def _unit(x: np.ndarray) -> np.ndarray:
 
 
 def retarget_to_canonical(motion: Motion, joint_map: dict[str, str] | None = None, *,
-                          source: str | os.PathLike | None = None) -> Motion:
+                          source: str | os.PathLike | None = None, human_check: bool = True) -> Motion:
     """Copy a human motion onto ``canonical_skeleton()`` (see the module doc for the
     method). ``joint_map`` is canonical name -> source name (default ``auto_joint_map``);
     ``source`` names the file in messages.
@@ -368,6 +368,9 @@ def retarget_to_canonical(motion: Motion, joint_map: dict[str, str] | None = Non
     up is measured, a rest pose that is not an upright body (the Bandai-Namco files rest
     along +X) is replaced by the motion's most upright frame, and what cannot be told
     (no legs, no upright pose anywhere: a quadruped) raises ``ImplausibleMotionError``.
+    ``human_check=False`` skips that check and takes up from the rest pose: for a body
+    that is knowingly not human (the evaluation maps a bird's clip into the canonical space
+    to measure every method the same way), never for a user's human motion.
 
     Returns a ``Motion`` on the canonical skeleton at the source's fps: ``local_rot``
     (F, 24, 4), ``root_pos`` (F, 3) in metres, Y-up, the body facing +Z where the source
@@ -377,12 +380,16 @@ def retarget_to_canonical(motion: Motion, joint_map: dict[str, str] | None = Non
 
     if joint_map is not None:
         _check_map(motion.skeleton, joint_map)  # a bad map is named before anything is measured on it
-    motion, jm, reading = prepare_human_motion(motion, joint_map, source=source)
+    if human_check:
+        motion, jm, reading = prepare_human_motion(motion, joint_map, source=source)
+        up = reading.up
+    else:
+        jm, up = (dict(joint_map) if joint_map is not None else auto_joint_map(motion.skeleton)), None
     sk = motion.skeleton
     cmap = _check_map(sk, jm)
     can = canonical_skeleton()
     cpos0, _ = can.rest_global()
-    c_mat = rest_facing(sk, jm, up=reading.up)
+    c_mat = rest_facing(sk, jm, up=up)
     cq = rot.r_to_q(c_mat)
     spos0, sq0 = sk.rest_global()
     spos, sq = motion.fk()  # (F, J, 3), (F, J, 4) world

@@ -133,14 +133,14 @@ def test_rebuild_differences_are_named(encoders, tmp_path):
 
     assert compare_encoders(encoders.path, copy) == []
     emb = np.load(copy / "class_text_emb.npy")
-    np.save(copy / "class_text_emb.npy", emb + 1e-6)  # float noise of another CPU: same build
+    np.save(copy / "class_text_emb.npy", emb + 3e-3)  # another CPU's int8 kernels (3.25e-3 measured): same build
     relist()
     assert compare_encoders(encoders.path, copy) == []
-    np.save(copy / "class_text_emb.npy", emb + 1e-3)
+    np.save(copy / "class_text_emb.npy", emb + 2e-2)
     (copy / "tokenizer.json").write_text("{}")
     relist()
     diff = compare_encoders(encoders.path, copy)
-    assert any(d.startswith("class_text_emb.npy: max abs difference 0.001") for d in diff), diff
+    assert any(d.startswith("class_text_emb.npy: max abs difference 0.02") for d in diff), diff
     assert any(d.startswith("tokenizer.json: sha256 shipped") for d in diff), diff
 
 
@@ -175,7 +175,7 @@ def test_bundle_verifies_with_every_contract_key(bundle, encoders, run):
     assert set(m.files) == {"style_encoder.onnx", "canonical_decoder.onnx", "denoiser.onnx", "style_bank.npz"}
     assert sorted(p.name for p in bundle.path.iterdir()) == sorted(set(m.files) | {"manifest.json"})
     assert m.format_version == 1 and m.kind == "motions-character-bundle" and m.name == "testwuson-wuson-walk"
-    assert m.character == {"source_file": "Testwuson.glb", "animation": "Wuson_Walk",
+    assert m.character == {"source_file": "Testwuson.glb", "animation": "Wuson_Walk", "license": "MIT",
                            "source_frames": m.character["source_frames"]} and m.character["source_frames"] > 16
     assert m.encoders == {"sha256": encoders.sha256, "text_dim": 384}
     assert B.find_encoders(m.encoders["sha256"], [encoders.path]).path == encoders.path

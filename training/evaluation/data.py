@@ -38,12 +38,13 @@ def load_source(src: Source) -> Motion:
 
 
 def to_canonical(motion: Motion) -> Motion:
-    """Generated or source motion in the canonical space, the same way for every method."""
+    """Generated or source motion in the canonical space, the same way for every method
+    (a non-human source, e.g. the chicken, too: the human-motion check is skipped)."""
     from motions_runtime.retarget import retarget_to_canonical
 
     if motion.skeleton.names == canonical_skeleton().names:
         return motion
-    return retarget_to_canonical(motion)
+    return retarget_to_canonical(motion, human_check=False)
 
 
 def motion_prompt(style: str, seed: int = 0) -> Motion:

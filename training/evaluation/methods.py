@@ -13,6 +13,7 @@ import numpy as np
 
 from motions_runtime.motion import Motion
 
+from motions_runtime.errors import MotionsError
 from motions_training.evaluation.data import FPS, load_protocol, load_source, resolve, save_samples, sample_path
 from motions_training.evaluation.protocol import METHODS, PROBE_METHOD, REPO, SOURCES, EvalConfig, EvalError, Source
 
@@ -121,7 +122,11 @@ def committed_run(src: Source, style_model: Path) -> Path | None:
     from motions_training.train_character import model_fps
 
     want = {k: v for k, v in asdict(CharacterTrainConfig()).items() if k not in _BOOKKEEPING}
-    got = {k: v for k, v in (d.get("train") or {}).items() if k not in _BOOKKEEPING}
+    try:  # fields added after the run was trained read as what it was trained with (LEGACY_TRAIN_FIELDS)
+        trained = asdict(CharacterTrainConfig.from_dict(d.get("train") or {}))
+    except MotionsError:
+        return None
+    got = {k: v for k, v in trained.items() if k not in _BOOKKEEPING}
     # the default's fps (None) is resolved from the clip; a run records what it was given
     clip = load_source(src)
     want["fps"], got["fps"] = model_fps(clip), model_fps(clip, got.get("fps"))
