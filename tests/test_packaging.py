@@ -58,6 +58,12 @@ def test_the_wheel_ships_nothing_noncommercial(tmp_path):
     import sys
     import zipfile
 
+    import pytest
+
+    # built without isolation (offline): needs the build backend in this venv (the dev
+    # install has it; the torch-free runtime venvs of .ci/run do not)
+    pytest.importorskip("setuptools", minversion="68", reason="no setuptools >= 68 (pyproject) in this venv")
+    pytest.importorskip("wheel", reason="no wheel package in this venv to build the wheel with")
     out = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
                           "-w", str(tmp_path), str(REPO)], capture_output=True, text=True)
     assert out.returncode == 0, out.stderr[-2000:]
