@@ -236,13 +236,19 @@ def _bundle_copy(tmp_path: Path, edit) -> Path:
     (_set("length_unit", 1e200), "length_unit must be"),            # fuzz case 909: numpy overflow warning
 ])
 def test_manifest_type_confusion_is_one_bundle_error(tmp_path, capsys, edit, match):
+    _one_bundle_error(tmp_path, capsys, edit, match, shown=match.split(" ")[0])
+
+
+def _one_bundle_error(tmp_path, capsys, edit, match: str, shown: str) -> None:
+    """The edited bundle raises one one-line BundleError matching ``match``, and ``info``
+    prints one line containing ``shown``."""
     b = _bundle_copy(tmp_path, edit)
     with pytest.raises(BundleError, match=match) as e:
         load_bundle_manifest(b)
     _one_line(e)
     assert main(["info", str(b)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and match.split(" ")[0] in err[0]
+    assert len(err) == 1 and shown in err[0]
 
 
 def test_manifest_configs_without_style_model_loads(tmp_path):
@@ -437,13 +443,7 @@ def test_info_shows_odd_informative_fields_without_a_traceback(tmp_path, capsys,
     (lambda d: d["encoders"].pop("text_dim"), "encoders: missing key 'text_dim'"),
 ])
 def test_manifest_encoders_section_is_checked(tmp_path, capsys, edit, match):
-    b = _bundle_copy(tmp_path, edit)
-    with pytest.raises(BundleError, match=match) as e:
-        load_bundle_manifest(b)
-    _one_line(e)
-    assert main(["info", str(b)]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and match in err[0]
+    _one_bundle_error(tmp_path, capsys, edit, match, shown=match)
 
 
 @pytest.mark.parametrize("value", ["abc", "0", "-5", "1e6", "nan"])
