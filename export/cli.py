@@ -43,7 +43,7 @@ def _parser() -> argparse.ArgumentParser:
     r = sub.add_parser("rebank", help="recompute a bundle's style bank with the encoders the runtime runs",
                        description="Recompute the phrase vectors of a bundle's style bank with the encoders' text "
                                    "graph, point the bundle at those encoders (encoders.sha256) and update its "
-                                   "file hashes, in place. Needs no torch and no training run.")
+                                   "file hashes, in place. Needs no training run.")
     r.add_argument("bundle", type=Path, nargs="+", help="bundle directories")
     r.add_argument("--encoders", type=Path, default=None,
                    help="the encoders directory (default: $MOTIONS_ENCODERS, else the shipped encoders)")
@@ -124,6 +124,21 @@ def _cmd_bundle(args) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from motions_training.cli import missing_extra
+
+    try:
+        return _main(argv)
+    except ImportError as e:  # the export extras are not installed: one line, no traceback
+        line = missing_extra(e, "motions-export", "export")
+        if line is None:
+            raise
+        print(line, file=sys.stderr)
+        return 2
+
+
+def _main(argv: list[str] | None) -> int:
+    import torch  # noqa: F401  every subcommand needs the export extras (rebank too, through bundle.py)
+
     args = _parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s")

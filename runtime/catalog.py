@@ -1,4 +1,5 @@
-"""The bundled sample data: what is there, with joints, frames, fps and durations."""
+"""The bundled sample data: what is there, with joints, frames, fps and durations, and which
+bundle (a trained model, ``stylize.find_bundle``) each character has."""
 
 from __future__ import annotations
 
@@ -27,6 +28,8 @@ class ClipInfo:
     joints: int
     frames: int
     fps: float
+    bundle: str | None = None  # a character's trained bundle (its folder name), None: none fits
+
 
     @property
     def seconds(self) -> float:
@@ -43,6 +46,8 @@ def list_data(root: Path | None = None, skipped: list[tuple[str, str]] | None = 
     not motions (licenses, model eggs without tables, URDFs) are skipped; a motion file
     that fails to load (any ``MotionsError`` or ``OSError``) is logged and skipped, and
     appended to ``skipped`` as (file relative to root, one-line reason) when given."""
+    from motions_runtime.stylize import NoBundleError, find_bundle
+
     root = Path(root or bundled_data_dir())
     out: list[ClipInfo] = []
     for p in sorted(root.rglob("*")):
@@ -63,6 +68,12 @@ def list_data(root: Path | None = None, skipped: list[tuple[str, str]] | None = 
                 skipped.append((rel, getattr(e, "problem", None) or str(e)))
             continue
         kind = "character" if _suffix(p) in (".glb", ".gltf") else "clip"
+        bundle = None
+        if kind == "character" and clips:
+            try:
+                bundle = find_bundle(next(iter(clips.values())).skeleton, p.name).name
+            except NoBundleError:
+                pass
         for name, m in clips.items():
-            out.append(ClipInfo(rel, kind, name, m.skeleton.num_joints, m.num_frames, m.fps))
+            out.append(ClipInfo(rel, kind, name, m.skeleton.num_joints, m.num_frames, m.fps, bundle))
     return out

@@ -1,8 +1,9 @@
 """``motions-runtime``: the torch-free command line.
 
-    motions-runtime data [--root DIR]      list the bundled characters and clips
+    motions-runtime data [--root DIR]      list the bundled characters and clips, and their bundles
     motions-runtime stylize CHAR.glb (--style TEXT | --style-motion F | --style-image F |
-                    --style-video F) -o OUT.glb [options]   add stylized animations
+                    --style-video F) -o OUT.glb [--engine auto|matching|diffusion] [options]
+                                           add stylized animations (a trained bundle, else matching)
     motions-runtime info BUNDLE            what a bundle is for, its skeleton, files, parity
     motions-runtime preview FILE [--clip NAME] -o sheet.png|anim.gif   look at clips
     motions-runtime view FILE.glb          a local page playing every clip (three.js, no network)
@@ -37,12 +38,20 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--bundle", type=Path, default=None,
                    help="the character's bundle (default: the bundle in $MOTIONS_MODELS or the shipped bundles "
                         "whose skeleton matches the character)")
+    s.add_argument("--engine", choices=["auto", "matching", "diffusion"], default="auto",
+                   help="diffusion: a trained bundle's model; matching: GenMM patch matching over the character's "
+                        "own clip in the prompt's style profile (no training, seconds); auto (default): diffusion "
+                        "where a bundle fits, else matching")
+    s.add_argument("--clip", default=None, metavar="NAME",
+                   help="matching engine: the character's animation to vary (default: its walk, run, trot or "
+                        "flight, else its longest)")
     g = s.add_mutually_exclusive_group(required=True)
     g.add_argument("--style", metavar="TEXT", help="a text prompt, e.g. 'an old man'")
     g.add_argument("--style-motion", metavar="FILE", help="a human motion clip (BVH, glTF, DeepMimic, egg)")
     g.add_argument("--style-image", metavar="FILE", help="an image (anything Pillow reads)")
     g.add_argument("--style-video", metavar="FILE", help="a video or animated image (GIF, MP4, ...)")
-    s.add_argument("--alpha", type=float, default=None, help="0 = content only .. 1 = fully stylized (default: bundle's)")
+    s.add_argument("--alpha", type=float, default=None,
+                   help="0 = content only .. 1 = fully stylized (default: bundle's; matching engine: 1)")
     s.add_argument("--guidance", type=float, default=None,
                    help="classifier-free guidance on the style: 1 = none, >1 = stronger style at twice the cost per "
                         "step (default: bundle's)")
@@ -184,10 +193,11 @@ def _stylize_in_scope(args) -> int:
                           variations=args.variations,
                           seed=args.seed, alpha=args.alpha, steps=args.steps, sampler=args.sampler, eta=args.eta,
                           guidance=args.guidance, in_place=args.in_place, encoders_dir=args.encoders,
-                          progress=progress, noise=noise, on_noise=save_noise,
+                          progress=progress, noise=noise, on_noise=save_noise if args.noise_out is not None else None,
                           expect_bundle_sha256=args.expect_bundle_sha256,
                           plant_feet=args.plant_feet, root_motion=args.root_motion, loop=args.loop,
-                          on_style=lambda code: _print_style(prompt, code))
+                          on_style=lambda code: _print_style(prompt, code), engine=args.engine, clip=args.clip,
+                          on_engine=lambda choice: print(choice.describe(), flush=True))
     finally:
         for bar in bars:
             bar.close()
@@ -330,10 +340,20 @@ def _cmd_data(args) -> int:
         lib.setLevel(level)  # main() may run in-process (tests, engines): leave logging as it was
     w = max([len(r.file) for r in rows] + [4])
     c = max([len(r.clip) for r in rows] + [4])
-    print(f"{'file':<{w}}  {'kind':<9}  {'clip':<{c}}  {'joints':>6}  {'frames':>6}  {'fps':>6}  {'seconds':>7}")
+    b = max([len(r.bundle or "") for r in rows] + [len("bundle")])
+    print(f"{'file':<{w}}  {'kind':<9}  {'clip':<{c}}  {'joints':>6}  {'frames':>6}  {'fps':>6}  {'seconds':>7}  "
+          f"{'bundle':<{b}}".rstrip())
     for r in rows:
-        print(f"{r.file:<{w}}  {r.kind:<9}  {r.clip:<{c}}  {r.joints:>6}  {r.frames:>6}  {r.fps:>6.1f}  {r.seconds:>7.2f}")
+        shown = r.bundle or ("-" if r.kind == "character" else "")
+        print(f"{r.file:<{w}}  {r.kind:<9}  {r.clip:<{c}}  {r.joints:>6}  {r.frames:>6}  {r.fps:>6.1f}  "
+              f"{r.seconds:>7.2f}  {shown:<{b}}".rstrip())
     print(f"{len(rows)} clips in {len({r.file for r in rows})} files under {root}")
+    chars = {r.file: r.bundle for r in rows if r.kind == "character"}
+    if chars:
+        n = sum(1 for v in chars.values() if v)
+        print(f"{n} of {len(chars)} characters have a trained bundle (column bundle); the others stylize with the "
+              f"matching engine, and `motions-train character FILE --animation CLIP --out RUN` then "
+              f"`motions-export bundle RUN --out DIR` trains one")
     for f, why in skipped:
         print(f"motions-runtime: skipped {f}: {why}", file=sys.stderr)
     return 0

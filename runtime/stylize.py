@@ -25,6 +25,13 @@ bundle and a style prompt in, new named animations out.
 
 Every sampler setting left as None comes from the manifest's ``sampler_defaults``; the
 default length is twice the training clip (``character.source_frames``).
+
+Engines (``engine``, :data:`ENGINES`): the above is the ``diffusion`` engine. When no bundle
+fits the character (and none is given), ``auto`` (the default) takes the ``matching``
+engine (``motions_runtime.matching``): GenMM variations of one of the character's clips in
+the style profile the prompt reaches in the permissive style bank, feet planted the same
+way; no training, no torch. ``diffusion`` without a bundle is refused, naming the commands
+that train and export one (:func:`train_commands`).
 """
 
 from __future__ import annotations
@@ -55,8 +62,9 @@ from motions_runtime.style_bank import read_bank_arrays
 log = logging.getLogger(__name__)
 
 __all__ = [
-    "MIN_FRAMES", "MODELS_ENV", "Prompt", "StyleCode", "StylizeError", "bundle_info", "bundle_search_dirs",
-    "check_bundle_id", "check_outputs_writable", "default_name", "find_bundle", "list_bundles", "output_paths", "stylize", "write_outputs",
+    "ENGINES", "EngineChoice", "MIN_FRAMES", "MODELS_ENV", "NoBundleError", "Prompt", "StyleCode", "StylizeError",
+    "bundle_info", "bundle_search_dirs", "check_bundle_id", "check_outputs_writable", "default_name", "find_bundle",
+    "list_bundles", "output_paths", "stylize", "train_commands", "write_outputs",
 ]
 
 #: Extra bundle folders (``os.pathsep``-separated): each is a bundle or holds bundles.
@@ -66,6 +74,53 @@ MODELS_ENV = paths.MODELS_ENV
 class StylizeError(MotionsError):
     """Bad stylization settings (frames, alpha, steps, variations, output paths) or a
     character that no bundle fits."""
+
+
+class NoBundleError(StylizeError):
+    """No bundle fits the character's skeleton: the message lists the bundles searched and
+    names the commands that make one (:func:`train_commands`)."""
+
+
+#: ``stylize``'s engines: ``auto`` = diffusion where a bundle fits, else matching
+ENGINES = ("auto", "matching", "diffusion")
+
+
+def train_commands(character_file: str | os.PathLike, animation: str | None) -> str:
+    """The commands that give a character a bundle, as one line: ``motions-train character
+    CHAR --animation CLIP --out runs/<stem>-<clip>``, then ``motions-export bundle`` of that
+    run (``animation`` None: CLIP is a placeholder)."""
+    import shlex
+
+    stem = re.sub(r"[^a-z0-9]+", "-", Path(character_file).stem.lower()).strip("-") or "character"
+    clip = re.sub(r"[^a-z0-9]+", "-", (animation or "").lower()).strip("-")
+    run = f"runs/{stem}-{clip}" if clip else f"runs/{stem}"
+    anim = shlex.quote(animation) if animation is not None else "CLIP"
+    return (f"`motions-train character {shlex.quote(os.fspath(character_file))} --animation {anim} --out {run}`, "
+            f"then `motions-export bundle {run} --out models/bundles/{run.split('/', 1)[1]}`")
+
+
+@dataclass(frozen=True)
+class EngineChoice:
+    """Which engine made the clips and why, for the one line the CLI prints: ``engine``
+    (``matching`` | ``diffusion``), ``bundle`` (the diffusion bundle, or the bank bundle of
+    the matching engine), ``clip`` (the character's clip the matching engine varied),
+    ``style`` (its profile), ``train`` (:func:`train_commands` for this character) and
+    ``fallback`` (True: matching because no bundle fits; False: the engine asked for)."""
+
+    engine: str
+    bundle: Path | None
+    train: str
+    clip: str | None = None
+    style: str | None = None
+    fallback: bool = False
+
+    def describe(self) -> str:
+        """The one line the CLI prints."""
+        if self.engine == "diffusion":
+            return f"engine: diffusion (trained bundle {self.bundle.name if self.bundle else '?'})"
+        why = "no trained bundle fits this character" if self.fallback else "as asked"
+        return (f"engine: matching ({why}; GenMM variations of its clip {self.clip!r} in the {self.style!r} "
+                f"profile, no training); to train its diffusion model: {self.train}")
 
 
 # --------------------------------------------------------------------------- bundles
@@ -100,13 +155,15 @@ def _skeleton_problems(character: Skeleton, bundle: Skeleton) -> list[str]:
 
 
 def find_bundle(skeleton: Skeleton, character_file: str | None = None,
-                dirs: Sequence[str | os.PathLike] | None = None) -> Path:
+                dirs: Sequence[str | os.PathLike] | None = None, animation: str | None = None) -> Path:
     """The default bundle for a character: among :func:`list_bundles` those whose skeleton
     has the character's joint names and hierarchy; of several, the one trained on a file
     of the same name (``character.source_file``), else the first found.
 
     Raises:
-        StylizeError: none matches; the message lists the bundles searched.
+        NoBundleError: none matches; the message lists the bundles searched and the
+            commands that train one (:func:`train_commands` of ``character_file`` and
+            ``animation``).
     """
     found = list_bundles(dirs)
     matches, seen = [], []
@@ -124,9 +181,9 @@ def find_bundle(skeleton: Skeleton, character_file: str | None = None,
     if not matches:
         where = ", ".join(str(d) for d in (bundle_search_dirs() if dirs is None else dirs))
         have = "; ".join(seen) if seen else "none"
-        raise StylizeError(f"no bundle fits this character's skeleton ({skeleton.num_joints} joints); "
-                           f"bundles found in {where}: {have}. Pass --bundle DIR "
-                           f"(export one with `motions-export bundle RUN --out DIR`)")
+        raise NoBundleError(f"no bundle fits this character's skeleton ({skeleton.num_joints} joints); "
+                            f"bundles found in {where}: {have}. Pass --bundle DIR, use --engine matching (no "
+                            f"training), or train one: {train_commands(character_file or 'CHAR.glb', animation)}")
     if character_file is not None:
         for p, m in matches:
             if m.character.get("source_file") == Path(character_file).name:
@@ -289,11 +346,23 @@ def _load_character(path: Path):
     return read_gltf(path)
 
 
+def _default_animation(character) -> str | None:
+    """The clip the matching engine would vary (``matching.pick_clip``), None if none fits."""
+    from motions_runtime.matching import pick_clip
+
+    try:
+        return pick_clip(character.animations).name
+    except MotionsError:
+        return None
+
+
 def _resolve_bundle(character, character_path: Path, bundle_dir: str | os.PathLike | None,
                     expect_sha256: str | None = None) -> Manifest:
-    path = Path(bundle_dir) if bundle_dir is not None else find_bundle(character.skeleton, character_path.name)
+    path = Path(bundle_dir) if bundle_dir is not None else find_bundle(
+        character.skeleton, os.fspath(character_path), animation=_default_animation(character))
     if not path.is_dir():
-        raise BundleError(path, "bundle directory not found")
+        raise BundleError(path, f"bundle directory not found (drop --bundle to use a fitting one or the matching "
+                                f"engine, or train one: {train_commands(character_path, _default_animation(character))})")
     manifest = verify_bundle(path)  # sha256 of every file before anything is loaded
     check_bundle_id(manifest, expect_sha256)
     problems = _skeleton_problems(character.skeleton, manifest.build_skeleton())
@@ -388,7 +457,8 @@ def stylize(character_path: str | os.PathLike, bundle_dir: str | os.PathLike | N
             on_noise: Callable[[np.ndarray], None] | None = None,
             expect_bundle_sha256: str | None = None, plant_feet: bool = True,
             root_motion: str = "keep", loop: bool = False,
-            on_style: Callable[[StyleCode], None] | None = None) -> list[Motion]:
+            on_style: Callable[[StyleCode], None] | None = None, engine: str = "auto", clip: str | None = None,
+            on_engine: Callable[[EngineChoice], None] | None = None) -> list[Motion]:
     """Stylize a character with a prompt (module docstring).
 
     Args:
@@ -421,15 +491,25 @@ def stylize(character_path: str | os.PathLike, bundle_dir: str | os.PathLike | N
         on_style: called once with the prompt's :class:`StyleCode` before sampling; its
             ``report`` says which styles the prompt reached and how well it matches the
             bank (``report.weak``), which the CLI prints.
+        engine: ``auto`` (diffusion with ``bundle_dir`` or a fitting bundle, else
+            matching), ``matching`` or ``diffusion`` (:data:`ENGINES`; module docstring).
+            The matching engine takes no sampler settings (steps, sampler, eta, guidance,
+            noise, loop, expect_bundle_sha256); ``alpha`` is its profile's intensity
+            (default 1), its fps ``spec.CANONICAL_FPS``, its default length twice the clip.
+        clip: the character's clip the matching engine varies (default
+            ``matching.pick_clip``'s).
+        on_engine: called once with the :class:`EngineChoice` before any clip is made.
 
     Returns:
-        ``variations`` Motions on the character's skeleton at the bundle's fps, named
-        ``<default_name(prompt)>_<i>``.
+        ``variations`` Motions on the character's skeleton at the bundle's fps (matching:
+        ``CANONICAL_FPS``), named ``<default_name(prompt)>_<i>``.
 
     Raises:
         MotionsError subclasses, before any output exists: StylizeError (settings),
+        NoBundleError (``diffusion``, or sampler settings given, and no bundle fits),
         FormatError (character / prompt file), BundleError (missing or tampered bundle,
-        missing encoders), SkeletonError (skeleton mismatch), PromptError.
+        missing encoders), SkeletonError (skeleton mismatch), PromptError, GenMMError
+        (the matching engine's clip).
     """
     if not isinstance(prompt, Prompt):
         raise StylizeError(f"prompt must be a Prompt, got {type(prompt).__name__}")
@@ -447,8 +527,36 @@ def stylize(character_path: str | os.PathLike, bundle_dir: str | os.PathLike | N
     if alpha is not None and not (np.isfinite(alpha) and 0.0 <= alpha <= 1.0):
         raise StylizeError(f"alpha must be in [0, 1] (0 = content branch, 1 = stylized), got {alpha:g}")
     mode = _root_mode(root_motion, in_place)
+    if engine not in ENGINES:
+        raise StylizeError(f"engine must be one of {list(ENGINES)}, got {engine!r}")
+    if engine == "matching" and bundle_dir is not None:
+        raise StylizeError("a bundle is for the diffusion engine; drop --bundle or --engine matching")
     character = _load_character(character_path)
+    diffusion_only = {k: v for k, v in (("steps", steps), ("sampler", sampler), ("eta", eta), ("guidance", guidance),
+                                        ("noise", noise), ("on_noise", on_noise), ("loop", loop or None),
+                                        ("expect_bundle_sha256", expect_bundle_sha256)) if v is not None}
+    if engine == "auto" and bundle_dir is None:
+        try:
+            find_bundle(character.skeleton, os.fspath(character_path), animation=_default_animation(character))
+        except NoBundleError as e:
+            if diffusion_only:  # settings of the sampler: the user meant a trained model
+                raise NoBundleError(f"{e} (the settings {sorted(diffusion_only)} are the diffusion engine's)") from None
+            engine = "fallback"
+    if engine in ("matching", "fallback"):
+        if diffusion_only:
+            raise StylizeError(f"the matching engine takes no {sorted(diffusion_only)} (they are the diffusion "
+                               f"engine's settings)")
+        return _stylize_matching(character, character_path, prompt, frames=frames, seconds=seconds,
+                                 variations=variations, seed=seed, alpha=alpha, in_place=in_place,
+                                 encoders_dir=encoders_dir, optimization=optimization, plant_feet=plant_feet,
+                                 mode=mode, clip=clip, on_style=on_style, on_engine=on_engine,
+                                 fallback=engine == "fallback")
+    if clip is not None:
+        raise StylizeError("a clip is chosen by the matching engine only (a bundle was trained on its own)")
     manifest = _resolve_bundle(character, character_path, bundle_dir, expect_bundle_sha256)
+    if on_engine is not None:
+        on_engine(EngineChoice("diffusion", manifest.path,
+                               train_commands(character_path, manifest.character.get("animation"))))
     if seconds is not None:
         frames = int(round(float(seconds) * float(manifest.fps)))
         if frames < MIN_FRAMES:
@@ -470,6 +578,45 @@ def stylize(character_path: str | os.PathLike, bundle_dir: str | os.PathLike | N
                              names=[f"{base}_{i}" for i in range(settings.variations)], loop=loop,
                              noise=noise, on_noise=on_noise)
     return _finish(motions, plant_feet, mode, loop)
+
+
+def _stylize_matching(character, character_path: Path, prompt: Prompt, *, frames: int | None, seconds: float | None,
+                      variations: int, seed: int, alpha: float | None, in_place: bool,
+                      encoders_dir: str | os.PathLike | None, optimization: Optimization, plant_feet: bool,
+                      mode: RootMotion, clip: str | None, on_style: Callable[[StyleCode], None] | None,
+                      on_engine: Callable[[EngineChoice], None] | None, fallback: bool) -> list[Motion]:
+    """The matching engine's path of :func:`stylize` (``motions_runtime.matching``)."""
+    from motions_runtime import matching
+    from motions_runtime.spec import CANONICAL_FPS
+
+    example = matching.pick_clip(character.animations, clip, character_path)
+    seed = _int("seed", seed, 0)
+    fps = CANONICAL_FPS
+    if seconds is not None:
+        frames = int(round(float(seconds) * fps))
+        if frames < MIN_FRAMES:
+            raise StylizeError(f"{seconds:g} s is {frames} frames at {fps:g} fps; at least {MIN_FRAMES} frames are needed")
+    if frames is None:  # twice the clip, as a bundle's default is twice its training clip
+        frames = min(max(MIN_FRAMES, 2 * example.resample(fps).num_frames), limits.MAX_OUTPUT_FRAMES)
+    frames = _int("frames", frames, MIN_FRAMES)
+    if frames > limits.MAX_OUTPUT_FRAMES:
+        raise StylizeError(f"frames must be <= {limits.MAX_OUTPUT_FRAMES} (docs/reliability.md), got {frames}")
+    if variations * frames > 4 * limits.MAX_OUTPUT_FRAMES:
+        raise StylizeError(f"{variations} variations x {frames} frames is over the limit of "
+                           f"{4 * limits.MAX_OUTPUT_FRAMES} frames in one batch (docs/reliability.md)")
+    style = matching.prompt_style(prompt, encoders_dir, optimization=optimization)
+    if on_engine is not None:
+        on_engine(EngineChoice("matching", style.bank, train_commands(character_path, example.name),
+                               clip=example.name, style=style.style, fallback=fallback))
+    if on_style is not None:
+        on_style(style.code)
+    base = default_name(prompt)
+    intensity = 1.0 if alpha is None else float(alpha)
+    log.info("matching engine: %d x %d frames of %r in %r at %g (seed %d)", variations, frames, example.name,
+             style.style, intensity, seed)
+    motions = matching.matching_motions(example, style.style, frames=frames, variations=variations, seed=seed,
+                                        intensity=intensity, names=[f"{base}_{i}" for i in range(variations)], fps=fps)
+    return _finish(motions, plant_feet, mode)
 
 
 def _root_mode(root_motion, in_place: bool) -> RootMotion:

@@ -1,4 +1,4 @@
-"""GenMM (training/genmm.py): known answers of the patch pyramid, match-and-blend and the
+"""GenMM (runtime/matching.py): known answers of the patch pyramid, match-and-blend and the
 whole synthesis on the bundled sample clips."""
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ def _features(path: str, animation: str | None):
 
 
 def test_pyramid_lengths_and_resampling_known_answers():
-    from motions_training.genmm import pyramid_lengths, resample_time
+    from motions_runtime.matching import pyramid_lengths, resample_time
 
     assert pyramid_lengths(109, 55 / 109) == [55, 73, 97, 109]
     assert pyramid_lengths(39, 55 / 39) == [39]                 # shorter than five patches: one level
@@ -30,7 +30,7 @@ def test_pyramid_lengths_and_resampling_known_answers():
 
 
 def test_match_and_blend_copies_the_only_patch():
-    from motions_training.genmm import _patches, match_and_blend
+    from motions_runtime.matching import _patches, match_and_blend
 
     ex = np.linspace(0, 1, 3)[:, None] * np.ones((1, 2))       # one 3-frame patch
     out = match_and_blend(np.random.default_rng(0).standard_normal((3, 2)), _patches(ex, 3), 3, 0.01)
@@ -40,7 +40,7 @@ def test_match_and_blend_copies_the_only_patch():
 
 
 def test_zero_noise_single_level_reproduces_the_source():
-    from motions_training.genmm import genmm_generate
+    from motions_runtime.matching import genmm_generate
 
     _, x = _features("data/characters/wuson/Testwuson.glb", "Wuson_Walk")
     y = genmm_generate(x, x.shape[0], np.random.default_rng(0), noise=0.0, levels=1)
@@ -53,7 +53,7 @@ def test_zero_noise_single_level_reproduces_the_source():
 @pytest.mark.parametrize("path,anim", [("data/characters/wuson/Testwuson.glb", "Wuson_Walk"),
                                        ("data/characters/zeroad/chicken.glb", "walk")])
 def test_generated_patches_are_near_the_source_and_seeds_differ(path, anim):
-    from motions_training.genmm import genmm_generate, nearest_patch_distance
+    from motions_runtime.matching import genmm_generate, nearest_patch_distance
 
     _, x = _features(path, anim)
     a = genmm_generate(x, 2 * x.shape[0], np.random.default_rng(0))
@@ -73,7 +73,7 @@ def test_generated_patches_are_near_the_source_and_seeds_differ(path, anim):
 
 def test_genmm_clips_makes_motions_on_the_skeleton_and_refuses_bad_input():
     from motions_runtime.formats import load_motion
-    from motions_training.genmm import GenMMError, genmm_clips, genmm_generate
+    from motions_runtime.matching import GenMMError, genmm_clips, genmm_generate
 
     m = load_motion(REPO / "data/characters/zeroad/chicken.glb", "walk")
     ms = genmm_clips(m, 30, 2, seed=0)
