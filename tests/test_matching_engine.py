@@ -24,17 +24,18 @@ def _stylize(path, text, **kw):
     return motions, choices[0]
 
 
-def test_cli_falls_back_to_matching_and_writes_a_valid_glb(tmp_path, capsys):
+def test_cli_falls_back_to_matching_and_writes_a_valid_glb(tmp_path):
+    """The whole CLI call with ``import torch`` made impossible (tests/torchless.py)."""
     from gltf_validator import available, validate_many
 
-    from motions_runtime.cli import main
     from motions_runtime.formats.gltf import read_gltf
 
     out = tmp_path / "camel_old.glb"
-    rc = main(["stylize", str(CAMEL), "--style", "an old camel", "--variations", "2", "--seconds", "2", "-o", str(out)])
-    printed = capsys.readouterr().out
-    assert rc == 0, printed
-    engine = [line for line in printed.splitlines() if line.startswith("engine:")]
+    r = subprocess.run([sys.executable, str(REPO / "tests" / "torchless.py"), "-m", "motions_runtime.cli", "stylize",
+                        str(CAMEL), "--style", "an old camel", "--variations", "2", "--seconds", "2", "-o", str(out)],
+                       capture_output=True, text=True, cwd=REPO, timeout=120)
+    assert r.returncode == 0, r.stderr
+    engine = [line for line in r.stdout.splitlines() if line.startswith("engine:")]
     assert len(engine) == 1 and engine[0].startswith("engine: matching (no trained bundle fits")
     assert f"motions-train character {CAMEL} --animation walk --out runs/camel-walk" in engine[0]
     ch = read_gltf(out)
