@@ -202,6 +202,7 @@ def _stylize_in_scope(args) -> int:
         for bar in bars:
             bar.close()
     written = write_outputs(args.character, motions, args.out, name=name, bvh_path=args.bvh)
+    args.written = written  # whole from here on: an interrupt now says so (main)
     m = motions[0]
     print(f"wrote {written[0]}: {len(motions)} animation(s) {', '.join(f'{name}_{i}' for i in range(len(motions)))} "
           f"of {m.num_frames} frames at {m.fps:g} fps ({m.duration:.2f} s), prompt {prompt.describe()}")
@@ -219,6 +220,10 @@ def _print_style(prompt, code) -> None:
     if r is None:  # a bundle whose style encoder has no proj output
         return
     motion = prompt.kind is PromptKind.MOTION
+    if r.basis == "traits":
+        print(f"style: {r.describe()} ({prompt.describe()}, recognised by its measured traits: "
+              f"{r.distance:.2f} SD from the labelled takes of {r.styles[0][0]})", flush=True)
+        return
     where = "nearest bank styles, " if motion else ""
     print(f"style: {r.describe()} ({prompt.describe()}, {where}match {r.match:.2f})", flush=True)
     if r.weak:
@@ -241,6 +246,9 @@ def _fmt_bytes(n: int | None) -> str:
 def _cmd_info(args) -> int:
     from motions_runtime.stylize import bundle_info
 
+    if not (args.bundle / "manifest.json").exists():
+        raise MotionsError(f"{args.bundle / 'manifest.json'}: missing (not a bundle directory?); `motions-runtime data` "
+                           f"names each character's bundle, `motions-export bundle RUN --out DIR` makes one")
     info = bundle_info(args.bundle)
     ch = info["character"]
     sk = info["skeleton"]
@@ -326,9 +334,11 @@ def _cmd_view(args) -> int:
 def _cmd_data(args) -> int:
     from motions_runtime.catalog import bundled_data_dir, list_data
 
+    from motions_runtime.paths import DATA_ENV
+
     root = args.root or bundled_data_dir()
     if not root.is_dir():
-        raise MotionsError(f"{root}: data folder not found")
+        raise MotionsError(f"{root}: data folder not found" + ("" if args.root else f" (${DATA_ENV})"))
     skipped: list[tuple[str, str]] = []
     lib = logging.getLogger("motions_runtime")
     level = lib.level
@@ -371,17 +381,22 @@ def main(argv: list[str] | None = None) -> int:
     import signal
     import threading
 
-    args = _parser().parse_args(argv)
-    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING,
-                        format="%(levelname)s %(name)s: %(message)s")
     old = None
+    args = None
+    # file names are bytes: one that is not UTF-8 (a lone surrogate here) is printed as it is
+    stdout_errors = getattr(sys.stdout, "errors", None)
+    if stdout_errors == "strict" and hasattr(sys.stdout, "reconfigure"):
+        sys.stdout.reconfigure(errors="surrogateescape")
     if threading.current_thread() is threading.main_thread():
         old = signal.signal(signal.SIGTERM, _on_sigterm)
     # numbers from a hostile file may overflow on the way to the check that refuses them:
     # the refusal is the one line the user sees, not numpy's warning before it
     errstate = np.errstate(over="ignore", invalid="ignore", divide="ignore")
     errstate.__enter__()
-    try:
+    try:  # a signal while the arguments are parsed is one line too
+        args = _parser().parse_args(argv)
+        logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING,
+                            format="%(levelname)s %(name)s: %(message)s")
         if args.command == "data":
             return _cmd_data(args)
         if args.command == "stylize":
@@ -393,7 +408,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "view":
             return _cmd_view(args)
     except MotionsError as e:
-        print(f"motions-runtime: error: {_one_line(e)}", file=sys.stderr)
+        print(f"motions-runtime: error: {_one_line(e)}{_environment_note(str(e))}", file=sys.stderr)
         return 2
     except OSError as e:  # the output disk, a closed pipe, ...: one line, no traceback
         where = f"{e.filename}: " if getattr(e, "filename", None) else ""
@@ -403,16 +418,37 @@ def main(argv: list[str] | None = None) -> int:
         print("motions-runtime: error: out of memory (see the limits in docs/reliability.md)", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("motions-runtime: interrupted; no output written", file=sys.stderr)
+        print(f"motions-runtime: interrupted; {_outputs_left(args)}", file=sys.stderr)
         return 130
     except Terminated:
-        print("motions-runtime: terminated; no output written", file=sys.stderr)
+        print(f"motions-runtime: terminated; {_outputs_left(args)}", file=sys.stderr)
         return 143
     finally:
         errstate.__exit__(None, None, None)
         if old is not None:
             signal.signal(signal.SIGTERM, old)
+        if stdout_errors == "strict" and hasattr(sys.stdout, "reconfigure"):
+            sys.stdout.reconfigure(errors=stdout_errors)
     return 1
+
+
+def _environment_note(message: str) -> str:
+    """`` (environment: $MOTIONS_MAX_JOINTS='7', ...)``: the runtime's variables that are set
+    and that ``message`` does not name already, so that an error a setting caused names it."""
+    import os
+
+    from motions_runtime import limits, paths
+
+    names = sorted({v for v, _, _ in limits._FROM_ENV.values()} | {paths.MODELS_ENV, paths.ENCODERS_ENV, paths.DATA_ENV})
+    set_ = [f"${n}={os.environ[n][:40]!r}" for n in names if os.environ.get(n, "").strip() and n not in message]
+    return f" (environment: {', '.join(set_)})" if set_ else ""
+
+
+def _outputs_left(args) -> str:
+    """What an interrupted command leaves: ``no output written``, or the outputs it had
+    written whole before the signal came (``stylize`` records them in ``args.written``)."""
+    written = getattr(args, "written", None)
+    return f"wrote {', '.join(str(p) for p in written)} before that" if written else "no output written"
 
 
 def _one_line(e: BaseException) -> str:
