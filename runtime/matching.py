@@ -52,8 +52,8 @@ The engine (``motions-runtime stylize`` when no bundle fits the character, or wi
 5. the caller plants the feet (``footplant.finish_clip``), as for sampled clips.
 
 numpy only (no torch); one clip of a few hundred frames takes well under a second on one
-core (docs/results.md gives the measured wall time; docs/results.md, "Matching engine (no
-training)", the whole engine on every bundled character).
+core (docs/evaluation.md, "GenMM on its own"; "Matching engine (no training)" there times the
+whole engine on every bundled character: 0.2-1.1 s per clip).
 """
 
 from __future__ import annotations
