@@ -59,13 +59,13 @@ whole engine on every bundled character: 0.2-1.1 s per clip).
 from __future__ import annotations
 
 import logging
-import numpy as np
-
 import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
+
+import numpy as np
 
 from motions_runtime.errors import MotionsError
 from motions_runtime.spec import CANONICAL_FPS, MIN_FRAMES
