@@ -469,11 +469,15 @@ def export_bundle(
     bank = cr.bank
 
     # ---- the bank's phrase vectors from the very text graph the runtime runs
-    from motions_export.rebank import bank_with_labels, save_bank
+    from motions_export.rebank import bank_with_labels, bank_with_traits, save_bank
     from motions_runtime.prompt_encoding import TextEncoder
 
     say(f"style bank: phrase vectors from {enc.text_encoder}")
     bank, phrases = bank_with_labels(bank, TextEncoder.from_encoders(enc, text_dim, threads=threads))
+    license = bundle_license(bank.styles, _style_model_styles(cr.run, cr.info))
+    bank = bank_with_traits(bank, license)
+    if bank.traits is not None:
+        say(f"style bank: the real styles' trait table ({len(bank.traits.styles)} entries) for motion prompts")
 
     # ---- write everything into a temp dir, verify, rename
     say(f"writing {out}")
@@ -492,7 +496,7 @@ def export_bundle(
             "name": name or _default_name(cr.info),
             "character": {"source_file": Path(src["file"]).name, "animation": src.get("animation"),
                           "source_frames": spec.source_frames,
-                          "license": bundle_license(bank.styles, _style_model_styles(cr.run, cr.info))},
+                          "license": license},
             **spec.to_manifest(),   # skeleton, fps, length_unit, feature_layout, norm, schedule, prediction, body_parts
             "style_norm": cr.style_norm.to_dict(),
             "sampler_defaults": dict(SAMPLER_DEFAULTS),

@@ -77,6 +77,30 @@ def bank_with_labels(bank: StyleBank, text: TextEncoder,
     return StyleBank(bank.proj, bank.f_p, bank.mu, bank.sigma, bank.styles, label, bank.text_weight), phrases
 
 
+def bank_with_traits(bank: StyleBank, license: str) -> StyleBank:
+    """``bank`` with the real styles' trait table (``real_styles.real_trait_table``, derived
+    from CC BY-NC 4.0 data) when the bundle is non-commercial already (``license`` is
+    ``bundle.NONCOMMERCIAL_LICENSE``) and its bank holds the real styles; else ``bank``
+    without one. A permissive bundle never carries it."""
+    from motions_export.bundle import NONCOMMERCIAL_LICENSE
+    from motions_training.real_styles import real_trait_table
+
+    if license != NONCOMMERCIAL_LICENSE:
+        return bank.with_traits(None)
+    table = real_trait_table()
+    if not set(table.styles) <= set(bank.styles):
+        log.info("style bank lacks the real styles %s: no trait table", sorted(set(table.styles) - set(bank.styles)))
+        return bank.with_traits(None)
+    return bank.with_traits(table)
+
+
+def _same_traits(a: StyleBank, b: StyleBank) -> bool:
+    if a.traits is None or b.traits is None:
+        return a.traits is b.traits
+    return (a.traits.styles == b.traits.styles and a.traits.contents == b.traits.contents
+            and np.allclose(a.traits.mean, b.traits.mean, atol=1e-6) and np.allclose(a.traits.scale, b.traits.scale, atol=1e-6))
+
+
 def graph_ops(path: Path) -> dict[str, int]:
     """Node count per operator of an ONNX file (the manifest's ``graphs.<name>.ops``)."""
     import onnx
@@ -112,9 +136,11 @@ def rebank(bundle: str | os.PathLike, encoders: str | os.PathLike | None = None)
     old = load_bank(m.file(m.style_bank["file"]))
     phrases = m.style_bank.get("phrases") or None
     new, phrases = bank_with_labels(old, text, phrases)
+    new = bank_with_traits(new, str(m.character.get("license", "")))
     if np.allclose(new.label, old.label, atol=LABEL_ATOL, rtol=0):
-        new = old  # the same labels up to this CPU's int8 kernels: the bank's bytes stay
-        if m.encoders.get("sha256") == enc.sha256 and m.style_bank.get("phrases") == phrases:
+        same_traits = _same_traits(new, old)
+        new = old.with_traits(new.traits)  # the same labels up to this CPU's int8 kernels: they stay
+        if m.encoders.get("sha256") == enc.sha256 and m.style_bank.get("phrases") == phrases and same_traits:
             log.info("%s: already banked with encoders %s (labels within %.0e here)", src, enc.sha256[:12], LABEL_ATOL)
             return m
     d = json.loads((src / B.MANIFEST_NAME).read_text(encoding="utf-8"))

@@ -337,7 +337,11 @@ def _cmd_data(args) -> int:
     from motions_runtime.paths import DATA_ENV
 
     root = args.root or bundled_data_dir()
-    if not root.is_dir():
+    try:
+        found = root.is_dir()
+    except OSError:  # e.g. a name too long for the file system
+        found = False
+    if not found:
         raise MotionsError(f"{root}: data folder not found" + ("" if args.root else f" (${DATA_ENV})"))
     skipped: list[tuple[str, str]] = []
     lib = logging.getLogger("motions_runtime")
@@ -412,7 +416,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except OSError as e:  # the output disk, a closed pipe, ...: one line, no traceback
         where = f"{e.filename}: " if getattr(e, "filename", None) else ""
-        print(f"motions-runtime: error: {where}{e.strerror or e}", file=sys.stderr)
+        print(f"motions-runtime: error: {where}{e.strerror or e}{_environment_note(str(e))}", file=sys.stderr)
         return 2
     except MemoryError:
         print("motions-runtime: error: out of memory (see the limits in docs/reliability.md)", file=sys.stderr)

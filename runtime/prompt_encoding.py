@@ -41,7 +41,7 @@ from __future__ import annotations
 import enum
 import logging
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -57,6 +57,7 @@ from motions_runtime.bundle import (
 )
 from motions_runtime.errors import FormatError, MotionsError
 from motions_runtime.onnx_session import Graph, Optimization, TensorSpec
+from motions_runtime.motion import Motion
 from motions_runtime.style_bank import TYPICAL_MOTION_MATCH, WEAK_MOTION_MATCH, LookupReport, StyleBank, load_bank
 
 log = logging.getLogger(__name__)
@@ -316,38 +317,20 @@ class PromptEncoder:
         return _unit(z, f"{os.fspath(path)}: video feature")
 
     def motion_code(self, path: str | os.PathLike) -> StyleCode:
-        """(f_p, μ, σ) of a human motion clip through ``style_encoder.onnx``."""
+        """(f_p, μ, σ) of a human motion clip through ``style_encoder.onnx``; or, when the
+        bank has a trait table and the clip's measured traits recognise a labelled style
+        (:meth:`style_bank.TraitTable.report`), the bank's code of that style, looked up as
+        a text prompt of it would be (``report.basis == "traits"``)."""
         from motions_runtime.features import motion_to_features
-        from motions_runtime.formats import load_motion
-        from motions_runtime.errors import ImplausibleMotionError
-        from motions_runtime.retarget import retarget_to_canonical
+        from motions_runtime.style_traits import traits
 
         path = Path(path)
-        if not path.is_file():
-            raise FormatError(path, "style motion file not found")
-        clip = load_motion(path)
         try:
             max_len = int(self.manifest.configs["style_model"]["encoder"]["max_len"])
         except (KeyError, TypeError):
             raise BundleError(self.manifest.path / "manifest.json",
                               "configs.style_model.encoder.max_len is missing (needed for motion prompts)") from None
-        fps = float(self.manifest.fps)
-        # crop before resampling: a clip of huge duration (Frame Time 1000 s) is never resampled whole
-        keep = int(np.ceil((max_len + 1) / fps * clip.fps)) + 1
-        if clip.num_frames > keep:
-            start = (clip.num_frames - keep) // 2
-            log.info("%s: style motion of %d frames cropped to its centre %d (E's longest window, %d frames at "
-                     "%g fps)", path, clip.num_frames, keep, max_len, fps)
-            clip = clip.slice(start, start + keep)
-        try:
-            canon = retarget_to_canonical(clip, source=path).resample(fps)
-        except ImplausibleMotionError:
-            raise  # not a standing human (a quadruped, no up): names the file and what was measured
-        except MotionsError as e:
-            raise FormatError(path, f"cannot retarget the style motion to the canonical skeleton: {e}") from None
-        if canon.num_frames > max_len:
-            start = (canon.num_frames - max_len) // 2
-            canon = canon.slice(start, start + max_len)
+        canon = canonical_prompt_motion(path, float(self.manifest.fps), max_len)
         feats = motion_to_features(canon, 1.0)  # (F, 147): canonical features, metres
         x = self.manifest.build_style_norm().normalize(feats)[None]  # (1, F, 147)
         out = self.style_encoder.run(motion=x)
@@ -356,6 +339,22 @@ class PromptEncoder:
             report = self._report(out["proj"][0], weak_below=WEAK_MOTION_MATCH, typical=TYPICAL_MOTION_MATCH)
             log.info("%s: nearest bank styles %s (match %.2f%s)", path, report.describe(), report.match,
                      ", weak" if report.weak else "")
+        table = self.bank.traits
+        if table is not None:
+            try:
+                found = table.report(traits(canon).vector())
+            except MotionsError as e:  # no legs / zero height: the encoder's code stands
+                log.info("%s: no traits measured (%s)", path, e)
+                found = None
+            if found is not None:
+                z = self.bank.style_vector(found.styles)
+                sb = self.manifest.style_bank
+                f_p, mu, sigma = self.bank.lookup(z, k=int(sb["k"]), temperature=float(sb["temperature"]))
+                match = report.match if report is not None else float("nan")
+                report = replace(found, match=match, weak_below=WEAK_MOTION_MATCH, typical=TYPICAL_MOTION_MATCH)
+                log.info("%s: recognised by its traits as %s (%.2f SD from the nearest labelled takes)", path,
+                         report.describe(), report.distance)
+                return StyleCode(f_p, mu, sigma, z=z, report=report)
         return StyleCode(out["f_p"][0], out["mu"][0], out["sigma"][0], report=report)
 
     def _report(self, z: np.ndarray, **bounds: float) -> LookupReport:
@@ -381,6 +380,42 @@ class PromptEncoder:
         log.info("%s: reached %s (match %.2f%s)", prompt.describe(), report.describe(), report.match,
                  ", weak" if report.weak else "")
         return StyleCode(f_p, mu, sigma, z=z, nearest=nearest, report=report)
+
+
+def canonical_prompt_motion(path: str | os.PathLike, fps: float, max_len: int) -> Motion:
+    """The canonical motion a motion prompt is read as: the file's clip, its centre
+    ``max_len`` frames at ``fps`` (the style encoder's longest window), retargeted to the
+    canonical skeleton (``retarget.retarget_to_canonical``), metres.
+
+    Raises:
+        FormatError: the file is missing, unreadable, or cannot be retargeted.
+        ImplausibleMotionError: the clip is not a standing human (a quadruped, no up).
+    """
+    from motions_runtime.errors import ImplausibleMotionError
+    from motions_runtime.formats import load_motion
+    from motions_runtime.retarget import retarget_to_canonical
+
+    path = Path(path)
+    if not path.is_file():
+        raise FormatError(path, "style motion file not found")
+    clip = load_motion(path)
+    # crop before resampling: a clip of huge duration (Frame Time 1000 s) is never resampled whole
+    keep = int(np.ceil((max_len + 1) / fps * clip.fps)) + 1
+    if clip.num_frames > keep:
+        start = (clip.num_frames - keep) // 2
+        log.info("%s: style motion of %d frames cropped to its centre %d (E's longest window, %d frames at "
+                 "%g fps)", path, clip.num_frames, keep, max_len, fps)
+        clip = clip.slice(start, start + keep)
+    try:
+        canon = retarget_to_canonical(clip, source=path).resample(fps)
+    except ImplausibleMotionError:
+        raise  # not a standing human (a quadruped, no up): names the file and what was measured
+    except MotionsError as e:
+        raise FormatError(path, f"cannot retarget the style motion to the canonical skeleton: {e}") from None
+    if canon.num_frames > max_len:
+        start = (canon.num_frames - max_len) // 2
+        canon = canon.slice(start, start + max_len)
+    return canon
 
 
 def _unit(v: np.ndarray, what: str) -> np.ndarray:

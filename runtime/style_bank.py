@@ -76,6 +76,11 @@ class LookupReport:
     match: float
     weak_below: float = WEAK_MATCH
     typical: float = TYPICAL_MATCH
+    #: "embedding": ``styles`` are the bank lookup's; "traits": a motion prompt recognised
+    #: by its measured traits (:class:`TraitTable`), ``styles`` are the table's weights and
+    #: ``distance`` its distance to the nearest style (RMS standard deviations)
+    basis: str = "embedding"
+    distance: float | None = None
 
     @property
     def weak(self) -> bool:
@@ -85,6 +90,91 @@ class LookupReport:
     def describe(self) -> str:
         """``"old 0.82, sad 0.11, tiptoe 0.07"``."""
         return ", ".join(f"{s} {w:.2f}" for s, w in self.styles)
+
+
+# --------------------------------------------------------------------------- traits
+#: The optional arrays of a bank with a trait table (:meth:`TraitTable.to_arrays`) -> ndim.
+TRAIT_ARRAYS: dict[str, int] = {"trait_styles": 1, "trait_contents": 1, "trait_mean": 2, "trait_scale": 1}
+#: A motion prompt whose traits lie within this distance (RMS over the traits of the
+#: difference in standard deviations) of a labelled style's mean is recognised by them.
+#: Measured 2026-12-21 on Bandai-Namco-Research-Motiondataset-2 (``python
+#: benchmarks/real_trait_table.py``, docs/evaluation.md "Motion prompts by their traits"): the
+#: 49 held-out takes lie 0.02-0.31 from their own style's mean (all 49 nearest to it); of 28
+#: human clips by other performers (DeepMimic, CMU, boxing, 0 A.D.) the nearest lie 0.29-0.58
+#: (walks and turns, all nearest "elderly"), the rest 0.76-4.8. The bound sits just above the
+#: held-out takes: a table of one performer per style recognises that performer's style,
+#: and a clip from elsewhere goes through the style encoder.
+TRAIT_MATCH = 0.35
+#: Softmax temperature (in the same distance) of the styles' weights.
+TRAIT_TEMPERATURE = 0.05
+
+
+@dataclass(frozen=True, eq=False)
+class TraitTable:
+    """Mean traits (``style_traits.TRAIT_NAMES``) of labelled takes per (style, content),
+    measured on their canonical retargets: ``styles`` / ``contents`` (M,), ``mean`` (M, T),
+    ``scale`` (T,) the per-trait standard deviation they are compared in."""
+
+    styles: tuple[str, ...]
+    contents: tuple[str, ...]
+    mean: np.ndarray
+    scale: np.ndarray
+
+    def __post_init__(self) -> None:
+        from motions_runtime.style_traits import TRAIT_NAMES
+
+        m = len(self.styles)
+        mean = np.asarray(self.mean, np.float64)
+        scale = np.asarray(self.scale, np.float64).reshape(-1)
+        if len(self.contents) != m or mean.shape != (m, len(TRAIT_NAMES)) or m < 1:
+            raise MotionsError(f"style bank: trait table must be ({m} >= 1, {len(TRAIT_NAMES)}) means for "
+                               f"{len(self.contents)} contents, got {mean.shape}")
+        if scale.shape != (len(TRAIT_NAMES),) or not np.all(np.isfinite(scale)) or np.any(scale <= 0):
+            raise MotionsError(f"style bank: trait_scale must be {len(TRAIT_NAMES)} positive numbers, got {scale.shape}")
+        if not np.all(np.isfinite(mean)):
+            raise MotionsError("style bank: trait_mean holds NaN or inf")
+        object.__setattr__(self, "styles", tuple(str(x) for x in self.styles))
+        object.__setattr__(self, "contents", tuple(str(x) for x in self.contents))
+        object.__setattr__(self, "mean", mean)
+        object.__setattr__(self, "scale", scale)
+
+    def distances(self, t: np.ndarray) -> np.ndarray:
+        """(M,) RMS over the traits of ``(mean - t) / scale`` for a trait vector t (T,)."""
+        t = np.asarray(t, np.float64).reshape(-1)
+        return np.sqrt((((self.mean - t) / self.scale) ** 2).mean(axis=1))
+
+    def report(self, t: np.ndarray, weak_above: float = TRAIT_MATCH,
+               temperature: float = TRAIT_TEMPERATURE) -> LookupReport | None:
+        """The styles a clip of traits t (T,) is recognised as (softmax over each style's
+        nearest content of ``-distance / temperature``), or None when its nearest style is
+        farther than ``weak_above`` (not one of the table's performers' styles)."""
+        d = self.distances(t)
+        if not np.isfinite(d).all():
+            return None
+        best: dict[str, float] = {}
+        for s, di in zip(self.styles, d):
+            best[s] = min(best.get(s, np.inf), float(di))
+        names = sorted(best, key=best.get)
+        if best[names[0]] > weak_above:
+            return None
+        w = np.exp(-(np.array([best[n] for n in names]) - best[names[0]]) / temperature)
+        w /= w.sum()
+        kept = tuple((n, float(wi)) for n, wi in list(zip(names, w))[:REPORT_TOP] if wi >= REPORT_MIN_WEIGHT)
+        return LookupReport(kept, float("nan"), basis="traits", distance=best[names[0]])
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        return {"trait_styles": np.array(self.styles), "trait_contents": np.array(self.contents),
+                "trait_mean": self.mean.astype(np.float32), "trait_scale": self.scale.astype(np.float32)}
+
+    @classmethod
+    def from_arrays(cls, d) -> "TraitTable | None":
+        keys = set(d.keys()) if hasattr(d, "keys") else set(d)
+        if not keys & set(TRAIT_ARRAYS):
+            return None
+        missing = sorted(set(TRAIT_ARRAYS) - keys)
+        if missing:
+            raise MotionsError(f"style bank: trait table lacks {missing}")
+        return cls(tuple(d["trait_styles"]), tuple(d["trait_contents"]), d["trait_mean"], d["trait_scale"])
 
 
 @dataclass(frozen=True, eq=False)
@@ -99,6 +189,7 @@ class StyleBank:
     styles: tuple[str, ...]
     label: np.ndarray | None = None   # (N, 384) style-phrase embeddings, or None
     text_weight: float = 0.0
+    traits: TraitTable | None = None  # labelled takes' mean traits, for motion prompts (or None)
 
     def __post_init__(self) -> None:
         n = len(self.styles)
@@ -162,23 +253,44 @@ class StyleBank:
         cos = self.scores(z)
         return [(self.styles[i], float(cos[i])) for i in np.argsort(-cos)[:k]]
 
+    def style_vector(self, weights: dict[str, float] | tuple[tuple[str, float], ...]) -> np.ndarray:
+        """The text-space vector (384,) of a mix of styles: the unit weighted sum of their
+        ``label`` rows (what their training phrases say), for a lookup as a text prompt of
+        those styles would make. ``MotionsError`` when no weighted style is in the bank."""
+        z = np.zeros(self.label.shape[1], np.float64)
+        for name, w in dict(weights).items():
+            rows = [i for i, s in enumerate(self.styles) if s == name]
+            if rows:
+                z += float(w) * self.label[rows[0]]
+        n = float(np.linalg.norm(z))
+        if not n > 1e-8:
+            raise MotionsError(f"style bank: none of the styles {sorted(dict(weights))} has a label in the bank")
+        return (z / n).astype(np.float32)
+
     def to_arrays(self) -> dict[str, np.ndarray]:
-        return {"proj": self.proj, "f_p": self.f_p, "mu": self.mu, "sigma": self.sigma,
-                "styles": np.array(self.styles), "label": self.label,
-                "text_weight": np.array(self.text_weight, np.float32)}
+        out = {"proj": self.proj, "f_p": self.f_p, "mu": self.mu, "sigma": self.sigma,
+               "styles": np.array(self.styles), "label": self.label,
+               "text_weight": np.array(self.text_weight, np.float32)}
+        return out | (self.traits.to_arrays() if self.traits is not None else {})
+
+    def with_traits(self, table: "TraitTable | None") -> "StyleBank":
+        """This bank with ``table`` as its trait table (None: without one)."""
+        return StyleBank(self.proj, self.f_p, self.mu, self.sigma, self.styles, self.label, self.text_weight, table)
 
     @classmethod
     def from_arrays(cls, d) -> "StyleBank":
         keys = set(d.keys()) if hasattr(d, "keys") else set(d)
         return cls(d["proj"], d["f_p"], d["mu"], d["sigma"], tuple(str(s) for s in d["styles"]),
                    d["label"] if "label" in keys else None,
-                   float(d["text_weight"]) if "text_weight" in keys else 0.0)
+                   float(d["text_weight"]) if "text_weight" in keys else 0.0,
+                   TraitTable.from_arrays(d))
 
 
 # --------------------------------------------------------------------------- reading
 #: the arrays of a bank file (``StyleBank.to_arrays``) -> their number of dimensions;
 #: the first five are required
-BANK_ARRAYS: dict[str, int] = {"proj": 2, "f_p": 2, "mu": 2, "sigma": 2, "styles": 1, "label": 2, "text_weight": 0}
+BANK_ARRAYS: dict[str, int] = {"proj": 2, "f_p": 2, "mu": 2, "sigma": 2, "styles": 1, "label": 2, "text_weight": 0,
+                               **TRAIT_ARRAYS}
 
 
 def check_bank_headers(path, zf) -> None:
@@ -196,7 +308,7 @@ def check_bank_headers(path, zf) -> None:
     missing = [k for k in list(BANK_ARRAYS)[:5] if k not in members]
     if missing:
         raise BundleError(path, f"style bank: missing arrays {missing}")
-    rows, total = {}, 0
+    rows, trows, total = {}, {}, 0
     for key, ndim in BANK_ARRAYS.items():
         if key not in members:
             continue
@@ -207,7 +319,7 @@ def check_bank_headers(path, zf) -> None:
             read = npf.read_array_header_1_0 if version == (1, 0) else npf.read_array_header_2_0
             shape, _, dtype = read(f)
             header = f.tell()
-        text = key == "styles"
+        text = key in ("styles", "trait_styles", "trait_contents")
         if dtype.hasobject or dtype.kind != ("U" if text else "f") or len(shape) != ndim:
             raise BundleError(path, f"style bank: {key} must be {ndim}-d {'text' if text else 'floats'}, "
                                     f"got {len(shape)}-d {dtype}")
@@ -217,7 +329,7 @@ def check_bank_headers(path, zf) -> None:
             raise BundleError(path, f"style bank: {key} declares shape {shape} of {dtype}, more than the file holds "
                                     f"or the limit of {limits.MAX_INPUT_BYTES} bytes")
         if ndim:
-            rows[key] = shape[0]
+            (trows if key in TRAIT_ARRAYS else rows)[key] = shape[0]
         if ndim == 2 and not 1 <= shape[1] <= limits.MAX_BUNDLE_DIM:
             raise BundleError(path, f"style bank: {key} has {shape[1]} columns, outside 1..{limits.MAX_BUNDLE_DIM}")
     n = rows["proj"]
@@ -227,6 +339,10 @@ def check_bank_headers(path, zf) -> None:
     odd = {k: r for k, r in rows.items() if r != n}
     if odd:
         raise BundleError(path, f"style bank: proj has {n} rows but {odd}")
+    m = {k: r for k, r in trows.items() if k != "trait_scale"}
+    if len(set(m.values())) > 1 or any(not 1 <= r <= limits.MAX_BANK_ENTRIES for r in m.values()):
+        raise BundleError(path, f"style bank: the trait table's arrays disagree in rows or exceed "
+                                f"{limits.MAX_BANK_ENTRIES}: {m}")
 
 
 def read_bank_arrays(path) -> dict[str, np.ndarray]:

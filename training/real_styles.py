@@ -392,3 +392,67 @@ def real_profiles(path: str | os.PathLike | None = None) -> dict[str, StyleProfi
     except MotionsError as e:
         raise FormatError(p, str(e)) from None
     return {s: dataclasses.replace(f, standing=standing_posture(f)) for s, f in fitted.items()}
+
+
+# --------------------------------------------------------------------------- trait table
+#: The committed trait table of the training takes (:func:`real_trait_table`).
+TRAITS_FILE = "data/real_styles/bandai-namco-2-traits.json"
+TRAITS_FORMAT = "motions-real-traits/1"
+#: How the takes are read for the table: as a motion prompt of a bundle at this rate with
+#: the style encoder's longest window (``prompt_encoding.canonical_prompt_motion``).
+TRAIT_FPS = 30.0
+TRAIT_MAX_LEN = 240
+
+
+def prompt_traits(path: str | os.PathLike, fps: float = TRAIT_FPS, max_len: int = TRAIT_MAX_LEN) -> np.ndarray:
+    """The traits (len(TRAIT_NAMES),) of a motion file read as a motion prompt is."""
+    from motions_runtime.prompt_encoding import canonical_prompt_motion
+
+    return traits(canonical_prompt_motion(path, fps, max_len)).vector()
+
+
+def build_trait_table(records: Sequence[StyleRecord]) -> "TraitTable":
+    """The :class:`style_bank.TraitTable` of ``records`` (the training takes): mean traits
+    per (style, content) of the takes read as motion prompts, compared in the per-trait
+    standard deviation over all of them."""
+    from motions_runtime.style_bank import TraitTable
+
+    if not records:
+        raise MotionsError("a trait table needs at least one labelled take")
+    x = np.array([prompt_traits(r.path) for r in records])                    # (R, T)
+    keys = sorted({(r.style, r.content) for r in records})
+    mean = np.array([x[[i for i, r in enumerate(records) if (r.style, r.content) == k]].mean(axis=0) for k in keys])
+    scale = np.maximum(x.std(axis=0), 1e-6)
+    return TraitTable(tuple(k[0] for k in keys), tuple(k[1] for k in keys), mean, scale)
+
+
+def trait_table_to_dict(table: "TraitTable", source: str) -> dict:
+    from motions_runtime.style_traits import TRAIT_NAMES
+
+    return {"format": TRAITS_FORMAT, "source": source, "license": "CC BY-NC 4.0 (derived from "
+            "Bandai-Namco-Research-Motiondataset-2)", "traits": list(TRAIT_NAMES),
+            "scale": [round(float(v), 6) for v in table.scale],
+            "entries": [{"style": s, "content": c, "mean": [round(float(v), 6) for v in m]}
+                        for s, c, m in zip(table.styles, table.contents, table.mean)]}
+
+
+def real_trait_table(path: str | os.PathLike | None = None) -> "TraitTable":
+    """The committed trait table (``TRAITS_FILE``; derived from CC BY-NC 4.0 data).
+
+    Raises:
+        FormatError: the file is missing, not JSON, of another format, or its numbers are bad.
+    """
+    from motions_runtime.errors import read_json_file
+    from motions_runtime.style_bank import TraitTable
+    from motions_runtime.style_traits import TRAIT_NAMES
+
+    p = project_path(TRAITS_FILE) if path is None else Path(path)
+    doc = read_json_file(p, "real-style trait table")
+    if not isinstance(doc, dict) or doc.get("format") != TRAITS_FORMAT or doc.get("traits") != list(TRAIT_NAMES):
+        raise FormatError(p, f"not a {TRAITS_FORMAT} file of the traits {list(TRAIT_NAMES)}")
+    try:
+        e = doc["entries"]
+        return TraitTable(tuple(x["style"] for x in e), tuple(x["content"] for x in e),
+                          np.array([x["mean"] for x in e], np.float64), np.array(doc["scale"], np.float64))
+    except (KeyError, TypeError, ValueError, MotionsError) as err:
+        raise FormatError(p, f"bad trait table: {err}") from None

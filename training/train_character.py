@@ -112,6 +112,8 @@ class CharacterTrainConfig:
     cyclic: bool | None = None       # crops wrap across the clip's seam (ClipSampler); None: when it loops
     style_cond: bool = True          # body_parts: the style also conditions the encoder and root net
     drop_path: float | None = 0.1    # QnA stochastic depth for CPU budgets (None = the preset's 0.5, SinMDM's)
+    qna_window: int | None = None    # frames each QnA layer sees (odd; None = the preset's 3)
+    qna_blocks: int | None = None    # QnA blocks (None = the preset's); receptive field 1 + blocks·(window - 1)
     absolute_time: bool = False      # ours: no absolute frame position in D or the decoder (True = paper)
     # "operators": every style's target is a hand-written profile (char_styles.PROFILES);
     # "real": the 7 real styles (style_library.REAL_STYLES) take profiles fitted to real
@@ -152,8 +154,10 @@ class CharacterTrainConfig:
         over = dict(use_tet=self.use_tet, use_gcl=self.use_gcl, clip_style=self.clip_style,
                     style_cond=self.style_cond and self.style_target == "body_parts",
                     absolute_time=self.absolute_time, time_code=self.absolute_time, translated=layout.translated)
-        if self.drop_path is not None:
-            over["qna"] = {"drop_path": self.drop_path}
+        qna = {k: v for k, v in (("drop_path", self.drop_path), ("window", self.qna_window),
+                                 ("blocks", self.qna_blocks)) if v is not None}
+        if qna:
+            over["qna"] = qna
         return over
 
 
