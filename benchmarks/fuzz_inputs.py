@@ -65,7 +65,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "data"
 BUNDLE = ROOT / "models" / "bundles" / "wuson-walk"
-KINDS = ("glb", "gltf", "bvh", "deepmimic", "egg", "manifest", "image", "gif", "bank")
+#: the kinds that run commands in processes of their own (section "command kinds" below)
+COMMAND_KINDS = ("concurrent", "signal", "env")
+KINDS = ("glb", "gltf", "bvh", "deepmimic", "egg", "manifest", "image", "gif", "bank") + COMMAND_KINDS
 MEMORY_OK = 1 << 30  # peak RSS a case may reach (1 GiB)
 
 
@@ -130,6 +132,11 @@ def build_seeds(folder: Path) -> dict[str, dict[str, bytes]]:
     frames[0].save(buf, format="GIF", save_all=True, append_images=frames[1:], duration=50, loop=0)
     seeds["gif"] = {"style.gif": buf.getvalue()}
     seeds["bank"] = {"style_bank.npz": (BUNDLE / "style_bank.npz").read_bytes()}
+    # the command kinds' inputs (unmutated: what is hostile there is the timing or the environment)
+    seeds["concurrent"] = {"char.glb": glb}
+    seeds["signal"] = {"char.glb": glb}
+    seeds["env"] = {"char.glb": glb, "clip.bvh": seeds["bvh"]["clip.bvh"], "style.png": seeds["image"]["style.png"],
+                    "style.gif": seeds["gif"]["style.gif"], **seeds["deepmimic"]}
     z = zlib.compressobj(1)
     chunk = b" 0" * (1 << 19)
     seeds["_bomb"] = {"bomb": z.compress(b"<Table> {") + b"".join(z.compress(chunk) for _ in range(70)) + z.flush()}
@@ -287,10 +294,14 @@ class Case:
     what: str
     links: dict[str, str] = field(default_factory=dict)
     fifos: list[str] = field(default_factory=list)
+    plan: dict = field(default_factory=dict)  # the command kinds: what to run and when (JSON-able)
 
 
 def make_case(index: int, kind: str, seeds: dict, rng: random.Random) -> Case:
     files = dict(seeds[kind])
+    if kind in COMMAND_KINDS:
+        plan, what = make_plan(kind, rng)
+        return Case(index, kind, files, what, plan=plan)
     main = next(iter(files))
     links: dict[str, str] = {}
     fifos: list[str] = []
@@ -435,9 +446,595 @@ def mutate_npz(data: bytes, rng: random.Random) -> tuple[bytes, str]:
     return buf.getvalue(), what
 
 
+# =============================================================================== command kinds
+# concurrent, signal and env run real commands (``motions-runtime stylize`` in-process with the
+# sampling replaced by a fixed clip, as tests/test_hostile_inputs.py's ``_fake_stylize`` does,
+# and the atomic writers) in processes forked from the case process, and judge what is left.
+
+SIGNAL_HOOKS = ("tmp-open-before", "tmp-open-after", "save-midway", "replace-before", "replace-after", "tmp-unlink")
+CONCURRENT_OPS = ("stylize", "stylize+bvh", "glb", "bvh", "bytes")
+ENV_COMMANDS = ("info", "data", "bundle", "read", "stylize")
+ENV_NUMBERS = ["", " ", "0", "-1", "-5", "1", "2", "nan", "NaN", "inf", "-inf", "1e309", "1e6", "2.5", "abc", "0x10",
+               "1_000", "\u0663", " 12 ", "9" * 5000, "99999999999999999999999", "1e-300", "5\n6", "+7", "007",
+               "\udcff\udcfe", "12\udcff", "\u202e1"]
+ENV_PATHS = ["", " ", "/nonexistent/motions", "{f}/afile.txt", "{f}/fifo", "/dev/null", "{f}/noperm", "{f}/loop",
+             "{f}/" + "n" * 300, "{f}/\udcff\udcfe", "{f}/nope:{f}:/nonexistent", "~", "relative/dir", "{f}/bad-bundles",
+             "{f}/good-data", "{f}/new\nline", "/"]
+#: set by run_cases before forking: the seed clip (hawk's first animation), the Wuson skeleton,
+#: the signal command's wall time and the bytes every writer's output must have
+_PRE: dict = {}
+_TIME_CAP: list = [20.0]  # the case's CPU cap (set in _child): a command kind's wall limit is 2x it
+_RESULT_FD: list = [None]  # the case process's result pipe (set in _child), closed in its own children
+
+
+class CaseFailure(Exception):
+    """A command kind's case broke a promise: ``outcome`` classifies it as the other kinds
+    are classified (traceback, hang, partial, contract)."""
+
+    def __init__(self, outcome: str, message: str, where: str = ""):
+        super().__init__(message)
+        self.outcome, self.where = outcome, where
+
+
+def make_plan(kind: str, rng: random.Random) -> tuple[dict, str]:
+    """What a command kind's case runs (JSON-able), and its one-line description."""
+    if kind == "concurrent":
+        op, n = rng.choice(CONCURRENT_OPS), rng.choice([2, 2, 3, 4])
+        plan = {"op": op, "writers": n, "reader": rng.random() < 0.4, "existing": rng.random() < 0.5,
+                "jitter_ms": rng.choice([0, 0, 1, 5])}
+        what = (f"{n} x {op}{' + reader' if plan['reader'] else ''}{', over an old output' if plan['existing'] else ''}"
+                f", jitter {plan['jitter_ms']} ms")
+        return plan, what
+    if kind == "signal":
+        plan = {"sig": rng.choice(["SIGINT", "SIGTERM"]), "bvh": rng.random() < 0.5, "existing": rng.random() < 0.25}
+        if rng.random() < 0.6:
+            plan["delay"] = round(rng.uniform(0.0, 1.3), 4)  # x the command's own wall time
+            when = f"after {plan['delay']:.2f} x its run time"
+        else:
+            plan["hook"], plan["call"] = rng.choice(SIGNAL_HOOKS), rng.choice([1, 1, 2, 3])
+            when = f"at {plan['hook']} #{plan['call']}"
+        what = (f"{plan['sig']} {when} to stylize -o out.glb{' --bvh out.bvh' if plan['bvh'] else ''}"
+                f"{' over an old output' if plan['existing'] else ''}")
+        return plan, what
+    from motions_runtime import limits, paths
+
+    limit_vars = sorted(v for v, _, _ in limits._FROM_ENV.values())
+    path_vars = [paths.MODELS_ENV, paths.ENCODERS_ENV, paths.DATA_ENV]
+    env = {}
+    for _ in range(rng.choice([1, 1, 2, 3])):
+        if rng.random() < 0.6:
+            env[rng.choice(limit_vars)] = rng.choice(ENV_NUMBERS)
+        else:
+            var = rng.choice(path_vars)
+            choices = [v for v in ENV_PATHS if not (var == paths.DATA_ENV and v == "/")]  # `data` walks it all
+            env[var] = rng.choice(choices)
+    cmd = rng.choice(ENV_COMMANDS)
+    plan = {"env": env, "command": cmd, "reader": rng.choice(["glb", "bvh", "deepmimic", "image", "gif", "bank"])}
+    shown = ", ".join(f"{k}={v[:24]!r}" for k, v in env.items())
+    return plan, f"{cmd}{' ' + plan['reader'] if cmd == 'read' else ''} with {shown}"
+
+
+def _spawn(folder: Path, name: str, fn) -> int:
+    """Fork a process that runs ``fn() -> exit code`` as a console script does (Python's
+    own SIGINT handler, SIGTERM's default action, an uncaught exception printed as a
+    traceback, exit 1), its stdout / stderr in ``folder/name.out`` / ``.err``."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    pid = os.fork()
+    if pid:
+        return pid
+    code = 1
+    try:
+        for fd, ext in ((1, "out"), (2, "err")):
+            f = os.open(folder / f"{name}.{ext}", os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+            os.dup2(f, fd)
+            os.close(f)
+        # the standard streams of a fresh process (pytest's capture objects are inherited otherwise)
+        sys.stdout = open(1, "w", encoding="utf-8", errors="strict", closefd=False)
+        sys.stderr = open(2, "w", encoding="utf-8", errors="backslashreplace", closefd=False, buffering=1)
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        if _RESULT_FD[0] is not None:
+            os.close(_RESULT_FD[0])  # the case's result pipe: the harness reads it to its end
+        code = fn()
+    except SystemExit as e:
+        code = e.code if isinstance(e.code, int) else 1
+    except BaseException:  # noqa: BLE001 - what the interpreter does with an uncaught exception
+        traceback.print_exc()
+        code = 1
+    finally:
+        try:
+            sys.stdout.flush()
+            sys.stderr.flush()
+        finally:
+            os._exit(code if isinstance(code, int) else 1)
+
+
+def _reap(pids: list[int], seconds: float) -> dict[int, int]:
+    """pid -> exit code (negative: killed by that signal) of every pid, within ``seconds``
+    of wall time; past it every one left is killed and the case is a hang."""
+    deadline, out = time.monotonic() + seconds, {}
+    while len(out) < len(pids):
+        for pid in pids:
+            if pid not in out:
+                got, status = os.waitpid(pid, os.WNOHANG)
+                if got:
+                    out[pid] = os.waitstatus_to_exitcode(status)
+        if len(out) < len(pids):
+            if time.monotonic() > deadline:
+                for pid in pids:
+                    if pid not in out:
+                        os.kill(pid, signal.SIGKILL)
+                        os.waitpid(pid, 0)
+                raise CaseFailure("hang", f"a command ran over {seconds:.0f} s of wall time")
+            time.sleep(0.002)
+    return out
+
+
+def _lines(path: Path) -> list[str]:
+    try:
+        return [ln for ln in path.read_text(errors="backslashreplace").splitlines() if ln.strip()]
+    except OSError:
+        return []
+
+
+def _check_stderr(folder: Path, name: str) -> list[str]:
+    """The non-empty stderr lines of process ``name``; a traceback there is a CaseFailure."""
+    err = _lines(folder / f"{name}.err")
+    if any(ln.startswith("Traceback") for ln in err):
+        raise CaseFailure("traceback", f"{name}: {err[-1][:200]}", where=next(
+            (ln.strip() for ln in reversed(err) if ln.strip().startswith("File ")), ""))
+    return err
+
+
+def _writer_motion(i: int):
+    """The clip writer ``i`` writes: the seed clip moved i x 0.25 along x (each writer's
+    output differs)."""
+    import numpy as np
+
+    m = _PRE["motion"]
+    return m.replace(name=f"w{i}", root_pos=m.root_pos + np.array([0.25 * i, 0.0, 0.0]))
+
+
+def _stylize_argv(folder: Path, name: str, bvh: bool) -> list[str]:
+    return (["stylize", str(folder / "char.glb"), "--style", "walk", "--name", name, "-o", str(folder / "out.glb")]
+            + (["--bvh", str(folder / "out.bvh")] if bvh else []))
+
+
+def _cli_stylize(argv: list[str], motion) -> int:
+    """``motions-runtime stylize`` in this process, its sampling replaced by ``motion``."""
+    import motions_runtime.stylize as S
+    from motions_runtime import cli
+
+    S.stylize = lambda *a, **k: [motion]
+    return cli.main(argv)
+
+
+def _write_op(op: str, folder: Path, i: int) -> int:
+    """Writer ``i`` of a concurrent case: its output(s) of ``op``, exit code."""
+    from motions_runtime.fileio import atomic_write_bytes
+    from motions_runtime.formats.bvh import write_bvh
+    from motions_runtime.formats.gltf import add_animations
+
+    if op.startswith("stylize"):
+        return _cli_stylize(_stylize_argv(folder, f"w{i}", op.endswith("bvh")), _writer_motion(i))
+    if op == "glb":
+        add_animations(folder / "char.glb", folder / "out.glb", [_writer_motion(i)], [f"w{i}"])
+    elif op == "bvh":
+        write_bvh(folder / "out.bvh", _writer_motion(i))
+    else:
+        atomic_write_bytes(folder / "out.bin", _payload(i))
+    return 0
+
+
+def _payload(i: int) -> bytes:
+    return bytes([65 + i]) * (1 << 18) + b"end of writer %d" % i
+
+
+def _op_outputs(op: str) -> list[str]:
+    return {"stylize": ["out.glb"], "stylize+bvh": ["out.glb", "out.bvh"], "glb": ["out.glb"], "bvh": ["out.bvh"],
+            "bytes": ["out.bin"]}[op]
+
+
+def _read_back(path: Path) -> None:
+    """Read an output with the product's own reader (raises on a bad file)."""
+    from motions_runtime.formats.bvh import read_bvh
+    from motions_runtime.formats.gltf import read_gltf
+
+    if path.suffix == ".glb":
+        read_gltf(path)
+    elif path.suffix == ".bvh":
+        read_bvh(path)
+    elif path.read_bytes() not in [_payload(i) for i in range(4)] + [_old_output("out.bin")]:
+        raise ValueError(f"{path.name}: not a writer's payload")
+
+
+def _digest(path: Path) -> str | None:
+    try:
+        return hashlib.sha256(path.read_bytes()).hexdigest()
+    except FileNotFoundError:
+        return None
+
+
+def _old_output(name: str) -> bytes:
+    """The file an output replaces in the cases that start with one (a valid old version)."""
+    return {"out.glb": (DATA / "characters" / "zeroad" / "hawk.glb").read_bytes(),
+            "out.bvh": (DATA / "human" / "cmu" / "01_01.bvh").read_bytes(), "out.bin": b"old"}[name]
+
+
+def _jitter(rng: random.Random, ms: float) -> None:
+    """Random sleeps (up to ``ms``) before the atomic writer creates and renames its
+    temporary file, so that concurrent writers interleave at those instants."""
+    if not ms:
+        return
+    from motions_runtime import fileio
+
+    real_open, real_replace = os.open, os.replace
+
+    def open_(path, flags, mode=0o777, **kw):
+        if str(path).endswith(".tmp"):
+            time.sleep(rng.uniform(0, ms / 1000))
+        return real_open(path, flags, mode, **kw)
+
+    def replace(src, dst, **kw):
+        time.sleep(rng.uniform(0, ms / 1000))
+        return real_replace(src, dst, **kw)
+
+    fileio.os.open, fileio.os.replace = open_, replace  # fileio.os is os: this process only
+
+
+def _reader(op: str, folder: Path, allowed: set[str], may_miss: bool) -> int:
+    """Read the output over and over while the writers run: every read is a whole file
+    that the product's reader accepts and that one writer (or the old version) wrote."""
+    path = folder / _op_outputs(op)[0]
+    for k in range(40):
+        try:
+            data = path.read_bytes()
+        except FileNotFoundError:
+            if not may_miss:
+                print(f"read {k}: {path.name} missing while an old version was there", file=sys.stderr)
+                return 3
+            continue
+        if hashlib.sha256(data).hexdigest() not in allowed:
+            print(f"read {k}: {path.name} of {len(data)} bytes is no writer's whole file", file=sys.stderr)
+            return 3
+        try:
+            _read_back(path)
+        except FileNotFoundError:
+            pass
+        except Exception as e:  # noqa: BLE001 - any refusal of a whole file is the failure
+            print(f"read {k}: {type(e).__name__}: {str(e)[:160]}".replace("\n", " "), file=sys.stderr)
+            return 3
+    return 0
+
+
+def _run_concurrent(folder: Path, plan: dict, time_cap: float) -> tuple[str, str]:
+    op, n = plan["op"], plan["writers"]
+    outputs = _op_outputs(op)
+    expected = {name: _PRE["digests"][op][name][:n] for name in outputs}
+    if plan["existing"]:
+        for name in outputs:
+            (folder / name).write_bytes(_old_output(name))
+    allowed = set(expected[outputs[0]]) | ({hashlib.sha256(_old_output(outputs[0])).hexdigest()}
+                                           if plan["existing"] else set())
+    go_r, go_w = os.pipe()
+
+    def start(fn):
+        def run():
+            os.close(go_w)
+            os.read(go_r, 1)  # every process starts at once
+            return fn()
+        return run
+
+    pids = []
+    for i in range(n):
+        def writer(i=i):
+            _jitter(random.Random(f"{folder.name}-{i}"), plan["jitter_ms"])
+            return _write_op(op, folder, i)
+        pids.append(_spawn(folder, f"w{i}", start(writer)))
+    if plan["reader"]:
+        pids.append(_spawn(folder, "r", start(lambda: _reader(op, folder, allowed, not plan["existing"]))))
+    os.close(go_r)
+    os.write(go_w, b"x" * len(pids))
+    os.close(go_w)
+    codes = _reap(pids, 2 * time_cap)
+    ok = []
+    for i, pid in enumerate(pids):
+        name = f"w{i}" if i < n else "r"
+        err = _check_stderr(folder, name)
+        if codes[pid] == 0 and (name == "r" or not err):
+            ok.append(i)
+        elif name != "r" and codes[pid] == 2 and len(err) == 1:
+            continue  # a one-line MotionsError: allowed, the others still decide the output
+        else:
+            raise CaseFailure("contract", f"{name} exit {codes[pid]}: {' | '.join(err)[:200]}")
+    for name in outputs:
+        d = _digest(folder / name)
+        from_writers = [i for i in ok if i < n and expected[name][i] == d]
+        if len(from_writers) != 1:
+            raise CaseFailure("contract", f"{name} ({'missing' if d is None else d[:12]}) is not the whole output "
+                                          f"of exactly one writer")
+        try:
+            _read_back(folder / name)
+        except Exception as e:  # noqa: BLE001
+            raise CaseFailure("contract", f"{name} does not read back: {type(e).__name__}: {str(e)[:150]}") from None
+    return "ok", f"{op}: all exit 0" if len(ok) == len(pids) else f"{op}: some exit 2"
+
+
+def _signal_hook(plan: dict):
+    """Make this process signal itself at the instant ``plan['hook']`` names (its
+    ``plan['call']``-th occurrence), the way tests/test_hostile_inputs.py does."""
+    from motions_runtime import fileio
+
+    sig = signal.Signals[plan["sig"]]
+    hook, nth = plan["hook"], plan["call"]
+    count = [0]
+
+    def due() -> bool:
+        count[0] += 1
+        return count[0] == nth
+
+    real_open, real_replace, real_unlink = os.open, os.replace, os.unlink
+    if hook.startswith("tmp-open"):
+        def open_(path, flags, mode=0o777, **kw):
+            if not str(path).endswith(".tmp") or not due():
+                return real_open(path, flags, mode, **kw)
+            if hook == "tmp-open-before":
+                os.kill(os.getpid(), sig)
+            fd = real_open(path, flags, mode, **kw)
+            if hook == "tmp-open-after":
+                os.kill(os.getpid(), sig)
+            return fd
+        fileio.os.open = open_
+    elif hook.startswith("replace"):
+        def replace(src, dst, **kw):
+            if not due():
+                return real_replace(src, dst, **kw)
+            if hook == "replace-before":
+                os.kill(os.getpid(), sig)
+            real_replace(src, dst, **kw)
+            if hook == "replace-after":
+                os.kill(os.getpid(), sig)
+        fileio.os.replace = replace
+    elif hook == "tmp-unlink":  # as the cleanup runs (CPython acts on it once the call returns)
+        def unlink(path, **kw):
+            if not str(path).endswith(".tmp") or not due():
+                return real_unlink(path, **kw)
+            try:
+                real_unlink(path, **kw)
+            finally:
+                os.kill(os.getpid(), sig)
+        fileio.os.unlink = unlink
+    else:  # save-midway: half a file written, then the signal (test_sigterm_while_writing_...)
+        import pygltflib
+
+        real = pygltflib.GLTF2.save_binary
+
+        def save_binary(self, path):
+            if due():
+                Path(path).write_bytes(b"glTF partial")
+                os.kill(os.getpid(), sig)
+            return real(self, path)
+        pygltflib.GLTF2.save_binary = save_binary
+
+
+def _run_signal(folder: Path, plan: dict, time_cap: float) -> tuple[str, str]:
+    outputs = ["out.glb"] + (["out.bvh"] if plan["bvh"] else [])
+    old = {}
+    if plan["existing"]:
+        for name in outputs:
+            old[name] = _old_output(name)
+            (folder / name).write_bytes(old[name])
+    sig = signal.Signals[plan["sig"]]
+    key = "stylize+bvh" if plan["bvh"] else "stylize"
+
+    motion, argv = _writer_motion(0), _stylize_argv(folder, "s", plan["bvh"])  # before the fork: not the command's
+
+    def command():
+        if "hook" in plan:
+            _signal_hook(plan)
+        return _cli_stylize(argv, motion)
+
+    pid = _spawn(folder, "cmd", command)
+    if "delay" in plan:
+        time.sleep(plan["delay"] * _PRE["signal_seconds"])
+        os.kill(pid, sig)  # a zombie if it finished: nothing happens
+    code = _reap([pid], 2 * time_cap)[pid]
+    err = _check_stderr(folder, "cmd")
+    new = [n for n in outputs if (folder / n).exists() and (folder / n).read_bytes() != old.get(n)]
+    for n in new:
+        if _digest(folder / n) != _PRE["digests"][f"signal {key}"][n][0]:
+            raise CaseFailure("partial", f"{n} is not the whole output (exit {code})")
+    if code == 0:
+        if len(new) != len(outputs):
+            raise CaseFailure("contract", f"exit 0 but only {new} of {outputs} written")
+        return "ok", "finished: exit 0"
+    want = {signal.SIGINT: 130, signal.SIGTERM: 143}[sig]
+    if code == want:
+        if len(err) != 1:
+            raise CaseFailure("contract", f"exit {code} with {len(err)} stderr lines: {' | '.join(err)[:200]}")
+        if new and "no output written" in err[0]:
+            raise CaseFailure("contract", f"exit {code} says {err[0]!r} but left {new}")
+        if "before that" in err[0] and len(new) != len(outputs):
+            raise CaseFailure("contract", f"exit {code} says {err[0]!r} but only {new} are new")
+        return "ok", f"exit {code}, {'outputs complete' if new else 'no new output'}"
+    if code == -sig:  # the signal's default action: before the CLI's handler is set or after it is restored
+        if err or new not in ([], outputs):
+            raise CaseFailure("contract", f"killed by {sig.name} leaving {new}, stderr {err[:2]}")
+        return "ok", f"killed by {sig.name} (default action), {'outputs complete' if new else 'no new output'}"
+    raise CaseFailure("contract", f"{sig.name}: exit {code}, stderr {' | '.join(err)[:200]}")
+
+
+def _env_places(folder: Path) -> None:
+    """The places the env kind's path values name (beside the case's inputs)."""
+    (folder / "afile.txt").write_text("not a folder\n")
+    if not (folder / "fifo").exists():
+        os.mkfifo(folder / "fifo")
+    (folder / "noperm").mkdir()
+    (folder / "noperm" / "manifest.json").write_text("{}")
+    os.chmod(folder / "noperm", 0)
+    os.symlink("loop", folder / "loop")
+    (folder / os.fsdecode(b"\xff\xfe")).mkdir()
+    (folder / "new\nline").mkdir()
+    bad = folder / "bad-bundles"
+    for name, text in (("garbage", "{not json"), ("empty", "{}"), ("list", "[1, 2]")):
+        (bad / name).mkdir(parents=True)
+        (bad / name / "manifest.json").write_text(text)
+    (bad / "dir-manifest" / "manifest.json").mkdir(parents=True)
+    (bad / "manifest.json.d").mkdir()
+    good = folder / "good-data"
+    good.mkdir()
+    (good / "clip.bvh").write_bytes((folder / "clip.bvh").read_bytes())
+    (good / "bad.bvh").write_text("HIERARCHY\n")
+
+
+def _env_command(folder: Path, plan: dict, env_vars: list[str]) -> tuple[int, list[str]]:
+    """Run the env case's command in this process: (exit code, stderr lines); an API
+    call's MotionsError is exit 2 with its message as the one line."""
+    from motions_runtime import cli, paths
+    from motions_runtime.errors import MotionsError
+
+    cmd = plan["command"]
+    out = io.TextIOWrapper(io.BytesIO(), encoding="utf-8", errors="strict")  # as sys.stdout is in a UTF-8 locale
+    err = io.TextIOWrapper(io.BytesIO(), encoding="utf-8", errors="backslashreplace", write_through=True)
+    if cmd == "data" and paths.DATA_ENV not in plan["env"]:
+        os.environ[paths.DATA_ENV] = str(folder / "good-data")
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            if cmd == "info":
+                rc = cli.main(["info", str(BUNDLE)])
+            elif cmd == "data":
+                rc = cli.main(["data"])
+            elif cmd == "stylize":
+                rc = _cli_stylize(_stylize_argv(folder, "e", True), _writer_motion(0))
+            elif cmd == "bundle":
+                from motions_runtime.bundle import find_encoders, load_bundle_manifest
+                from motions_runtime.stylize import find_bundle
+
+                found = find_bundle(_PRE["wuson_skeleton"], "Testwuson.glb")
+                find_encoders(load_bundle_manifest(found).encoders["sha256"])
+                rc = 0
+            else:
+                _env_read(folder, plan["reader"])
+                rc = 0
+            out.flush()
+    except MotionsError as e:
+        return 2, [str(e)]
+    err.seek(0)
+    return rc, [ln for ln in err.buffer.getvalue().decode("utf-8", "replace").splitlines() if ln.strip()]
+
+
+def _env_read(folder: Path, reader: str) -> None:
+    from motions_runtime.formats.bvh import read_bvh, write_bvh
+    from motions_runtime.formats.deepmimic import read_deepmimic
+    from motions_runtime.formats.gltf import add_animations, read_gltf
+    from motions_runtime.prompts import load_image, load_video_frames
+    from motions_runtime.style_bank import load_bank
+
+    if reader == "glb":
+        m = next(iter(read_gltf(folder / "char.glb").animations.values()))
+        add_animations(folder / "char.glb", folder / "out.glb", [m.replace(name="env_added")])
+    elif reader == "bvh":
+        write_bvh(folder / "out.bvh", read_bvh(folder / "clip.bvh"))
+    elif reader == "deepmimic":
+        read_deepmimic(folder / "clip.txt", folder / "humanoid.urdf")
+    elif reader == "image":
+        load_image(folder / "style.png")
+    elif reader == "gif":
+        load_video_frames(folder / "style.gif")
+    else:
+        load_bank(BUNDLE / "style_bank.npz")
+
+
+def _run_env(folder: Path, plan: dict) -> tuple[str, str]:
+    from motions_runtime import limits
+
+    _env_places(folder)
+    for var, value in plan["env"].items():
+        os.environb[var.encode()] = os.fsencode(value.replace("{f}", str(folder)))
+    for name in limits._FROM_ENV:  # the limits are read from the environment on first use: forget the harness's
+        limits.__dict__.pop(name, None)
+    rc, err = _env_command(folder, plan, list(plan["env"]))
+    left = [p.name for p in folder.iterdir() if p.name.startswith("out.")]
+    if rc != 0 and left:
+        raise CaseFailure("partial", f"exit {rc} left {left}")
+    if rc == 0:
+        return "ok", f"{plan['command']}: works"
+    if rc != 2 or len(err) != 1:
+        raise CaseFailure("multiline" if rc == 2 else "contract", f"exit {rc}: {' | '.join(err)[:200]}")
+    if plan["command"] in ("info", "data", "stylize") and not any(var in err[0] for var in plan["env"]):
+        raise CaseFailure("contract", f"the error names none of {sorted(plan['env'])}: {err[0][:200]}")
+    if err[0].startswith("$") and not any(err[0].startswith(f"${var}=") for var in plan["env"]):
+        raise CaseFailure("contract", f"a setting error about a variable not set: {err[0][:200]}")
+    named = any(var in err[0] for var in plan["env"])
+    return "ok", f"{plan['command']}: one-line error{' naming the variable' if named else ''}"
+
+
+def run_command_kind(kind: str, folder: Path, plan: dict, time_cap: float = 20.0) -> tuple[str, str]:
+    """Run a command kind's case in ``folder`` (its processes forked from this one)."""
+    if kind == "concurrent":
+        return _run_concurrent(folder, plan, time_cap)
+    if kind == "signal":
+        return _run_signal(folder, plan, time_cap)
+    return _run_env(folder, plan)
+
+
+def prepare_command_kinds(base: Path) -> None:
+    """Before forking the cases (``_PRE``): the seed clip and the Wuson skeleton, the sha256
+    of every output each concurrent writer and the signal command write (each made alone in
+    a fresh folder by the same forked processes the cases use), and the signal command's
+    wall time (the median of those runs)."""
+    if _PRE:
+        return
+    from motions_runtime.formats.gltf import read_gltf
+
+    hawk = DATA / "characters" / "zeroad" / "hawk.glb"
+    _PRE["motion"] = next(iter(read_gltf(hawk).animations.values()))
+    import logging
+
+    quiet = logging.getLogger("motions_runtime")
+    level = quiet.level
+    quiet.setLevel(logging.ERROR)  # the Wuson's known note about its base node
+    try:
+        _PRE["wuson_skeleton"] = read_gltf(DATA / "characters" / "wuson" / "Testwuson.glb").skeleton
+    finally:
+        quiet.setLevel(level)
+    digests: dict = {}
+    times = []
+    jobs = [(op, i) for op in CONCURRENT_OPS for i in range(4)] + [(op, "s") for op in ("stylize", "stylize+bvh")] * 2
+    for op, i in jobs:
+        folder = base / "prepare"
+        shutil.rmtree(folder, ignore_errors=True)
+        folder.mkdir(parents=True)
+        shutil.copy(hawk, folder / "char.glb")
+        if i == "s":
+            fn = lambda: _cli_stylize(_stylize_argv(folder, "s", op.endswith("bvh")), _writer_motion(0))  # noqa: E731
+        else:
+            fn = lambda: _write_op(op, folder, i)  # noqa: E731
+        t0 = time.monotonic()
+        code = _reap([_spawn(folder, "w", fn)], 120)
+        times.append(time.monotonic() - t0) if i == "s" else None
+        if list(code.values()) != [0]:
+            raise RuntimeError(f"preparing {op} ({i}): exit {code}: {_lines(folder / 'w.err')[-3:]}")
+        key = f"signal {op}" if i == "s" else op
+        for name in _op_outputs(op):
+            got = digests.setdefault(key, {}).setdefault(name, [])
+            d = _digest(folder / name)
+            if i != "s" or not got:
+                got.append(d)
+            elif got[0] != d:
+                raise RuntimeError(f"the signal command's {name} differs between two runs")
+    shutil.rmtree(base / "prepare", ignore_errors=True)
+    _PRE["signal_seconds"] = sorted(times)[len(times) // 2]
+    _PRE["digests"] = digests
+
+
 # =============================================================================== targets
-def run_target(kind: str, folder: Path) -> str:
-    """Run one case's target in ``folder``; returns "ok" or raises."""
+def run_target(kind: str, folder: Path, plan: dict | None = None) -> str | tuple[str, str]:
+    """Run one case's target in ``folder``; returns "ok" (or ("ok", what was seen), for
+    the command kinds) or raises (``CaseFailure`` for a broken promise of a command kind)."""
+    if kind in COMMAND_KINDS:
+        return run_command_kind(kind, folder, plan or {}, _TIME_CAP[0])
     from motions_runtime.formats.bvh import read_bvh, write_bvh
     from motions_runtime.formats.deepmimic import read_deepmimic
     from motions_runtime.formats.egg import read_egg
@@ -516,15 +1113,17 @@ def _innermost(tb) -> str:
     return f"{Path(f.filename).name}:{f.lineno} {f.name}"
 
 
-def _child(kind: str, folder: Path, wfd: int, time_cap: float, mem_cap: int) -> None:
+def _child(kind: str, folder: Path, wfd: int, time_cap: float, mem_cap: int, plan: dict | None = None) -> None:
     """Runs in the forked process: caps, target, one JSON line to ``wfd``, exit."""
     from motions_runtime.errors import MotionsError
 
+    _RESULT_FD[0] = wfd
     # CPU seconds decide a hang (the machine may be shared and slow); wall time is a backstop
     signal.signal(signal.SIGALRM, signal.SIG_DFL)
     signal.signal(signal.SIGXCPU, signal.SIG_DFL)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     signal.setitimer(signal.ITIMER_REAL, 10 * time_cap)
+    _TIME_CAP[0] = time_cap
     cpu = int(resource.getrusage(resource.RUSAGE_SELF).ru_utime + resource.getrusage(resource.RUSAGE_SELF).ru_stime
               + time_cap + 1)
     resource.setrlimit(resource.RLIMIT_CPU, (cpu, cpu + 5))
@@ -537,7 +1136,10 @@ def _child(kind: str, folder: Path, wfd: int, time_cap: float, mem_cap: int) -> 
     logging.disable(logging.CRITICAL)
     res: dict
     try:
-        res = {"outcome": run_target(kind, folder)}
+        got = run_target(kind, folder, plan)
+        res = {"outcome": got} if isinstance(got, str) else {"outcome": got[0], "message": got[1][:300]}
+    except CaseFailure as e:
+        res = {"outcome": e.outcome, "message": str(e)[:300], "where": e.where}
     except MotionsError as e:
         msg = str(e)
         res = {"outcome": "error" if "\n" not in msg and msg.strip() else "multiline", "message": msg[:300],
@@ -556,7 +1158,8 @@ class Result:
     index: int
     kind: str
     what: str
-    outcome: str          # ok | error | traceback | multiline | hang | crash | memory | changed | partial
+    outcome: str          # ok | error | traceback | multiline | hang | crash | memory | changed | partial | leak
+    #                       | contract (a command kind's promise broken: exit code, stderr, which writer won)
     message: str = ""
     where: str = ""
     seconds: float = 0.0
@@ -621,6 +1224,8 @@ def run_cases(cases: list[Case], base: Path, *, workers: int = 1, time_cap: floa
 
     from motions_runtime.formats.egg import read_egg_skeleton
 
+    if any(c.kind in COMMAND_KINDS for c in cases):
+        prepare_command_kinds(base)
     model = DATA / "characters" / "panda" / "panda-model.egg.pz"
     if not _EGG_SKELETON:
         _EGG_SKELETON.extend([model.read_bytes(), read_egg_skeleton(model)])
@@ -639,7 +1244,7 @@ def run_cases(cases: list[Case], base: Path, *, workers: int = 1, time_cap: floa
             if pid == 0:
                 os.close(r)
                 try:
-                    _child(case.kind, folder, w, time_cap, mem_cap)
+                    _child(case.kind, folder, w, time_cap, mem_cap, case.plan)
                 finally:
                     os._exit(3)
             os.close(w)
@@ -678,7 +1283,9 @@ def run_cases(cases: list[Case], base: Path, *, workers: int = 1, time_cap: floa
             dst = keep / f"{case.kind}-{case.index:06d}"
             shutil.rmtree(dst, ignore_errors=True)
             shutil.copytree(folder, dst, symlinks=True,
-                            ignore=lambda d, names: [n for n in names if n.endswith(".onnx") or n == "fifo.bin"])
+                            ignore=lambda d, names: [n for n in names if n.endswith(".onnx") or n in ("fifo.bin", "fifo")])
+            if case.plan:
+                (dst / "plan.json").write_text(json.dumps({"what": case.what, **case.plan}, indent=1))
         shutil.rmtree(folder, ignore_errors=True)
         results.append(res)
         if checkpoint is not None and len(results) % 250 == 0:
@@ -707,6 +1314,7 @@ def summarize(results: list[Result]) -> dict:
             "cases": len(rs), "accepted": c["ok"], "one_line_error": c["error"],
             "traceback": c["traceback"] + c["multiline"] + c["crash"], "hang": c["hang"], "memory": c["memory"],
             "changed_input": c["changed"], "partial_output": c["partial"], "leak": c["leak"],
+            "contract": c["contract"],
             "peak_rss_max_mib": round(max(r.peak_rss for r in rs) / 2 ** 20, 1),
             "cpu_max": round(max(r.cpu_seconds for r in rs), 3),
             "cpu_median": round(sorted(r.cpu_seconds for r in rs)[len(rs) // 2], 4),
@@ -717,20 +1325,26 @@ def summarize(results: list[Result]) -> dict:
             key = f"{r.kind} {r.outcome} {r.message.split(':')[0]} @ {r.where}"
             d = distinct.setdefault(key, {"count": 0, "first": r.index, "what": r.what, "message": r.message})
             d["count"] += 1
+    seen: dict[str, dict[str, int]] = {}  # the command kinds: what the passing cases did (exit codes, winners)
+    for r in results:
+        if r.kind in COMMAND_KINDS and r.outcome == "ok" and r.message:
+            d = seen.setdefault(r.kind, {})
+            d[r.message] = d.get(r.message, 0) + 1
     examples: dict[str, list[str]] = {}
     for r in results:
         if r.outcome == "error":
             ex = examples.setdefault(r.kind, [])
             if len(ex) < 8 and r.message not in ex:
                 ex.append(r.message[:200])
-    return {"rows": rows, "distinct_failures": distinct, "error_examples": examples}
+    return {"rows": rows, "distinct_failures": distinct, "error_examples": examples,
+            "seen": {k: dict(sorted(v.items(), key=lambda kv: -kv[1])) for k, v in seen.items()}}
 
 
 def markdown(summary: dict) -> str:
     cols = ["cases", "accepted", "one_line_error", "traceback", "hang", "memory", "changed_input", "partial_output",
-            "leak", "peak_rss_max_mib", "cpu_median", "cpu_max"]
+            "leak", "contract", "peak_rss_max_mib", "cpu_median", "cpu_max"]
     head = ["kind", "cases", "accepted", "one-line error", "traceback", "hang", "> 1 GB", "input changed",
-            "partial output", "leak", "peak RSS max (MiB)", "median CPU s", "max CPU s"]
+            "partial output", "leak", "broken promise", "peak RSS max (MiB)", "median CPU s", "max CPU s"]
     out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for kind, row in summary["rows"].items():
         out.append("| " + " | ".join([f"**{kind}**" if kind == "all" else kind] + [str(row[c]) for c in cols]) + " |")

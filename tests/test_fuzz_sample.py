@@ -1,8 +1,11 @@
-"""A 300-case sample of the input fuzzer (benchmarks/fuzz_inputs.py, issue 12): every
-mutated glb / gltf / bvh / DeepMimic / egg / manifest / image / GIF / style bank either loads or fails
-with one one-line ``MotionsError``, within the per-case CPU and memory caps, without
-changing its input or leaving a partial output. The 10 000-case run and its table are in
-docs/reliability.md; each failure it found is a test in test_hostile_*.py."""
+"""A 300-case sample of the input fuzzer (benchmarks/fuzz_inputs.py): every mutated glb /
+gltf / bvh / DeepMimic / egg / manifest / image / GIF / style bank either loads or fails with
+one one-line ``MotionsError``, within the per-case CPU and memory caps, without changing its
+input or leaving a partial output; concurrent writers leave one writer's whole file, a
+SIGINT / SIGTERM at any instant leaves the whole output or none with exit 130 / 143 and one
+line, hostile ``MOTIONS_*`` variables give a working command or one line naming them. The
+10 000-case run and its table are in docs/reliability.md; each failure it found is a test
+in test_hostile_*.py."""
 
 from __future__ import annotations
 
@@ -42,5 +45,11 @@ def test_fuzz_sample_300_cases(tmp_path):
     assert not bad, [(r.kind, r.outcome, r.what, r.message[:160], r.where) for r in bad[:10]]
     outcomes = {r.outcome for r in results}
     assert outcomes == {"ok", "error"}  # the mutations both break files and leave some valid
+    # the command kinds really ran their commands: signals both stopped and missed the command
+    seen = F.summarize(results)["seen"]
+    assert set(seen) == set(F.COMMAND_KINDS)
+    exits = " ".join(seen["signal"])
+    assert "exit 0" in exits and ("exit 130" in exits or "exit 143" in exits), seen["signal"]
+    assert all("all exit 0" in k for k in seen["concurrent"]), seen["concurrent"]
     # a forked case inherits this (pytest) process's resident pages: judged on what it adds
     assert max(r.peak_rss for r in results) <= F.MEMORY_OK + F._rss_now()
