@@ -385,19 +385,21 @@ def main(argv: list[str] | None = None) -> int:
     import signal
     import threading
 
-    old = None
-    args = None
+    old = args = None
+    entered = False
     # file names are bytes: one that is not UTF-8 (a lone surrogate here) is printed as it is
     stdout_errors = getattr(sys.stdout, "errors", None)
-    if stdout_errors == "strict" and hasattr(sys.stdout, "reconfigure"):
-        sys.stdout.reconfigure(errors="surrogateescape")
-    if threading.current_thread() is threading.main_thread():
-        old = signal.signal(signal.SIGTERM, _on_sigterm)
+    reconfigure = stdout_errors == "strict" and hasattr(sys.stdout, "reconfigure")
     # numbers from a hostile file may overflow on the way to the check that refuses them:
     # the refusal is the one line the user sees, not numpy's warning before it
     errstate = np.errstate(over="ignore", invalid="ignore", divide="ignore")
-    errstate.__enter__()
-    try:  # a signal while the arguments are parsed is one line too
+    try:  # a signal while the command is set up is one line too
+        if threading.current_thread() is threading.main_thread():
+            old = signal.signal(signal.SIGTERM, _on_sigterm)
+        if reconfigure:
+            sys.stdout.reconfigure(errors="surrogateescape")
+        errstate.__enter__()
+        entered = True
         args = _parser().parse_args(argv)
         logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING,
                             format="%(levelname)s %(name)s: %(message)s")
@@ -428,10 +430,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"motions-runtime: terminated; {_outputs_left(args)}", file=sys.stderr)
         return 143
     finally:
-        errstate.__exit__(None, None, None)
+        if entered:
+            errstate.__exit__(None, None, None)
         if old is not None:
             signal.signal(signal.SIGTERM, old)
-        if stdout_errors == "strict" and hasattr(sys.stdout, "reconfigure"):
+        if reconfigure:
             sys.stdout.reconfigure(errors=stdout_errors)
     return 1
 

@@ -108,9 +108,11 @@ def _uniq(paths: list[Path]) -> list[Path]:
     for p in paths:
         try:
             r = p.resolve()
+            if not p.is_dir():  # a name too long for the file system raises here
+                continue
         except OSError:
             continue
-        if r not in seen and p.is_dir():
+        if r not in seen:
             seen.add(r)
             out.append(p)
     return out

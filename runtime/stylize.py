@@ -48,7 +48,7 @@ import numpy as np
 from motions_runtime import diffusion as dif
 from motions_runtime import limits, paths
 from motions_runtime.bundle import BundleError, Manifest, load_bundle_manifest, verify_bundle
-from motions_runtime.errors import FormatError, MotionsError, SkeletonError
+from motions_runtime.errors import FormatError, MotionsError, SettingError, SkeletonError
 from motions_runtime.features import FeatureLayout, features_to_motion
 from motions_runtime.footplant import RootMotion, finish_clip
 from motions_runtime.looping import circular, close_loop
@@ -171,6 +171,8 @@ def find_bundle(skeleton: Skeleton, character_file: str | None = None,
         try:
             m = load_bundle_manifest(p)
             sk = m.build_skeleton()
+        except SettingError:
+            raise  # the user's environment, not this bundle: the one line names the variable
         except MotionsError as e:
             log.warning("%s: skipped (%s)", p, e)
             seen.append(f"{p.name} (unreadable)")
@@ -657,19 +659,32 @@ def write_outputs(character_path: str | os.PathLike, motions: Sequence[Motion], 
     for n in names:
         _check_name(n)
     written: list[Path] = []
+    before = {p: _identity(p) for p in [out, *bvhs]}
     try:
         written.append(add_animations(character_path, out, motions, names, root_motion=True))
         for p, m, n in zip(bvhs, motions, names):
             write_bvh(p, m.replace(name=n))
             written.append(p)
     except BaseException:
-        for p in written:
-            try:
-                p.unlink()
-            except OSError:
-                pass
+        # what this call wrote, and the file it was writing when a signal's exception came
+        # right after the rename (a file other than the one that was there before)
+        for p in [out, *bvhs]:
+            if p in written or _identity(p) != before[p]:
+                try:
+                    p.unlink()
+                except OSError:
+                    pass
         raise
     return written
+
+
+def _identity(path: Path) -> tuple[int, int] | None:
+    """(device, inode) of ``path`` itself (not what a link names), None if absent."""
+    try:
+        st = os.lstat(path)
+    except OSError:
+        return None
+    return st.st_dev, st.st_ino
 
 
 # --------------------------------------------------------------------------- info

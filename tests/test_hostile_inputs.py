@@ -778,3 +778,82 @@ def test_stylize_lists_the_external_files_it_read(tmp_path, capsys, monkeypatch)
                         str(tmp_path / "g.glb"))
     assert rc == 0, err
     assert f"read external file {(glb.parent / 'char.bin').resolve()}" in out.splitlines()
+
+
+# ------------------------------------------------------------------ the environment, signals (fuzzer kinds env, signal)
+def _fresh_limits(monkeypatch):
+    """Forget the limits read from the environment, so the next use reads it again."""
+    for name in limits._FROM_ENV:
+        monkeypatch.delattr(limits, name, raising=False)
+
+
+def test_bad_limit_is_not_swallowed_as_an_unreadable_bundle(monkeypatch):
+    """fuzzer (env): find_bundle reported every bundle "unreadable" for MOTIONS_MAX_JOINTS=1e-300."""
+    from motions_runtime.errors import SettingError
+    from motions_runtime.stylize import find_bundle
+
+    sk = read_gltf(WUSON).skeleton
+    _fresh_limits(monkeypatch)
+    monkeypatch.setenv("MOTIONS_MAX_JOINTS", "1e-300")
+    with pytest.raises(SettingError, match=r"\$MOTIONS_MAX_JOINTS='1e-300'"):
+        find_bundle(sk, WUSON.name)
+
+
+def test_errors_under_environment_settings_name_them(tmp_path, capsys, monkeypatch):
+    """fuzzer (env): a missing $MOTIONS_DATA, and a refusal by a limit set to 2, named no variable."""
+    monkeypatch.setenv("MOTIONS_DATA", str(tmp_path / "missing"))
+    rc, err, _ = _cli(capsys, "data")
+    assert rc == 2 and len(err) == 1 and "data folder not found ($MOTIONS_DATA)" in err[0]
+    monkeypatch.setenv("MOTIONS_DATA", str(tmp_path / ("n" * 300)))  # too long a name: OSError before
+    rc, err, _ = _cli(capsys, "data")
+    assert rc == 2 and len(err) == 1 and "($MOTIONS_DATA)" in err[0]
+    monkeypatch.delenv("MOTIONS_DATA")
+    src = _tiny_character(tmp_path)
+    _fresh_limits(monkeypatch)
+    monkeypatch.setenv("MOTIONS_MAX_JOINTS", "2")
+    rc, err, _ = _cli(capsys, "stylize", str(src), "--style", "walk", "-o", str(tmp_path / "o.glb"))
+    assert rc == 2 and len(err) == 1 and err[0].endswith("(environment: $MOTIONS_MAX_JOINTS='2')"), err
+    from motions_runtime import paths
+
+    monkeypatch.setenv("MOTIONS_MODELS", str(tmp_path / ("m" * 300)))
+    assert all(len(p.name) < 300 for p in paths.bundle_dirs())  # no OSError from is_dir
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="non-UTF-8 file names")
+def test_data_folder_with_a_non_utf8_name_is_listed(tmp_path):
+    """fuzzer (env): printing a $MOTIONS_DATA path that is not UTF-8 raised UnicodeEncodeError."""
+    import subprocess
+
+    root = Path(os.fsdecode(os.fsencode(str(tmp_path)) + b"/data-\xff"))
+    root.mkdir()
+    (root / "one.bvh").write_text(BVH_HEAD + "Frames: 2\nFrame Time: 0.0333\n0 0 0\n0 0 0\n")
+    env = dict(os.environb) | {b"MOTIONS_DATA": os.fsencode(str(root)),
+                               b"PYTHONIOENCODING": b"utf-8"}
+    r = subprocess.run([sys.executable, "-m", "motions_runtime.cli", "data"], env=env, capture_output=True, timeout=120)
+    assert r.returncode == 0 and b"Traceback" not in r.stderr, r.stderr
+    assert b"data-\xff" in r.stdout and b"1 clips in 1 files" in r.stdout
+
+
+@pytest.mark.skipif(not hasattr(signal, "SIGTERM") or sys.platform == "win32", reason="POSIX signals")
+def test_signal_right_after_the_rename_leaves_no_output(tmp_path, capsys, monkeypatch):
+    """fuzzer (signal): Ctrl-C the instant the output was renamed into place said "no output
+    written" and left the whole out.glb; write_outputs now removes the file it was writing."""
+    from motions_runtime import fileio
+    import motions_runtime.stylize as S
+
+    src = _tiny_character(tmp_path)
+    monkeypatch.setattr(S, "stylize", _fake_stylize(src))
+    real = os.replace
+
+    def replaced_then_interrupted(a, b):
+        real(a, b)
+        if str(b).endswith("o.glb"):
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(fileio.os, "replace", replaced_then_interrupted)
+    out = tmp_path / "out"
+    out.mkdir()
+    rc, err, _ = _cli(capsys, "stylize", str(src), "--style", "walk", "-o", str(out / "o.glb"), "--bvh",
+                      str(out / "o.bvh"))
+    assert rc == 130 and err == ["motions-runtime: interrupted; no output written"]
+    assert list(out.iterdir()) == []
