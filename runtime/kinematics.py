@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from motions_runtime import rotations as rot
@@ -25,6 +27,60 @@ def fk(skeleton, local_rot: np.ndarray, root_pos: np.ndarray, world: bool = True
         positions (..., J, 3) and rotations (..., J, 4) in world (or skeleton root) space.
         Scale (glTF rest scales, ``base``) is applied to positions; the returned rotations
         are the rotation parts only.
+
+    The tree is walked one depth level at a time (``depth_levels``): every joint of a level
+    is placed by one batched product over frames and joints, so the Python loop runs the
+    skeleton's depth (about 10), not its joint count.
+    """
+    pos, qg, _ = fk_state(skeleton, local_rot, root_pos, world=world, local_pos=local_pos)
+    return pos, rot.q_normalize(qg)
+
+
+@functools.lru_cache(maxsize=256)
+def _levels(parents: tuple[int, ...]) -> tuple[tuple[np.ndarray, np.ndarray], ...]:
+    depth = np.zeros(len(parents), np.int64)
+    for i, p in enumerate(parents):
+        depth[i] = 0 if p < 0 else depth[p] + 1
+    par = np.asarray(parents, np.int64)
+    return tuple((np.flatnonzero(depth == d), par[depth == d]) for d in range(int(depth.max(initial=-1)) + 1))
+
+
+def depth_levels(skeleton) -> tuple[tuple[np.ndarray, np.ndarray], ...]:
+    """The joints by depth in the tree: per level, ``(joints, their parents)`` (int arrays;
+    level 0 holds the roots, whose parents are -1). Cached per hierarchy."""
+    return _levels(tuple(int(p) for p in skeleton.parents))
+
+
+def _base(skeleton, world: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The transform above the roots: linear part (3, 3), translation (3,), rotation (4,)."""
+    base_lin = np.asarray(skeleton.base, np.float64)[:3, :3] if world else np.eye(3)
+    base_t = np.asarray(skeleton.base, np.float64)[:3, 3] if world else np.zeros(3)
+    return base_lin, base_t, rot.r_to_q(_orthonormal(base_lin))
+
+
+def _translations(skeleton, root_pos: np.ndarray, lead: tuple[int, ...], local_pos: np.ndarray | None) -> np.ndarray:
+    """(..., J, 3) local translation of every joint: ``root_pos`` for joint 0, ``local_pos``
+    or the rest offsets for the others."""
+    j = skeleton.num_joints
+    if local_pos is not None:
+        local_pos = np.asarray(local_pos, dtype=np.float64)
+        if local_pos.shape[-2:] != (j, 3):
+            raise SkeletonError(f"local_pos must be (..., {j}, 3), got {local_pos.shape}")
+        t = np.array(np.broadcast_to(local_pos, lead + (j, 3)))
+    else:
+        t = np.array(np.broadcast_to(np.asarray(skeleton.offsets, np.float64), lead + (j, 3)))
+    t[..., 0, :] = root_pos
+    return t
+
+
+def fk_state(skeleton, local_rot: np.ndarray, root_pos: np.ndarray, world: bool = True,
+             local_pos: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``fk`` with everything it accumulates, for solvers that re-place part of the tree
+    (``chain_fk``).
+
+    Args: as ``fk``. Returns:
+        positions (..., J, 3), rotations (..., J, 4) (not renormalised: ``fk`` normalises
+        them) and the linear maps (..., J, 3, 3) (rotation times scale) of every joint.
     """
     local_rot = np.asarray(local_rot, dtype=np.float64)
     root_pos = np.asarray(root_pos, dtype=np.float64)
@@ -32,35 +88,57 @@ def fk(skeleton, local_rot: np.ndarray, root_pos: np.ndarray, world: bool = True
     j = skeleton.num_joints
     pos = np.zeros(lead + (j, 3))
     qg = np.zeros(lead + (j, 4))
-    # Accumulated linear map (rotation * scale) per joint for correct scaled hierarchies.
-    lin = np.zeros(lead + (j, 3, 3))
-    base_lin = skeleton.base[:3, :3] if world else np.eye(3)
-    base_t = skeleton.base[:3, 3] if world else np.zeros(3)
-    base_q = rot.r_to_q(_orthonormal(base_lin))
-    r_local = rot.q_to_r(local_rot)  # (..., J, 3, 3)
-    scale = skeleton.rest_scale
-    if local_pos is not None:
-        local_pos = np.asarray(local_pos, dtype=np.float64)
-        if local_pos.shape[-2:] != (j, 3):
-            raise SkeletonError(f"local_pos must be (..., {j}, 3), got {local_pos.shape}")
-    for i in range(j):
-        p = skeleton.parents[i]
-        if i == 0:
-            t = root_pos
-        elif local_pos is not None:
-            t = local_pos[..., i, :]
+    lin = np.zeros(lead + (j, 3, 3))  # accumulated rotation * scale, for scaled hierarchies
+    base_lin, base_t, base_q = _base(skeleton, world)
+    t = _translations(skeleton, root_pos, lead, local_pos)  # (..., J, 3)
+    m_local = rot.q_to_r(local_rot) * np.asarray(skeleton.rest_scale, np.float64)[:, None, :]  # (..., J, 3, 3)
+    for idx, par in depth_levels(skeleton):
+        if par[0] < 0:  # the roots
+            pos[..., idx, :] = t[..., idx, :] @ base_lin.T + base_t
+            lin[..., idx, :, :] = base_lin @ m_local[..., idx, :, :]
+            qg[..., idx, :] = rot.q_mul(base_q, local_rot[..., idx, :])
         else:
-            t = np.broadcast_to(skeleton.offsets[i], lead + (3,))
-        m_local = r_local[..., i, :, :] * scale[i][None, :]
+            lp = lin[..., par, :, :]  # (..., n, 3, 3)
+            pos[..., idx, :] = pos[..., par, :] + (lp @ t[..., idx, :, None])[..., 0]
+            lin[..., idx, :, :] = lp @ m_local[..., idx, :, :]
+            qg[..., idx, :] = rot.q_mul(qg[..., par, :], local_rot[..., idx, :])
+    return pos, qg, lin
+
+
+def chain_fk(skeleton, state: tuple[np.ndarray, np.ndarray, np.ndarray], local_rot: np.ndarray,
+             chain, root_pos: np.ndarray | None = None, world: bool = True,
+             local_pos: np.ndarray | None = None) -> None:
+    """Re-place the joints of ``chain`` (top first, each the parent of the next) in an
+    ``fk_state`` after their local rotations changed, in place: the joint above the chain
+    keeps its state, so one step costs the chain's length, not the skeleton's. Joints below
+    the chain are NOT updated (a solver that reads only the chain does not need them).
+
+    Args:
+        state: ``(pos, qg, lin)`` of ``fk_state``, (F, J, ...) each; updated in place.
+        local_rot: (F, J, 4) the new local rotations (only the chain's are read).
+        root_pos, world, local_pos: as ``fk`` (root_pos is read only if joint 0 is in the
+            chain).
+    """
+    pos, qg, lin = state
+    lead = local_rot.shape[:-2]
+    for i in chain:
+        p = int(skeleton.parents[i])
+        if i == 0:
+            t = np.asarray(root_pos, np.float64)
+        elif local_pos is not None:
+            t = np.asarray(local_pos, np.float64)[..., i, :]
+        else:
+            t = np.broadcast_to(np.asarray(skeleton.offsets, np.float64)[i], lead + (3,))
+        m_local = rot.q_to_r(local_rot[..., i, :]) * np.asarray(skeleton.rest_scale, np.float64)[i][None, :]
         if p < 0:
+            base_lin, base_t, base_q = _base(skeleton, world)
             pos[..., i, :] = t @ base_lin.T + base_t
             lin[..., i, :, :] = base_lin @ m_local
             qg[..., i, :] = rot.q_mul(base_q, local_rot[..., i, :])
         else:
-            pos[..., i, :] = pos[..., p, :] + np.einsum("...ab,...b->...a", lin[..., p, :, :], t)
+            pos[..., i, :] = pos[..., p, :] + (lin[..., p, :, :] @ t[..., :, None])[..., 0]
             lin[..., i, :, :] = lin[..., p, :, :] @ m_local
             qg[..., i, :] = rot.q_mul(qg[..., p, :], local_rot[..., i, :])
-    return pos, rot.q_normalize(qg)
 
 
 def _orthonormal(m: np.ndarray) -> np.ndarray:
@@ -173,27 +251,32 @@ def chain_ik(skeleton, local_rot: np.ndarray, root_pos: np.ndarray, chain, targe
     q = np.array(local_rot, dtype=np.float64)
     target = np.asarray(target, np.float64)
     movers, end = chain[:-1], chain[-1]
-    pos, qg = fk(skeleton, q, root_pos, local_pos=local_pos)
-    g_end = qg[:, end].copy()
+    f = len(q)
+    # the whole tree once; each step re-places the chain only (the joints above it do not move)
+    state = fk_state(skeleton, q, root_pos, local_pos=local_pos)
+    pos, qg, _ = state
+    g_end = rot.q_normalize(qg[:, end])
     length = float(np.mean(np.sum(np.linalg.norm(np.diff(pos[:, chain], axis=1), axis=-1), axis=1)))
     lam2 = (damping * max(length, 1e-9)) ** 2
-    base_q = rot.r_to_q(_orthonormal(np.asarray(skeleton.base, np.float64)[:3, :3]))
+    _, _, base_q = _base(skeleton, True)
+    parents = [int(skeleton.parents[i]) for i in movers]
     for _ in range(iters):
         r = target - pos[:, end]  # (F, 3)
         if np.max(np.linalg.norm(r, axis=-1), initial=0.0) <= tol * length:
             break
         arm = pos[:, end, None] - pos[:, movers]  # (F, n, 3)
         jac = -_skew(arm)  # (F, n, 3, 3): w_i x arm_i = -[arm_i]x w_i
-        jf = jac.transpose(0, 2, 1, 3).reshape(len(q), 3, -1)  # (F, 3, 3n)
+        jf = jac.transpose(0, 2, 1, 3).reshape(f, 3, -1)  # (F, 3, 3n)
         a = jf @ jf.transpose(0, 2, 1) + lam2 * np.eye(3)
-        w = (jf.transpose(0, 2, 1) @ np.linalg.solve(a, r[..., None]))[..., 0].reshape(len(q), len(movers), 3)
-        for k, i in enumerate(movers):
-            p = skeleton.parents[i]
-            gp = qg[:, p] if p >= 0 else np.broadcast_to(base_q, (len(q), 4))
-            # turn i by w in world axes: local' = gp^-1 exp(w) gp local
-            q[:, i] = rot.q_mul(rot.q_conj(gp), rot.q_mul(rot.a_to_q(w[:, k]), rot.q_mul(gp, q[:, i])))
-        pos, qg = fk(skeleton, q, root_pos, local_pos=local_pos)
-    q[:, end] = rot.q_mul(rot.q_conj(qg[:, skeleton.parents[end]]), g_end)
+        w = (jf.transpose(0, 2, 1) @ np.linalg.solve(a, r[..., None]))[..., 0].reshape(f, len(movers), 3)
+        # the movers' parents' world rotations before the step (the top's parent, then the
+        # chain's own joints), as the whole-tree FK gives them
+        gp = np.stack([rot.q_normalize(qg[:, p]) if p >= 0 else np.broadcast_to(base_q, (f, 4)) for p in parents],
+                      axis=1)  # (F, n, 4)
+        # turn each mover by w in world axes: local' = gp^-1 exp(w) gp local
+        q[:, movers] = rot.q_mul(rot.q_conj(gp), rot.q_mul(rot.a_to_q(w), rot.q_mul(gp, q[:, movers])))
+        chain_fk(skeleton, state, q, chain, root_pos, local_pos=local_pos)
+    q[:, end] = rot.q_mul(rot.q_conj(rot.q_normalize(qg[:, skeleton.parents[end]])), g_end)
     q[:, chain] = rot.q_normalize(q[:, chain])
     return q
 

@@ -39,9 +39,12 @@ def q_identity(shape: tuple[int, ...] = ()) -> np.ndarray:
 def q_normalize(q) -> np.ndarray:
     """Unit quaternions; a zero quaternion becomes the identity."""
     q = _f(q)
-    n = np.linalg.norm(q, axis=-1, keepdims=True)
+    n = np.sqrt(np.einsum("...i,...i->...", q, q))[..., None]
     out = q / np.maximum(n, _EPS)
-    return np.where(n > _EPS, out, q_identity(q.shape[:-1]).astype(q.dtype))
+    small = n[..., 0] <= _EPS
+    if np.any(small):
+        out[small] = q_identity().astype(q.dtype)
+    return out
 
 
 def q_conj(q) -> np.ndarray:
@@ -56,17 +59,14 @@ q_inv = q_conj
 def q_mul(a, b) -> np.ndarray:
     """Hamilton product ``a * b`` (apply b, then a), broadcast over leading dims."""
     a, b = _f(a), _f(b)
-    ax, ay, az, aw = np.moveaxis(a, -1, 0)
-    bx, by, bz, bw = np.moveaxis(b, -1, 0)
-    return np.stack(
-        [
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-            aw * bw - ax * bx - ay * by - az * bz,
-        ],
-        axis=-1,
-    )
+    ax, ay, az, aw = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
+    bx, by, bz, bw = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape), np.result_type(a, b))
+    out[..., 0] = aw * bx + ax * bw + ay * bz - az * by
+    out[..., 1] = aw * by - ax * bz + ay * bw + az * bx
+    out[..., 2] = aw * bz + ax * by - ay * bx + az * bw
+    out[..., 3] = aw * bw - ax * bx - ay * by - az * bz
+    return out
 
 
 def q_rotate(q, v) -> np.ndarray:
@@ -132,19 +132,15 @@ def q_between(u, v) -> np.ndarray:
 def q_to_r(q) -> np.ndarray:
     """Quaternions (..., 4) xyzw to rotation matrices (..., 3, 3)."""
     q = q_normalize(q)
-    x, y, z, w = np.moveaxis(q, -1, 0)
+    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     xx, yy, zz = x * x, y * y, z * z
     xy, xz, yz = x * y, x * z, y * z
     wx, wy, wz = w * x, w * y, w * z
-    r = np.stack(
-        [
-            1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy),
-            2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx),
-            2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy),
-        ],
-        axis=-1,
-    )
-    return r.reshape(q.shape[:-1] + (3, 3))
+    r = np.empty(q.shape[:-1] + (3, 3), q.dtype)
+    r[..., 0, 0], r[..., 0, 1], r[..., 0, 2] = 1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy)
+    r[..., 1, 0], r[..., 1, 1], r[..., 1, 2] = 2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx)
+    r[..., 2, 0], r[..., 2, 1], r[..., 2, 2] = 2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy)
+    return r
 
 
 def r_to_q(r) -> np.ndarray:
