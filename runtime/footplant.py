@@ -21,7 +21,8 @@
    within ``blend_frames`` before and after a run, while the foot is in the air, the
    target eases (smoothstep) between the clip's own foot path and the lock, so lifting and
    landing do not pop;
-5. damped least-squares IK over the whole limb (``kinematics.chain_ik``: every joint of the
+5. damped least-squares IK over the whole limb (``kinematics.chain_ik``, every leg in one
+   batch by ``kinematics.chains_ik``: every joint of the
    foot's body part from the top of the limb down, ``_chains``) moves the foot onto its
    target; the foot keeps its world orientation (a flat hoof stays flat), every other joint
    and the root are untouched, so the style of the clip is kept. (The two-bone solution of
@@ -48,7 +49,7 @@ import numpy as np
 from motions_runtime import rotations as rot
 from motions_runtime.contacts import HEIGHT_TOL, clean_contacts, contact_travel, foot_contacts, ground_joints
 from motions_runtime.errors import MotionsError
-from motions_runtime.kinematics import chain_ik
+from motions_runtime.kinematics import chains_ik
 from motions_runtime.looping import loop_poses, smoothest_start
 from motions_runtime.motion import Motion
 
@@ -238,21 +239,21 @@ def plant_feet(motion: Motion, *, root_motion: RootMotion | str = RootMotion.KEE
         pos = moving.positions()
         steps = clean_contacts(foot_contacts(moving, feet, height_tol, speed_tol, ground=ground, positions=pos),
                                min_frames=min_frames)  # (F, K)
-        local = moving.local_rot.copy()
         lp = moving.local_translations() if moving.translated else None
+        targets = np.zeros((len(chains), f, 3))
+        active = np.zeros((len(chains), f), bool)
         for k, chain in enumerate(chains):
             c = chain[-1]
             target, w, now = _targets(pos[:, c], steps[:, k], blend_frames)
             contact[:, k] |= now
             on = w > 0
-            if not on.any():
-                continue
             shift = w[on, None] * (target[on] - pos[on, c])  # (n, 3)
             n = np.linalg.norm(shift, axis=1, keepdims=True)
             leg = float(np.linalg.norm(np.diff(rest[list(chain)], axis=0), axis=-1).sum())
-            tgt = pos[on, c] + shift * np.minimum(1.0, max_shift * leg / np.maximum(n, 1e-12))
-            local[on] = chain_ik(sk, local[on], moving.root_pos[on], chain, tgt,
-                                 local_pos=None if lp is None else lp[on])  # legs share no joints
+            targets[k, on] = pos[on, c] + shift * np.minimum(1.0, max_shift * leg / np.maximum(n, 1e-12))
+            active[k] = on
+        # every leg at once, each on its own frames (legs share no joints)
+        local = chains_ik(sk, moving.local_rot, moving.root_pos, chains, targets, active, local_pos=lp)
         planted = moving.replace(local_rot=local)
     if mode is RootMotion.KEEP:
         planted = add_travel(planted, -travel)

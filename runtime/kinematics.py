@@ -281,6 +281,127 @@ def chain_ik(skeleton, local_rot: np.ndarray, root_pos: np.ndarray, chain, targe
     return q
 
 
+def chains_ik(skeleton, local_rot: np.ndarray, root_pos: np.ndarray, chains, targets: np.ndarray,
+              active: np.ndarray, *, local_pos: np.ndarray | None = None, iters: int = 16, damping: float = 0.1,
+              tol: float = 1e-6) -> np.ndarray:
+    """``chain_ik`` on several limbs at once, each on its own frames: the same steps, batched
+    over the limbs (padded to the longest) and the frames.
+
+    Limb c is solved on the frames ``active[c]`` only, with its own damping length and its
+    own stopping test, so the result is ``chain_ik`` applied limb after limb on those frames
+    (to rounding); frames a limb is not active on keep its joints' rotations exactly.
+    Limbs must be independent: no joint of one is in another or above another's top (feet
+    of different legs); otherwise they are solved one after the other by ``chain_ik``.
+
+    Args:
+        skeleton: a ``Skeleton``.
+        local_rot: (F, J, 4) local rotations; root_pos: (F, 3); local_pos: (F, J, 3) or None.
+        chains: C joint chains, each as ``chain_ik``'s ``chain``.
+        targets: (C, F, 3) world positions for each chain's end (read on active frames).
+        active: (C, F) bool, the frames each chain is moved on.
+        iters, damping, tol: as ``chain_ik``.
+
+    Returns:
+        (F, J, 4) local rotations.
+    """
+    chains = [tuple(int(i) for i in ch) for ch in chains]
+    for ch in chains:
+        if len(ch) < 2 or any(skeleton.parents[c] != p for p, c in zip(ch[:-1], ch[1:])):
+            raise SkeletonError(f"chain_ik needs a parent-to-child chain of at least two joints, got {list(ch)}")
+    active = np.asarray(active, bool)
+    targets = np.asarray(targets, np.float64)
+    q0 = np.asarray(local_rot, dtype=np.float64)
+    q = np.array(q0)
+    if not chains or not active.any():
+        return q
+    if not _independent(skeleton, chains) or any(ch[0] == 0 or skeleton.parents[ch[0]] < 0 for ch in chains):
+        for c, ch in enumerate(chains):
+            on = active[c]
+            if on.any():
+                q[on] = chain_ik(skeleton, q[on], np.asarray(root_pos)[on], ch, targets[c, on],
+                                 local_pos=None if local_pos is None else np.asarray(local_pos)[on],
+                                 iters=iters, damping=damping, tol=tol)
+        return q
+    nc, n = len(chains), max(len(ch) for ch in chains)
+    ji = np.full((nc, n), -1, np.int64)  # (C, n) chains right-aligned: the ends share the last slot
+    for c, ch in enumerate(chains):
+        ji[c, n - len(ch):] = ch
+    real = ji >= 0
+    jj = np.where(real, ji, 0)
+    f = len(q)
+    pos_all, qg_all, lin_all = fk_state(skeleton, q, root_pos, local_pos=local_pos)
+    top_parent = np.asarray(skeleton.parents, np.int64)[[ch[0] for ch in chains]]  # (C,)
+    # the chains in compact (F, C, n, ...) arrays; a padding slot passes its parent's state
+    # through unchanged (identity rotation, no translation, unit scale)
+    p0, q0g, l0 = pos_all[:, top_parent], qg_all[:, top_parent], lin_all[:, top_parent]  # (F, C, ...)
+    cq = np.where(real[None, :, :, None], q[:, jj], rot.q_identity())  # (F, C, n, 4)
+    if local_pos is not None:
+        ct = np.asarray(local_pos, np.float64)[:, jj]
+    else:
+        ct = np.broadcast_to(np.asarray(skeleton.offsets, np.float64)[jj], (f, nc, n, 3))
+    ct = np.where(real[None, :, :, None], ct, 0.0)
+    cs = np.where(real[:, :, None], np.asarray(skeleton.rest_scale, np.float64)[jj], 1.0)  # (C, n, 3)
+
+    def place(cq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """World positions (F, C, n, 3) and rotations (F, C, n, 4) of the slots."""
+        m = rot.q_to_r(cq) * cs[:, :, None, :]  # (F, C, n, 3, 3)
+        cp, cg = np.empty((f, nc, n, 3)), np.empty((f, nc, n, 4))
+        pp, lp, gq = p0, l0, q0g
+        for k in range(n):
+            cp[:, :, k] = pp + (lp @ ct[:, :, k, :, None])[..., 0]
+            lp = lp @ m[:, :, k]
+            cg[:, :, k] = gq = rot.q_mul(gq, cq[:, :, k])
+            pp = cp[:, :, k]
+        return cp, cg
+
+    cp, cg = place(cq)
+    g_end = rot.q_normalize(cg[:, :, -1])  # (F, C, 4)
+    lengths = np.array([np.mean(np.sum(np.linalg.norm(np.diff(pos_all[active[c]][:, list(ch)], axis=1), axis=-1),
+                                       axis=1)) if active[c].any() else 0.0 for c, ch in enumerate(chains)])  # (C,)
+    lam2 = (damping * np.maximum(lengths, 1e-9)) ** 2
+    eye = np.eye(3)
+    tgt = targets.transpose(1, 0, 2)  # (F, C, 3)
+    on = active.T[..., None]  # (F, C, 1)
+    todo = active.any(axis=1)  # (C,) limbs still being solved
+    for _ in range(iters):
+        r = np.where(on, tgt - cp[:, :, -1], 0.0)  # (F, C, 3)
+        todo &= np.max(np.linalg.norm(r, axis=-1), axis=0) > tol * lengths
+        if not todo.any():
+            break
+        arm = np.where(real[None, :, :-1, None], cp[:, :, -1:] - cp[:, :, :-1], 0.0)  # (F, C, n-1, 3)
+        jf = (-_skew(arm)).transpose(0, 1, 3, 2, 4).reshape(f, nc, 3, -1)  # (F, C, 3, 3(n-1))
+        a = jf @ jf.transpose(0, 1, 3, 2) + lam2[:, None, None] * eye
+        w = (jf.transpose(0, 1, 3, 2) @ np.linalg.solve(a, r[..., None]))[..., 0].reshape(f, nc, n - 1, 3)
+        gp = rot.q_normalize(np.concatenate([q0g[:, :, None], cg[:, :, :-2]], axis=2))  # (F, C, n-1, 4) parents
+        new = rot.q_mul(rot.q_conj(gp), rot.q_mul(rot.a_to_q(w), rot.q_mul(gp, cq[:, :, :-1])))
+        upd = (real[:, :-1] & todo[:, None])[None, :, :, None]  # (1, C, n-1, 1)
+        cq[:, :, :-1] = np.where(upd, new, cq[:, :, :-1])
+        cp, cg = place(cq)
+    cq[:, :, -1] = rot.q_mul(rot.q_conj(rot.q_normalize(cg[:, :, -2])), g_end)  # the end keeps its world rotation
+    cq = rot.q_normalize(cq)
+    for c, ch in enumerate(chains):
+        idx = list(ch)
+        q[:, idx] = np.where(active[c][:, None, None], cq[:, c, n - len(ch):], q0[:, idx])
+    return q
+
+
+def _independent(skeleton, chains) -> bool:
+    """No joint of one chain is in another chain or above another chain's top."""
+    owner: dict[int, int] = {}
+    for c, ch in enumerate(chains):
+        for i in ch:
+            if i in owner:
+                return False
+            owner[i] = c
+    for c, ch in enumerate(chains):
+        p = int(skeleton.parents[ch[0]])
+        while p >= 0:
+            if p in owner:
+                return False
+            p = int(skeleton.parents[p])
+    return True
+
+
 def _skew(v: np.ndarray) -> np.ndarray:
     """(..., 3) -> (..., 3, 3) cross-product matrices: ``_skew(a) @ b == a x b``."""
     out = np.zeros(v.shape + (3,))

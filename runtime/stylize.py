@@ -2,9 +2,12 @@
 bundle and a style prompt in, new named animations out.
 
 ``stylize(character, bundle, prompt, ...)`` → ``list[Motion]``, then
-``write_outputs(character, motions, out.glb, ...)``:
+``write_outputs(character, motions, out.glb, ...)``. Steps 3-5 are the warm library API's
+(``stylizer.Stylizer``: a bundle loaded once, ``generate`` in memory); ``stylize`` builds one
+for the call:
 
-1. read the character (``formats.gltf.read_gltf``); its skeleton must equal the bundle's
+1. read the character (``formats.character.load_character``: a glTF, or a BVH, DeepMimic or
+   egg motion file); its skeleton must equal the bundle's
    (joint names and hierarchy, ``Skeleton.topology_diff``). Without a bundle, the first
    default bundle whose skeleton matches is used (:func:`find_bundle`);
 2. verify the bundle (sha256 of every file, ``bundle.verify_bundle``) before any graph is
@@ -21,7 +24,9 @@ bundle and a style prompt in, new named animations out.
    manifest's ``length_unit``; ``in_place`` keeps the root's horizontal position fixed at
    the rest pose's, the height still moves);
 6. ``write_outputs``: a copy of the character with one new animation per variation
-   (``formats.gltf.add_animations``: never the input file, atomic), optionally BVH files.
+   (``formats.gltf.add_animations``: never the input file, atomic), a skeleton GLB of a
+   motion-file character, or BVH files (``formats.character.write_character_outputs``:
+   at the input's frame rate unless asked), optionally BVH files beside a ``.glb``.
 
 Every sampler setting left as None comes from the manifest's ``sampler_defaults``; the
 default length is twice the training clip (``character.source_frames``).
@@ -54,7 +59,7 @@ from motions_runtime.footplant import RootMotion, finish_clip
 from motions_runtime.looping import circular, close_loop
 from motions_runtime.motion import Motion
 from motions_runtime.onnx_session import Graph, Optimization
-from motions_runtime.prompt_encoding import Prompt, PromptEncoder, PromptKind, StyleCode
+from motions_runtime.prompt_encoding import Prompt, PromptKind, StyleCode
 from motions_runtime.skeleton import Skeleton
 from motions_runtime.spec import MIN_FRAMES  # the shortest clip generated (training's limit too)
 from motions_runtime.style_bank import read_bank_arrays
@@ -207,24 +212,32 @@ def default_name(prompt: Prompt) -> str:
 
 def output_paths(character_path: str | os.PathLike, out_path: str | os.PathLike,
                  bvh_path: str | os.PathLike | None, variations: int) -> tuple[Path, list[Path]]:
-    """Check the output paths before any work: ``out`` a ``.glb`` in an existing folder,
-    not the character file; BVH names ``<stem>_<i>.bvh`` per variation (the given name
-    itself for one variation), none of them the input or the glb.
+    """Check the output paths before any work: ``out`` a ``.glb`` or ``.bvh``
+    (``formats.character.output_files``) in an existing folder, not the character file;
+    BVH names ``<stem>_<i>.bvh`` per variation (the given name itself for one variation),
+    none of them the input or the glb.
 
     Returns:
-        (glb path, BVH paths ([] without ``bvh_path``)).
+        (``out``, the extra BVH paths of ``bvh_path`` ([] without it)).
     """
+    from motions_runtime.formats.character import output_files
+
     src, out = Path(character_path), Path(out_path)
-    if out.suffix.lower() != ".glb":
-        raise StylizeError(f"{out}: the output must be a .glb file")
+    try:
+        mains = output_files(out, variations)
+    except FormatError as e:
+        raise StylizeError(str(e)) from None
+    if bvh_path is not None and out.suffix.lower() == ".bvh":
+        raise StylizeError(f"{out}: the output is BVH already; drop --bvh {bvh_path}")
     if not out.parent.is_dir():
         raise StylizeError(f"{out}: the output folder {out.parent} does not exist")
 
     def same(a: Path, b: Path) -> bool:
         return a.resolve() == b.resolve() or (a.exists() and b.exists() and os.path.samefile(a, b))
 
-    if same(out, src):
-        raise StylizeError(f"{out}: the output is the input character; refusing to overwrite it")
+    for m in mains:
+        if same(m, src):
+            raise StylizeError(f"{m}: the output is the input character; refusing to overwrite it")
     bvhs: list[Path] = []
     if bvh_path is not None:
         b = Path(bvh_path)
@@ -247,21 +260,22 @@ def check_outputs_writable(character_path: str | os.PathLike, out_path: str | os
     (UTF-8, no control characters) and that none clashes with an animation of the
     character. Returns what :func:`output_paths` returns."""
     from motions_runtime.fileio import check_writable
-    from motions_runtime.formats.gltf import animation_names
+    from motions_runtime.formats.character import character_clip_names, output_files
 
     names = list(names)
     out, bvhs = output_paths(character_path, out_path, bvh_path, len(names))
     for n in names:
         _check_name(n)
-    for p in [out, *bvhs]:  # the name fits the file system, the writer's temporary file can be made
+    files = [*output_files(out, len(names)), *bvhs]
+    for p in files:  # the name fits the file system, the writer's temporary file can be made
         try:
             check_writable(p)
         except OSError as e:
             raise StylizeError(f"{p}: cannot write the output there: {e.strerror or e}") from None
-    for p in [out, *bvhs]:
+    for p in files:
         if p.exists() and (p.is_dir() or not os.access(p, os.W_OK)):
             raise StylizeError(f"{p}: exists and cannot be replaced")
-    clash = sorted(set(names) & set(animation_names(character_path)))
+    clash = sorted(set(names) & set(character_clip_names(character_path)))
     if clash:
         raise StylizeError(f"{character_path}: animation names {clash} already exist in the file (pass --name)")
     return out, bvhs
@@ -339,13 +353,9 @@ def resolve_settings(manifest: Manifest, *, frames: int | None, variations: int,
 
 # --------------------------------------------------------------------------- pipeline
 def _load_character(path: Path):
-    from motions_runtime.formats.gltf import read_gltf
+    from motions_runtime.formats.character import load_character
 
-    if path.suffix.lower() not in (".glb", ".gltf"):
-        raise FormatError(path, "the character must be a .glb or .gltf file")
-    if not path.is_file():
-        raise FormatError(path, "character file not found")
-    return read_gltf(path)
+    return load_character(path)
 
 
 def _default_animation(character) -> str | None:
@@ -559,27 +569,14 @@ def stylize(character_path: str | os.PathLike, bundle_dir: str | os.PathLike | N
     if on_engine is not None:
         on_engine(EngineChoice("diffusion", manifest.path,
                                train_commands(character_path, manifest.character.get("animation"))))
-    if seconds is not None:
-        frames = int(round(float(seconds) * float(manifest.fps)))
-        if frames < MIN_FRAMES:
-            raise StylizeError(f"{seconds:g} s is {frames} frames at {float(manifest.fps):g} fps; "
-                               f"at least {MIN_FRAMES} frames are needed")
-    settings = resolve_settings(manifest, frames=frames, variations=variations, seed=seed, alpha=alpha, steps=steps,
-                                sampler=sampler, eta=eta, in_place=in_place, guidance=guidance)
-    code = PromptEncoder(manifest, encoders_dir, optimization=optimization).encode(prompt)
-    if on_style is not None:
-        on_style(code)
-    denoiser = Graph.from_manifest_entry(manifest.path, manifest.graphs["denoiser"], optimization=optimization)
-    bundle_sk = manifest.build_skeleton()
-    # decode on the character's own skeleton (its base, offsets) when the joint order agrees
-    sk = character.skeleton if character.skeleton.names == bundle_sk.names else bundle_sk
-    base = default_name(prompt)
-    log.info("sampling %d x %d frames (%s, %d steps, alpha %g, seed %d)", settings.variations, settings.frames,
-             settings.sampler.value, settings.steps, settings.alpha, settings.seed)
-    motions = sample_motions(manifest, denoiser, code, sk, settings, progress=progress,
-                             names=[f"{base}_{i}" for i in range(settings.variations)], loop=loop,
-                             noise=noise, on_noise=on_noise)
-    return _finish(motions, plant_feet, mode, loop)
+    from motions_runtime.stylizer import Stylizer  # the warm API: the one diffusion path
+
+    st = Stylizer.from_manifest(manifest, skeleton=character.skeleton, encoders_dir=encoders_dir,
+                                optimization=optimization, lazy=True)
+    return st.generate(prompt, frames=frames, seconds=seconds, seed=seed, variations=variations, alpha=alpha,
+                       steps=steps, sampler=sampler, eta=eta, guidance=guidance, plant_feet=plant_feet,
+                       root_motion=mode, loop=loop, noise=noise, on_noise=on_noise, progress=progress,
+                       on_style=on_style)
 
 
 def _stylize_matching(character, character_path: Path, prompt: Prompt, *, frames: int | None, seconds: float | None,
@@ -636,18 +633,24 @@ def _finish(motions: list[Motion], plant: bool, mode: RootMotion, loop: bool = F
 
 
 def write_outputs(character_path: str | os.PathLike, motions: Sequence[Motion], out_path: str | os.PathLike, *,
-                  name: str | None = None, bvh_path: str | os.PathLike | None = None) -> list[Path]:
-    """Write a copy of the character with one new animation per motion, and BVH files.
+                  name: str | None = None, bvh_path: str | os.PathLike | None = None,
+                  fps: float | None = None) -> list[Path]:
+    """Write a copy of the character with one new animation per motion (a glTF character;
+    a skeleton GLB of a BVH, DeepMimic or egg character), or BVH files for ``out_path``
+    ``.bvh`` (``formats.character.write_character_outputs``), and BVH files of
+    ``bvh_path``.
 
     Animation names are ``<name>_<i>`` (default: each motion's own name); BVH files as
-    :func:`output_paths`. Everything is written atomically; when a later file fails, the
-    files this call already wrote are removed again.
+    :func:`output_paths`; ``fps``: the written frame rate (default
+    ``formats.character.output_fps``: the input's, or the model's in a glTF copy).
+    Everything is written atomically; when a later file fails, the files this call already
+    wrote are removed again.
 
     Returns:
-        the written paths, glb first.
+        the written paths, ``out_path``'s first.
     """
     from motions_runtime.formats.bvh import write_bvh
-    from motions_runtime.formats.gltf import add_animations
+    from motions_runtime.formats.character import output_files, output_fps, write_character_outputs
 
     motions = list(motions)
     if not motions:
@@ -658,17 +661,23 @@ def write_outputs(character_path: str | os.PathLike, motions: Sequence[Motion], 
     names = [f"{name}_{i}" for i in range(len(motions))] if name is not None else [m.name for m in motions]
     for n in names:
         _check_name(n)
-    written: list[Path] = []
-    before = {p: _identity(p) for p in [out, *bvhs]}
+    character = _load_character(Path(character_path))
     try:
-        written.append(add_animations(character_path, out, motions, names, root_motion=True))
+        rate = output_fps(character, out, fps)
+    except FormatError as e:
+        raise StylizeError(str(e)) from None
+    files = [*output_files(out, len(motions)), *bvhs]
+    written: list[Path] = []
+    before = {p: _identity(p) for p in files}
+    try:
+        written.extend(write_character_outputs(character, motions, out, names, fps=fps))
         for p, m, n in zip(bvhs, motions, names):
-            write_bvh(p, m.replace(name=n))
+            write_bvh(p, (m if rate is None else m.resample(rate)).replace(name=n))
             written.append(p)
     except BaseException:
         # what this call wrote, and the file it was writing when a signal's exception came
         # right after the rename (a file other than the one that was there before)
-        for p in [out, *bvhs]:
+        for p in files:
             if p in written or _identity(p) != before[p]:
                 try:
                     p.unlink()
