@@ -830,12 +830,19 @@ def _run_signal(folder: Path, plan: dict, time_cap: float) -> tuple[str, str]:
 
     motion, argv = _writer_motion(0), _stylize_argv(folder, "s", plan["bvh"])  # before the fork: not the command's
 
+    ready_r, ready_w = os.pipe()
+
     def command():
+        os.close(ready_r)
         if "hook" in plan:
             _signal_hook(plan)
+        os.write(ready_w, b"1")  # the command starts: what came before is this harness's, not the product's
         return _cli_stylize(argv, motion)
 
     pid = _spawn(folder, "cmd", command)
+    os.close(ready_w)
+    os.read(ready_r, 1)
+    os.close(ready_r)
     if "delay" in plan:
         time.sleep(plan["delay"] * _PRE["signal_seconds"])
         os.kill(pid, sig)  # a zombie if it finished: nothing happens
@@ -1204,10 +1211,12 @@ def _rss_now() -> int:
         return 0
 
 
-def run_cases(cases: list[Case], base: Path, *, workers: int = 1, time_cap: float = 20.0,
+def run_cases(cases, base: Path, *, workers: int = 1, time_cap: float = 20.0,
               mem_cap: int = 3 << 30, keep: Path | None = None, progress: bool = False,
-              checkpoint=None) -> list[Result]:
-    """Run every case in forked children, ``workers`` at a time."""
+              checkpoint=None, total: int | None = None) -> list[Result]:
+    """Run every case (a list, or an iterator such as :func:`iter_cases` of ``total``
+    cases, made one at a time so that the harness, which every case forks, stays small) in
+    forked children, ``workers`` at a time."""
     import motions_runtime.cli  # noqa: F401 - import before forking: children start warm
     import motions_runtime.formats.bvh  # noqa: F401
     import motions_runtime.formats.deepmimic  # noqa: F401
@@ -1224,18 +1233,20 @@ def run_cases(cases: list[Case], base: Path, *, workers: int = 1, time_cap: floa
 
     from motions_runtime.formats.egg import read_egg_skeleton
 
-    if any(c.kind in COMMAND_KINDS for c in cases):
-        prepare_command_kinds(base)
     model = DATA / "characters" / "panda" / "panda-model.egg.pz"
     if not _EGG_SKELETON:
         _EGG_SKELETON.extend([model.read_bytes(), read_egg_skeleton(model)])
     results: list[Result] = []
     running: dict[int, tuple[Case, Path, int, float, dict]] = {}
-    todo = list(cases)
+    total = len(cases) if total is None else total
+    todo = iter(cases)
+    nxt = next(todo, None)
     t_start = time.time()
-    while todo or running:
-        while todo and len(running) < workers:
-            case = todo.pop(0)
+    while nxt is not None or running:
+        while nxt is not None and len(running) < workers:
+            case, nxt = nxt, next(todo, None)
+            if case.kind in COMMAND_KINDS:
+                prepare_command_kinds(base)
             folder = _setup(case, base)
             before = _tree_digest(folder, case.files)
             r, w = os.pipe()
@@ -1293,14 +1304,20 @@ def run_cases(cases: list[Case], base: Path, *, workers: int = 1, time_cap: floa
         if progress and len(results) % 200 == 0:
             el = time.time() - t_start
             bad = sum(x.outcome not in ("ok", "error") for x in results)
-            print(f"  {len(results)}/{len(cases)} cases, {bad} failures, {el:.0f} s "
-                  f"(ETA {el / len(results) * (len(cases) - len(results)):.0f} s)", file=sys.stderr)
+            print(f"  {len(results)}/{total} cases, {bad} failures, {el:.0f} s "
+                  f"(ETA {el / len(results) * (total - len(results)):.0f} s)", file=sys.stderr)
     return sorted(results, key=lambda x: x.index)
 
 
-def generate(n: int, seed: int, seeds: dict) -> list[Case]:
+def iter_cases(n: int, seed: int, seeds: dict):
+    """The ``n`` cases of ``seed``, made one at a time (kinds in turn)."""
     rng = random.Random(seed)
-    return [make_case(i, KINDS[i % len(KINDS)], seeds, rng) for i in range(n)]
+    for i in range(n):
+        yield make_case(i, KINDS[i % len(KINDS)], seeds, rng)
+
+
+def generate(n: int, seed: int, seeds: dict) -> list[Case]:
+    return list(iter_cases(n, seed, seeds))
 
 
 def summarize(results: list[Result]) -> dict:
@@ -1366,7 +1383,7 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="motions-fuzz-", dir=os.environ.get("FUZZ_TMP")) as tmp:
         base = Path(tmp)
         seeds = build_seeds(base)
-        cases = generate(args.cases, args.seed, seeds)
+        cases = iter_cases(args.cases, args.seed, seeds)  # the same cases as generate(), one at a time
         t0 = time.time()
         if args.keep:
             args.keep.mkdir(parents=True, exist_ok=True)
@@ -1382,7 +1399,7 @@ def main(argv: list[str] | None = None) -> int:
                                                                     if r.outcome not in ("ok", "error")]}, indent=1))
             return summary
 
-        results = run_cases(cases, base / "work", workers=args.workers, time_cap=args.time_cap,
+        results = run_cases(cases, base / "work", workers=args.workers, time_cap=args.time_cap, total=args.cases,
                             mem_cap=int(args.mem_cap_gb * 2 ** 30), keep=args.keep, progress=True,
                             checkpoint=write)
         wall = time.time() - t0

@@ -1,9 +1,10 @@
 """``motions-runtime``: the torch-free command line.
 
     motions-runtime data [--root DIR]      list the bundled characters and clips, and their bundles
-    motions-runtime stylize CHAR.glb (--style TEXT | --style-motion F | --style-image F |
-                    --style-video F) -o OUT.glb [--engine auto|matching|diffusion] [options]
-                                           add stylized animations (a trained bundle, else matching)
+    motions-runtime stylize CHAR (--style TEXT | --style-motion F | --style-image F |
+                    --style-video F) -o OUT.glb|OUT.bvh [--engine auto|matching|diffusion] [options]
+                                           add stylized animations (a trained bundle, else matching);
+                                           CHAR: .glb/.gltf, or a BVH, DeepMimic or egg motion file
     motions-runtime info BUNDLE            what a bundle is for, its skeleton, files, parity
     motions-runtime preview FILE [--clip NAME] -o sheet.png|anim.gif   look at clips
     motions-runtime view FILE.glb          a local page playing every clip (three.js, no network)
@@ -34,7 +35,8 @@ def _parser() -> argparse.ArgumentParser:
     s = sub.add_parser("stylize", help="add stylized animations to a character (numpy + onnxruntime)",
                        description="Sample new animations of a character in the style of a prompt and write a copy "
                                    "of the character with them added (the original animations are kept).")
-    s.add_argument("character", type=Path, help="the character (.glb / .gltf)")
+    s.add_argument("character", type=Path,
+                   help="the character: a .glb / .gltf, or a motion file (.bvh, DeepMimic .txt, .egg / .egg.pz)")
     s.add_argument("--bundle", type=Path, default=None,
                    help="the character's bundle (default: the bundle in $MOTIONS_MODELS or the shipped bundles "
                         "whose skeleton matches the character)")
@@ -80,7 +82,13 @@ def _parser() -> argparse.ArgumentParser:
                         "sets --variations and --frames (to compare another client on the same noise)")
     s.add_argument("--noise-out", type=Path, default=None, metavar="X_T.npy",
                    help="save the initial noise x_T used (float64 (variations, frames, features) .npy)")
-    s.add_argument("-o", "--out", type=Path, required=True, help="output .glb (never the input)")
+    s.add_argument("-o", "--out", type=Path, required=True,
+                   help="output .glb (a glTF character: its copy with the new animations; a motion file: a skeleton "
+                        "GLB with its clips and the new ones) or .bvh (OUT.bvh, or OUT_0.bvh, ... for several "
+                        "variations); never the input")
+    s.add_argument("--fps", type=float, default=None,
+                   help="frame rate of the written clips (default: the input's own; a glTF copy keeps the "
+                        "model's key times)")
     s.add_argument("--allow-external", action="store_true",
                    help="let a .glb read the buffer / image files its uris name (inside its folder; a .gltf always "
                         "reads its own); every external file read is listed")
@@ -201,14 +209,28 @@ def _stylize_in_scope(args) -> int:
     finally:
         for bar in bars:
             bar.close()
-    written = write_outputs(args.character, motions, args.out, name=name, bvh_path=args.bvh)
+    written = write_outputs(args.character, motions, args.out, name=name, bvh_path=args.bvh, fps=args.fps)
     args.written = written  # whole from here on: an interrupt now says so (main)
-    m = motions[0]
+    m = _written_clip(args, motions[0], written[0], f"{name}_0")
     print(f"wrote {written[0]}: {len(motions)} animation(s) {', '.join(f'{name}_{i}' for i in range(len(motions)))} "
           f"of {m.num_frames} frames at {m.fps:g} fps ({m.duration:.2f} s), prompt {prompt.describe()}")
     for p in written[1:]:
         print(f"wrote {p}")
     return 0
+
+
+def _written_clip(args, first, path: Path, name: str):
+    """The first clip as written (its frames and rate, for the line ``stylize`` prints): as
+    sampled in a glTF copy, resampled to ``--fps``, or read back from the BVH or skeleton GLB
+    written at the input's own rate."""
+    from motions_runtime.formats import load_motion
+    from motions_runtime.formats.character import is_gltf
+
+    if args.fps is not None:
+        return first.resample(args.fps)
+    if is_gltf(args.character) and path.suffix.lower() == ".glb":
+        return first
+    return load_motion(path, name if path.suffix.lower() == ".glb" else None)
 
 
 def _print_style(prompt, code) -> None:
@@ -382,22 +404,24 @@ def _on_sigterm(signum, frame):
 
 
 def main(argv: list[str] | None = None) -> int:
-    import signal
-    import threading
+    # nothing before the try calls a function, so a signal arriving once main has started
+    # is the one line below (Python acts on a signal after a call or at a function's start)
+    old = args = stdout_errors = errstate = None
+    entered = reconfigure = False
+    try:
+        import signal
+        import threading
 
-    old = args = None
-    entered = False
-    # file names are bytes: one that is not UTF-8 (a lone surrogate here) is printed as it is
-    stdout_errors = getattr(sys.stdout, "errors", None)
-    reconfigure = stdout_errors == "strict" and hasattr(sys.stdout, "reconfigure")
-    # numbers from a hostile file may overflow on the way to the check that refuses them:
-    # the refusal is the one line the user sees, not numpy's warning before it
-    errstate = np.errstate(over="ignore", invalid="ignore", divide="ignore")
-    try:  # a signal while the command is set up is one line too
         if threading.current_thread() is threading.main_thread():
             old = signal.signal(signal.SIGTERM, _on_sigterm)
+        # file names are bytes: one that is not UTF-8 (a lone surrogate here) is printed as it is
+        stdout_errors = getattr(sys.stdout, "errors", None)
+        reconfigure = stdout_errors == "strict" and hasattr(sys.stdout, "reconfigure")
         if reconfigure:
             sys.stdout.reconfigure(errors="surrogateescape")
+        # numbers from a hostile file may overflow on the way to the check that refuses them:
+        # the refusal is the one line the user sees, not numpy's warning before it
+        errstate = np.errstate(over="ignore", invalid="ignore", divide="ignore")
         errstate.__enter__()
         entered = True
         args = _parser().parse_args(argv)
@@ -433,6 +457,8 @@ def main(argv: list[str] | None = None) -> int:
         if entered:
             errstate.__exit__(None, None, None)
         if old is not None:
+            import signal
+
             signal.signal(signal.SIGTERM, old)
         if reconfigure:
             sys.stdout.reconfigure(errors=stdout_errors)
