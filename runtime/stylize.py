@@ -6,7 +6,8 @@ bundle and a style prompt in, new named animations out.
 (``stylizer.Stylizer``: a bundle loaded once, ``generate`` in memory); ``stylize`` builds one
 for the call:
 
-1. read the character (``formats.gltf.read_gltf``); its skeleton must equal the bundle's
+1. read the character (``formats.character.load_character``: a glTF, or a BVH, DeepMimic or
+   egg motion file); its skeleton must equal the bundle's
    (joint names and hierarchy, ``Skeleton.topology_diff``). Without a bundle, the first
    default bundle whose skeleton matches is used (:func:`find_bundle`);
 2. verify the bundle (sha256 of every file, ``bundle.verify_bundle``) before any graph is
@@ -23,7 +24,9 @@ for the call:
    manifest's ``length_unit``; ``in_place`` keeps the root's horizontal position fixed at
    the rest pose's, the height still moves);
 6. ``write_outputs``: a copy of the character with one new animation per variation
-   (``formats.gltf.add_animations``: never the input file, atomic), optionally BVH files.
+   (``formats.gltf.add_animations``: never the input file, atomic), a skeleton GLB of a
+   motion-file character, or BVH files (``formats.character.write_character_outputs``:
+   at the input's frame rate unless asked), optionally BVH files beside a ``.glb``.
 
 Every sampler setting left as None comes from the manifest's ``sampler_defaults``; the
 default length is twice the training clip (``character.source_frames``).
@@ -209,24 +212,32 @@ def default_name(prompt: Prompt) -> str:
 
 def output_paths(character_path: str | os.PathLike, out_path: str | os.PathLike,
                  bvh_path: str | os.PathLike | None, variations: int) -> tuple[Path, list[Path]]:
-    """Check the output paths before any work: ``out`` a ``.glb`` in an existing folder,
-    not the character file; BVH names ``<stem>_<i>.bvh`` per variation (the given name
-    itself for one variation), none of them the input or the glb.
+    """Check the output paths before any work: ``out`` a ``.glb`` or ``.bvh``
+    (``formats.character.output_files``) in an existing folder, not the character file;
+    BVH names ``<stem>_<i>.bvh`` per variation (the given name itself for one variation),
+    none of them the input or the glb.
 
     Returns:
-        (glb path, BVH paths ([] without ``bvh_path``)).
+        (``out``, the extra BVH paths of ``bvh_path`` ([] without it)).
     """
+    from motions_runtime.formats.character import output_files
+
     src, out = Path(character_path), Path(out_path)
-    if out.suffix.lower() != ".glb":
-        raise StylizeError(f"{out}: the output must be a .glb file")
+    try:
+        mains = output_files(out, variations)
+    except FormatError as e:
+        raise StylizeError(str(e)) from None
+    if bvh_path is not None and out.suffix.lower() == ".bvh":
+        raise StylizeError(f"{out}: the output is BVH already; drop --bvh {bvh_path}")
     if not out.parent.is_dir():
         raise StylizeError(f"{out}: the output folder {out.parent} does not exist")
 
     def same(a: Path, b: Path) -> bool:
         return a.resolve() == b.resolve() or (a.exists() and b.exists() and os.path.samefile(a, b))
 
-    if same(out, src):
-        raise StylizeError(f"{out}: the output is the input character; refusing to overwrite it")
+    for m in mains:
+        if same(m, src):
+            raise StylizeError(f"{m}: the output is the input character; refusing to overwrite it")
     bvhs: list[Path] = []
     if bvh_path is not None:
         b = Path(bvh_path)
@@ -249,21 +260,22 @@ def check_outputs_writable(character_path: str | os.PathLike, out_path: str | os
     (UTF-8, no control characters) and that none clashes with an animation of the
     character. Returns what :func:`output_paths` returns."""
     from motions_runtime.fileio import check_writable
-    from motions_runtime.formats.gltf import animation_names
+    from motions_runtime.formats.character import character_clip_names, output_files
 
     names = list(names)
     out, bvhs = output_paths(character_path, out_path, bvh_path, len(names))
     for n in names:
         _check_name(n)
-    for p in [out, *bvhs]:  # the name fits the file system, the writer's temporary file can be made
+    files = [*output_files(out, len(names)), *bvhs]
+    for p in files:  # the name fits the file system, the writer's temporary file can be made
         try:
             check_writable(p)
         except OSError as e:
             raise StylizeError(f"{p}: cannot write the output there: {e.strerror or e}") from None
-    for p in [out, *bvhs]:
+    for p in files:
         if p.exists() and (p.is_dir() or not os.access(p, os.W_OK)):
             raise StylizeError(f"{p}: exists and cannot be replaced")
-    clash = sorted(set(names) & set(animation_names(character_path)))
+    clash = sorted(set(names) & set(character_clip_names(character_path)))
     if clash:
         raise StylizeError(f"{character_path}: animation names {clash} already exist in the file (pass --name)")
     return out, bvhs
@@ -341,13 +353,9 @@ def resolve_settings(manifest: Manifest, *, frames: int | None, variations: int,
 
 # --------------------------------------------------------------------------- pipeline
 def _load_character(path: Path):
-    from motions_runtime.formats.gltf import read_gltf
+    from motions_runtime.formats.character import load_character
 
-    if path.suffix.lower() not in (".glb", ".gltf"):
-        raise FormatError(path, "the character must be a .glb or .gltf file")
-    if not path.is_file():
-        raise FormatError(path, "character file not found")
-    return read_gltf(path)
+    return load_character(path)
 
 
 def _default_animation(character) -> str | None:
@@ -625,18 +633,24 @@ def _finish(motions: list[Motion], plant: bool, mode: RootMotion, loop: bool = F
 
 
 def write_outputs(character_path: str | os.PathLike, motions: Sequence[Motion], out_path: str | os.PathLike, *,
-                  name: str | None = None, bvh_path: str | os.PathLike | None = None) -> list[Path]:
-    """Write a copy of the character with one new animation per motion, and BVH files.
+                  name: str | None = None, bvh_path: str | os.PathLike | None = None,
+                  fps: float | None = None) -> list[Path]:
+    """Write a copy of the character with one new animation per motion (a glTF character;
+    a skeleton GLB of a BVH, DeepMimic or egg character), or BVH files for ``out_path``
+    ``.bvh`` (``formats.character.write_character_outputs``), and BVH files of
+    ``bvh_path``.
 
     Animation names are ``<name>_<i>`` (default: each motion's own name); BVH files as
-    :func:`output_paths`. Everything is written atomically; when a later file fails, the
-    files this call already wrote are removed again.
+    :func:`output_paths`; ``fps``: the written frame rate (default
+    ``formats.character.output_fps``: the input's, or the model's in a glTF copy).
+    Everything is written atomically; when a later file fails, the files this call already
+    wrote are removed again.
 
     Returns:
-        the written paths, glb first.
+        the written paths, ``out_path``'s first.
     """
     from motions_runtime.formats.bvh import write_bvh
-    from motions_runtime.formats.gltf import add_animations
+    from motions_runtime.formats.character import output_files, output_fps, write_character_outputs
 
     motions = list(motions)
     if not motions:
@@ -647,17 +661,23 @@ def write_outputs(character_path: str | os.PathLike, motions: Sequence[Motion], 
     names = [f"{name}_{i}" for i in range(len(motions))] if name is not None else [m.name for m in motions]
     for n in names:
         _check_name(n)
-    written: list[Path] = []
-    before = {p: _identity(p) for p in [out, *bvhs]}
+    character = _load_character(Path(character_path))
     try:
-        written.append(add_animations(character_path, out, motions, names, root_motion=True))
+        rate = output_fps(character, out, fps)
+    except FormatError as e:
+        raise StylizeError(str(e)) from None
+    files = [*output_files(out, len(motions)), *bvhs]
+    written: list[Path] = []
+    before = {p: _identity(p) for p in files}
+    try:
+        written.extend(write_character_outputs(character, motions, out, names, fps=fps))
         for p, m, n in zip(bvhs, motions, names):
-            write_bvh(p, m.replace(name=n))
+            write_bvh(p, (m if rate is None else m.resample(rate)).replace(name=n))
             written.append(p)
     except BaseException:
         # what this call wrote, and the file it was writing when a signal's exception came
         # right after the rename (a file other than the one that was there before)
-        for p in [out, *bvhs]:
+        for p in files:
             if p in written or _identity(p) != before[p]:
                 try:
                     p.unlink()
