@@ -63,10 +63,13 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _quiet_torch(verbose: bool) -> None:
-    """torch's exporter warns about every optional library it does not find (torchvision);
-    torch configures its loggers on import, so this runs after the import."""
+    """torch's exporter warns about every optional library it does not find (torchvision),
+    and onnxscript's optimiser logs every rewrite (a page per graph under a CLI that logs at
+    INFO, as ``motions-train character --bundle`` does); torch configures its loggers on
+    import, so this runs after the import."""
     if not verbose:
-        logging.getLogger("torch.onnx").setLevel(logging.ERROR)
+        for name in ("torch.onnx", "onnxscript", "onnx_ir"):
+            logging.getLogger(name).setLevel(logging.ERROR)
 
 
 def _progress():
@@ -108,18 +111,27 @@ def _cmd_rebank(args) -> int:
     return 0
 
 
-def _cmd_bundle(args) -> int:
+def ship_bundle(run: Path, out: Path, *, encoders: Path | None = None, name: str | None = None, force: bool = False,
+                threads: int | None = None, verbose: bool = False):
+    """``export_bundle`` of ``run`` into ``out`` with its progress and summary printed (the
+    bundle's files and parity): what ``motions-export bundle`` and ``motions-train character
+    --bundle`` show. Returns the bundle's ``Manifest``."""
     from motions_export.bundle import export_bundle
 
-    _quiet_torch(args.verbose)
+    _quiet_torch(verbose)
     say, start = _progress()
-    m = export_bundle(args.run, args.out, encoders=args.encoders, name=args.name, force=args.force,
-                      threads=args.threads, progress=say)
+    m = export_bundle(run, out, encoders=encoders, name=name, force=force, threads=threads, progress=say)
     print(f"bundle {m.name!r} in {m.path} ({time.perf_counter() - start:.1f} s); encoders {m.encoders['sha256'][:12]}...")
     for f in sorted(m.files):
         print(f"  {f:24s} {_size((m.path / f).stat().st_size)}")
     for g, rec in m.parity.items():
         print(f"  parity {g:18s} max abs error {rec['max_abs']:.2e}")
+    return m
+
+
+def _cmd_bundle(args) -> int:
+    ship_bundle(args.run, args.out, encoders=args.encoders, name=args.name, force=args.force, threads=args.threads,
+                verbose=args.verbose)
     return 0
 
 

@@ -2,8 +2,11 @@
 
     motions-train style --out RUN [--config cpu|paper|tiny] [--steps N] [--data DIR ...] [--resume]
     motions-train style-eval RUN [--doc docs/style-embedding.md]
-    motions-train character CHAR.glb --animation NAME --out RUN [--style-model RUN] [--config cpu|paper|tiny] [--steps N]
-    motions-train sample RUN (--style TEXT | --style-motion FILE) -o OUT.glb [--frames N] [--variations N] [--seed N]
+    motions-train character CHAR --out RUN [--bundle BUNDLE] [--animation NAME] [--style-model RUN]
+                  [--config cpu|paper|tiny] [--steps N] [--resume]
+                                     train (and with --bundle export) a character; prints progress, the
+                                     clip it chose, a quick motion probe and the stylize command
+    motions-train sample RUN (--style TEXT | --style-motion FILE) -o OUT.glb|OUT.bvh [--frames N] [--variations N]
 
 Each subcommand parses its arguments and calls one documented function; heavy imports
 happen inside the subcommand.
@@ -103,8 +106,15 @@ def _parser() -> argparse.ArgumentParser:
 
     c = sub.add_parser("character", help="stage 2: train a character's stylization diffusion from one clip")
     c.add_argument("source", type=Path, help="the character (.glb) or a motion file (.bvh, DeepMimic .txt, .egg.pz)")
-    c.add_argument("--animation", default=None, help="clip name (glTF); NAME[START:STOP] takes a frame range")
+    c.add_argument("--animation", default=None,
+                   help="clip name (glTF); NAME[START:STOP] takes a frame range (default: the character's walk, run, "
+                        "trot or flight, else its longest clip; the choice is printed)")
     c.add_argument("--out", type=Path, required=True, help="run directory (created)")
+    c.add_argument("--bundle", type=Path, default=None,
+                   help="also export the trained model as a runtime bundle here (needs the export extras); with "
+                        "--resume, re-export it (default there: the bundle the run was shipped to)")
+    c.add_argument("--no-probe", action="store_true",
+                   help="skip the quick motion probe at the end (a few seconds; it warns when the model is undertrained)")
     c.add_argument("--style-model", type=Path, default=None, help=f"stage-1 model (default: {DEFAULT_STYLE_MODEL.relative_to(REPO)})")
     c.add_argument("--config", default="cpu", choices=sorted(TSD_PRESETS), help="network size preset (tsd_model.TSD_PRESETS)")
     c.add_argument("--steps", type=int, default=None)
@@ -123,6 +133,8 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--drop-path", type=float, default=None, help="QnA stochastic depth (default: the preset's)")
     c.add_argument("--qna-window", type=int, default=None, help="frames each QnA layer attends to (odd; default: the preset's)")
     c.add_argument("--qna-blocks", type=int, default=None, help="QnA blocks (default: the preset's)")
+    c.add_argument("--resize", type=float, nargs=2, default=None, metavar=("MIN", "MAX"),
+                   help="temporal resize range of the training crops (default 0.75 1.25; 1 1 = none)")
     c.add_argument("--absolute-time", action="store_true", default=None,
                    help="the paper's absolute frame positions in D and the decoder (default: none)")
     c.add_argument("--canonical", action="store_true",
@@ -141,7 +153,10 @@ def _parser() -> argparse.ArgumentParser:
     g = m.add_mutually_exclusive_group(required=True)
     g.add_argument("--style", help="a text prompt, e.g. 'an old man walking'")
     g.add_argument("--style-motion", type=Path, help="a human motion file as the style prompt")
-    m.add_argument("-o", "--out", type=Path, required=True, help="output .glb (never the input)")
+    m.add_argument("-o", "--out", type=Path, required=True,
+                   help="output .glb (a glTF source: its copy with the new animations; a motion file: a skeleton GLB) "
+                        "or .bvh (OUT.bvh, or OUT_0.bvh, ... for several variations); never the input")
+    m.add_argument("--fps", type=float, default=None, help="frame rate of the written clips (default: the source's)")
     m.add_argument("--frames", type=int, default=None, help="frames to generate (default: 2x the source)")
     m.add_argument("--variations", type=int, default=1)
     m.add_argument("--seed", type=int, default=0)
@@ -166,7 +181,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return _main(argv)
     except ImportError as e:  # the training extras are not installed: one line, no traceback
-        line = missing_extra(e, "motions-train", "train")
+        export = (e.name or "").split(".")[0] in ("onnx", "onnxscript")  # --bundle: the exporter's extras
+        line = missing_extra(e, "motions-train", "export" if export else "train")
         if line is None:
             raise
         print(line, file=sys.stderr)
@@ -288,11 +304,10 @@ def _cmd_style_eval(args, argv) -> int:
 def _cmd_character(args, argv) -> int:
     import json
 
-    from tqdm import tqdm
-
     from motions_runtime.formats import load_motion
     from motions_training.encoders import MiniLMEfficientNetEncoder
     from motions_training.loop import Dist, RunWriter
+    from motions_training.ship import TrainProgress, choose_clip
     from motions_training.style_model import load_checkpoint, style_norm
     from motions_training.train_character import (CharacterTrainConfig, CharacterTrainError, build_prompt_set,
                                                   default_prompt_sources, train_character)
@@ -300,6 +315,7 @@ def _cmd_character(args, argv) -> int:
     run: Path = args.out
     style_path = _style_model_path(args.style_model)
     cfg_path = run / "config.json"
+    bundle: Path | None = args.bundle
     if args.resume:
         if not cfg_path.exists():
             raise CharacterTrainError(f"{run}: nothing to resume (no config.json)")
@@ -314,6 +330,9 @@ def _cmd_character(args, argv) -> int:
         style_path = recorded
         cfg = CharacterTrainConfig.from_dict(info["train"] | ({"steps": args.steps} if args.steps else {}))
         src = info["source"]
+        if bundle is None and info.get("bundle"):
+            bundle = paths.project_path(info["bundle"])  # re-export where the run was shipped
+        motion = load_motion(paths.project_path(src["file"]), src["animation"])
     else:
         if (run / "checkpoint.safetensors").exists():
             raise CharacterTrainError(f"{run} already holds a run: pass --resume or choose another --out")
@@ -327,14 +346,22 @@ def _cmd_character(args, argv) -> int:
             over["max_minutes"] = args.max_minutes
         if args.nu_tr is not None:
             over["nu_tr"] = args.nu_tr
+        if args.resize is not None:
+            over["resize_min"], over["resize_max"] = args.resize
         for k in ("style_target", "p_uncond", "drop_path", "qna_window", "qna_blocks", "absolute_time", "style_set"):
             if getattr(args, k) is not None:
                 over[k] = getattr(args, k)
         cfg = CharacterTrainConfig.from_dict(CharacterTrainConfig().to_dict() | over)
-        src = {"file": _portable(args.source), "animation": args.animation}
+        choice = choose_clip(args.source, args.animation)
+        picked = choice.describe(args.source)
+        if picked:
+            print(picked, flush=True)
+        src = {"file": _portable(args.source), "animation": choice.name}
         if args.canonical:
             src["canonical"] = True
-    motion = load_motion(paths.project_path(src["file"]), src["animation"])
+        motion = choice.motion
+    if bundle is not None:
+        _check_bundle_target(bundle, replace=args.resume)  # before any training
     if src.get("canonical"):
         from motions_runtime.retarget import retarget_to_canonical
 
@@ -352,23 +379,73 @@ def _cmd_character(args, argv) -> int:
                                    MiniLMEfficientNetEncoder(), seed=cfg.seed, real_clips=real)
         prompts.save(run / "prompts.npz")
     dist.barrier()
-    RunWriter(run, dist, log=False).write_config({"train": cfg.to_dict(), "source": src,
-                                                   "style_model": _portable(style_path),
-                                                   "command": "motions-train " + shlex.join(argv or sys.argv[1:])})
-    bar = tqdm(total=cfg.steps, desc=f"training {Path(src['file']).stem}", unit="step", dynamic_ncols=True,
-               disable=None if dist.main else True)
-
-    def progress(step: int, total: int, vals: dict) -> None:
-        bar.update(step - bar.n)
-        if step % 10 == 0:
-            bar.set_postfix(con=f"{vals['con']:.3f}", eng=f"{vals['eng']:.3f}", sty=f"{vals['sty']:.4f}")
-
+    config = {"train": cfg.to_dict(), "source": src, "style_model": _portable(style_path),
+              "command": "motions-train " + shlex.join(argv or sys.argv[1:])}
+    if bundle is not None:
+        config["bundle"] = _portable(bundle)
+    RunWriter(run, dist, log=False).write_config(config)
+    progress = TrainProgress(f"training {Path(src['file']).stem}", cfg.steps, every=max(1, min(100, cfg.steps // 20)),
+                             tty=None if dist.main else False)
     try:
         final = train_character(run, motion, style_path, cfg, source=src, resume=args.resume, progress=progress)
     finally:
-        bar.close()
-    print(f"wrote {final}")
+        progress.close()
+    print(f"wrote {final} ({progress.cpu_minutes():.1f} CPU min)")
+    if not dist.main:
+        return 0
+    if bundle is not None:
+        from motions_export.cli import ship_bundle
+
+        ship_bundle(run, bundle, force=args.resume and bundle.exists(), threads=args.threads, verbose=args.verbose)
+    if not args.no_probe:
+        _report_probe(run, motion, style_path, src, bundle, progress.step)
+    if bundle is not None:
+        print("stylize with it: " + _stylize_line(paths.project_path(src["file"]), bundle))
     return 0
+
+
+def _check_bundle_target(bundle: Path, *, replace: bool) -> None:
+    """``--bundle`` must name a new folder, or (``--resume``) a bundle to replace."""
+    if not (bundle.exists() or bundle.is_symlink()):
+        if not bundle.parent.is_dir():
+            raise MotionsError(f"{bundle}: the folder {bundle.parent} does not exist (create it, or choose another "
+                               f"--bundle)")
+        return
+    if not replace:
+        raise MotionsError(f"{bundle}: already exists; choose another --bundle, or pass --resume to continue the run "
+                           f"and replace its bundle")
+    if not (bundle / "manifest.json").is_file():
+        raise MotionsError(f"{bundle}: exists and is not a bundle (no manifest.json); choose another --bundle")
+
+
+def _stylize_line(source: Path, bundle: Path) -> str:
+    """The ``motions-runtime stylize`` command of a shipped character, with an output beside
+    the working directory named after it (a .glb for a glTF, a .bvh for a motion file)."""
+    from motions_runtime.formats.character import is_gltf
+
+    out = f"{source.stem.lower()}_old.{'glb' if is_gltf(source) else 'bvh'}"
+    return shlex.join(["motions-runtime", "stylize", _portable(source), "--bundle", _portable(bundle),
+                       "--style", "an old man walking", "-o", out])
+
+
+def _report_probe(run: Path, motion, style_path: Path, src: dict, bundle: Path | None, steps: int) -> None:
+    """The quick probe's figures (stdout) and, when they miss the wanted ones, a warning
+    naming them and the ``--resume --steps N`` command that continues the run (stderr)."""
+    from motions_training.ship import quick_probe, probe_problems, resume_steps
+    from motions_training.train_character import CharacterTrainConfig
+
+    fig, text = quick_probe(run, motion, style_path)
+    print(f"probe ({fig.clips} seeds of {text!r}): speed {fig.speed_ratio:.2f}x, pose spread {fig.spread_ratio:.2f}x "
+          f"the source's, seed distance {fig.seed_distance:.2f}", flush=True)
+    problems = probe_problems(fig)
+    if problems:
+        cmd = ["motions-train", "character", src["file"], "--out", _portable(run), "--resume", "--steps",
+               str(resume_steps(steps, CharacterTrainConfig().steps))]
+        if bundle is not None:
+            cmd += ["--bundle", _portable(bundle)]
+        print(f"motions-train: warning: the model looks undertrained after {steps} steps ({'; '.join(problems)}): "
+              f"its clips may barely move or repeat one another; continue training it: {shlex.join(cmd)}",
+              file=sys.stderr, flush=True)
 
 
 def _cmd_character_eval(args, argv) -> int:
@@ -406,10 +483,13 @@ def _cmd_sample(args, argv) -> int:
     info = json.loads((run / "config.json").read_text()) if (run / "config.json").exists() else None
     if info is None or not (run / "model.safetensors").exists():
         raise MotionsError(f"{run}: not a trained character run (needs config.json and model.safetensors)")
+    from motions_runtime.formats.character import load_character, output_files, write_character_outputs
+
     src_file = paths.project_path(info["source"]["file"])
     out: Path = args.out
-    if out.resolve() == src_file.resolve():
-        raise MotionsError(f"{out}: refusing to overwrite the input character")
+    for f in output_files(out, args.variations):
+        if f.resolve() == src_file.resolve():
+            raise MotionsError(f"{f}: refusing to overwrite the input character")
     sm, sextra = load_checkpoint(paths.project_path(info["style_model"]))
     model, ck = load_character_model(run / "model.safetensors", sm)
     prompts = PromptSet.load(run / "prompts.npz")
@@ -440,15 +520,8 @@ def _cmd_sample(args, argv) -> int:
                                progress=bar.update)
     bar.close()
     names = [f"{args.name}_{i}" for i in range(len(motions))]
-    if src_file.suffix.lower() in (".glb", ".gltf"):
-        from motions_runtime.formats.gltf import add_animations
-
-        add_animations(src_file, out, motions, names)
-    else:
-        from motions_runtime.formats.glb_character import make_character_glb
-
-        make_character_glb(motions[0].skeleton, motions, out, names=names)
-    print(f"wrote {out} ({len(motions)} animations of {frames} frames)")
+    written = write_character_outputs(load_character(src_file), motions, out, names, fps=args.fps)
+    print(f"wrote {', '.join(map(str, written))} ({len(motions)} animations, {motions[0].duration:.2f} s each)")
     return 0
 
 

@@ -24,7 +24,6 @@ reader samples at its own rate), so its animations are not resampled unless aske
 
 from __future__ import annotations
 
-import logging
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -34,7 +33,6 @@ from motions_runtime.errors import FormatError
 from motions_runtime.motion import Motion
 from motions_runtime.skeleton import Skeleton
 
-log = logging.getLogger(__name__)
 
 #: character files with a mesh and skin (written back as a copy)
 GLTF_SUFFIXES = (".glb", ".gltf")
