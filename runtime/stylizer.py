@@ -59,6 +59,7 @@ class Stylizer:
         expect_bundle_sha256: refuse a bundle whose id differs (``stylize.check_bundle_id``).
         lazy: load the denoiser on the first ``generate`` instead of now.
         prompt_cache: style codes kept (LRU).
+        threads: the denoiser's ORT intra-op threads (None: one per physical core).
 
     Raises:
         BundleError: a missing or tampered bundle; StylizeError: a bad expected id.
@@ -67,25 +68,27 @@ class Stylizer:
     def __init__(self, bundle_dir: str | os.PathLike, *, skeleton: Skeleton | None = None,
                  encoders_dir: str | os.PathLike | None = None, optimization: Optimization = Optimization.ALL,
                  expect_bundle_sha256: str | None = None, lazy: bool = False,
-                 prompt_cache: int = PROMPT_CACHE) -> None:
+                 prompt_cache: int = PROMPT_CACHE, threads: int | None = None) -> None:
         from motions_runtime.stylize import check_bundle_id
 
         manifest = verify_bundle(Path(bundle_dir))  # sha256 of every file before anything is loaded
         check_bundle_id(manifest, expect_bundle_sha256)
-        self._setup(manifest, skeleton, encoders_dir, optimization, lazy, prompt_cache)
+        self._setup(manifest, skeleton, encoders_dir, optimization, lazy, prompt_cache, threads)
 
     @classmethod
     def from_manifest(cls, manifest: Manifest, *, skeleton: Skeleton | None = None,
                       encoders_dir: str | os.PathLike | None = None, optimization: Optimization = Optimization.ALL,
-                      lazy: bool = False, prompt_cache: int = PROMPT_CACHE) -> "Stylizer":
+                      lazy: bool = False, prompt_cache: int = PROMPT_CACHE,
+                      threads: int | None = None) -> "Stylizer":
         """A Stylizer on a manifest the caller has already verified (``bundle.verify_bundle``)."""
         self = cls.__new__(cls)
-        self._setup(manifest, skeleton, encoders_dir, optimization, lazy, prompt_cache)
+        self._setup(manifest, skeleton, encoders_dir, optimization, lazy, prompt_cache, threads)
         return self
 
     def _setup(self, manifest: Manifest, skeleton: Skeleton | None, encoders_dir, optimization: Optimization,
-               lazy: bool, prompt_cache: int) -> None:
+               lazy: bool, prompt_cache: int, threads: int | None) -> None:
         self.manifest = manifest
+        self.threads = threads
         self.optimization = optimization
         bundle_sk = manifest.build_skeleton()
         self.skeleton = skeleton if skeleton is not None and tuple(skeleton.names) == tuple(bundle_sk.names) else bundle_sk
@@ -101,7 +104,7 @@ class Stylizer:
         """The denoiser's ORT session (loaded once)."""
         if self._denoiser is None:
             self._denoiser = Graph.from_manifest_entry(self.manifest.path, self.manifest.graphs["denoiser"],
-                                                       optimization=self.optimization)
+                                                       optimization=self.optimization, threads=self.threads)
         return self._denoiser
 
     @property
