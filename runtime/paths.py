@@ -110,7 +110,7 @@ def _uniq(paths: list[Path]) -> list[Path]:
             r = p.resolve()
             if not p.is_dir():  # a name too long for the file system raises here
                 continue
-        except OSError:
+        except (OSError, RuntimeError):  # RuntimeError: resolve() of a symbolic link loop (Python < 3.13)
             continue
         if r not in seen:
             seen.add(r)

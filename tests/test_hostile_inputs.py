@@ -817,6 +817,9 @@ def test_errors_under_environment_settings_name_them(tmp_path, capsys, monkeypat
 
     monkeypatch.setenv("MOTIONS_MODELS", str(tmp_path / ("m" * 300)))
     assert all(len(p.name) < 300 for p in paths.bundle_dirs())  # no OSError from is_dir
+    (tmp_path / "loop").symlink_to("loop")
+    monkeypatch.setenv("MOTIONS_ENCODERS", str(tmp_path / "loop"))
+    assert tmp_path / "loop" not in paths.encoders_dirs()  # no RuntimeError from resolve
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="non-UTF-8 file names")
