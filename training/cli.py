@@ -396,6 +396,7 @@ def _cmd_character(args, argv) -> int:
     if bundle is not None:
         from motions_export.cli import ship_bundle
 
+        bundle.parent.mkdir(parents=True, exist_ok=True)
         ship_bundle(run, bundle, force=args.resume and bundle.exists(), threads=args.threads, verbose=args.verbose)
     if not args.no_probe:
         _report_probe(run, motion, style_path, src, bundle, progress.step)
@@ -405,11 +406,11 @@ def _cmd_character(args, argv) -> int:
 
 
 def _check_bundle_target(bundle: Path, *, replace: bool) -> None:
-    """``--bundle`` must name a new folder, or (``--resume``) a bundle to replace."""
+    """``--bundle`` must name a new folder (its parents are made, as the run's are), or
+    (``--resume``) a bundle to replace."""
     if not (bundle.exists() or bundle.is_symlink()):
-        if not bundle.parent.is_dir():
-            raise MotionsError(f"{bundle}: the folder {bundle.parent} does not exist (create it, or choose another "
-                               f"--bundle)")
+        if bundle.parent.exists() and not bundle.parent.is_dir():
+            raise MotionsError(f"{bundle}: {bundle.parent} is not a folder; choose another --bundle")
         return
     if not replace:
         raise MotionsError(f"{bundle}: already exists; choose another --bundle, or pass --resume to continue the run "

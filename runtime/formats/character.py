@@ -12,7 +12,7 @@ input → ``-o``      what is written
 ==================  ===========================================================================
 glTF → ``.glb``     a copy of the character with the new animations added (``add_animations``)
 file → ``.glb``     a new skeleton GLB (``make_character_glb``: bone boxes as the mesh) holding
-                    the file's own clips and the new ones
+                    the file's own clips and the new ones, all at the output rate
 any → ``.bvh``      one BVH per clip (``write_bvh``): ``OUT.bvh`` for one, ``OUT_<i>.bvh`` for more
 ==================  ===========================================================================
 
@@ -39,7 +39,7 @@ GLTF_SUFFIXES = (".glb", ".gltf")
 #: what ``-o`` may end in
 OUTPUT_SUFFIXES = (".glb", ".bvh")
 
-__all__ = ["GLTF_SUFFIXES", "OUTPUT_SUFFIXES", "MotionCharacter", "character_clip_names", "is_gltf",
+__all__ = ["GLTF_SUFFIXES", "OUTPUT_SUFFIXES", "MotionCharacter", "character_clip_names", "check_fps", "is_gltf",
            "load_character", "output_files", "output_fps", "write_character_outputs"]
 
 
@@ -117,6 +117,21 @@ def output_files(out_path: str | os.PathLike, variations: int) -> list[Path]:
     return [out.with_name(f"{out.stem}_{i}{out.suffix}") for i in range(variations)]
 
 
+def check_fps(fps: float | None, where: str | os.PathLike) -> float | None:
+    """``fps`` as a float (None stays None).
+
+    Raises:
+        FormatError: naming ``where``: not a number in (0, 1000].
+    """
+    import math
+
+    if fps is None:
+        return None
+    if not (isinstance(fps, (int, float)) and math.isfinite(fps) and 0 < fps <= 1000):
+        raise FormatError(where, f"--fps must be a number in (0, 1000], got {fps!r}")
+    return float(fps)
+
+
 def output_fps(character, out_path: str | os.PathLike, fps: float | None) -> float | None:
     """The frame rate the clips are written at (module docstring): ``fps`` when given; else
     None (the model's rate, unchanged) for a glTF character written to ``.glb``; else the
@@ -125,12 +140,8 @@ def output_fps(character, out_path: str | os.PathLike, fps: float | None) -> flo
     Raises:
         FormatError: ``fps`` is not a positive finite number (names ``out_path``).
     """
-    import math
-
     if fps is not None:
-        if not (isinstance(fps, (int, float)) and math.isfinite(fps) and 0 < fps <= 1000):
-            raise FormatError(out_path, f"--fps must be a number in (0, 1000], got {fps!r}")
-        return float(fps)
+        return check_fps(fps, out_path)
     if is_gltf(character.path) and Path(out_path).suffix.lower() == ".glb":
         return None
     return float(character.fps)
@@ -170,7 +181,8 @@ def write_character_outputs(character, motions: Sequence[Motion], out_path: str 
         return [add_animations(character.path, out, motions, list(names), root_motion=True)]
     from motions_runtime.formats.glb_character import make_character_glb
 
-    own = list(character.animations.items())
+    # one rate for every clip of the new file (a glTF reader samples them all at one rate)
+    own = [(n, m if rate is None else m.resample(rate)) for n, m in character.animations.items()]
     make_character_glb(character.skeleton, [m for _, m in own] + motions, out,
                        names=[n for n, _ in own] + list(names))
     return [out]
