@@ -154,6 +154,7 @@ def _cmd_stylize(args) -> int:
 
 
 def _stylize_in_scope(args) -> int:
+    from motions_runtime.formats.character import check_fps
     from motions_runtime.progress import ProgressBar
     from motions_runtime.stylize import (StylizeError, check_outputs_writable, default_name, output_paths,
                                          stylize, write_outputs)
@@ -184,6 +185,7 @@ def _stylize_in_scope(args) -> int:
     if args.variations < 1:
         raise StylizeError(f"--variations must be >= 1, got {args.variations}")
     output_paths(args.character, args.out, args.bvh, args.variations)  # fail before any work
+    check_fps(args.fps, args.out)
     name = args.name if args.name is not None else default_name(prompt)
     if not name.strip():
         raise StylizeError("--name is empty")
