@@ -197,3 +197,25 @@ def test_sample_writes_bvh_at_the_sources_rate(shipped, tmp_path, capsys):
         (m,) = load_motions(tmp_path / f"s_{i}.bvh").values()
         assert m.fps == 30.0 and m.skeleton.num_joints == read_gltf(WOLF).skeleton.num_joints
     assert "s_0.bvh" in capsys.readouterr().out
+
+
+def test_clip_choice_follows_the_matching_engines_rule():
+    from motions_training.ship import choose_clip
+
+    dog = choose_clip(REPO / "data" / "characters" / "zeroad" / "mastiff_dog.glb", None)
+    assert dog.name == "run" and "holds 'run'" in dog.describe("mastiff_dog.glb")   # it has no walk
+    bvh = choose_clip(REPO / "data" / "human" / "cmu" / "01_01.bvh", None)
+    assert bvh.name == "01_01" and bvh.reason == "its only clip"
+    assert choose_clip(WOLF, "idle").describe(WOLF) is None                       # named: nothing to say
+
+
+def test_probe_problems_tell_a_frozen_model_from_a_moving_one():
+    from motions_training.probe import probe
+    from motions_training.ship import probe_problems
+
+    src = read_gltf(WOLF).animations["walk"]
+    frozen = src.replace(local_rot=np.repeat(src.local_rot[:1], src.num_frames, 0))
+    problems = probe_problems(probe(src, [frozen, frozen]))
+    assert [p.split()[0] for p in problems] == ["speed", "pose", "seed"]
+    rolled = src.replace(local_rot=np.roll(src.local_rot, src.num_frames // 2, 0))
+    assert probe_problems(probe(src, [src, rolled])) == []                        # ratios 1, seed distance 1
