@@ -860,3 +860,15 @@ def test_signal_right_after_the_rename_leaves_no_output(tmp_path, capsys, monkey
                       str(out / "o.bvh"))
     assert rc == 130 and err == ["motions-runtime: interrupted; no output written"]
     assert list(out.iterdir()) == []
+
+
+def test_ctrl_c_while_the_command_is_set_up_is_one_line(capsys, monkeypatch):
+    """fuzzer (signal): SIGINT while the arguments were parsed was a KeyboardInterrupt traceback."""
+    import motions_runtime.cli as C
+
+    def interrupted():
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(C, "_parser", interrupted)
+    rc, err, _ = _cli(capsys, "info", str(BUNDLE))
+    assert rc == 130 and err == ["motions-runtime: interrupted; no output written"]
