@@ -47,6 +47,9 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("bundle", type=Path, nargs="+", help="bundle directories")
     r.add_argument("--encoders", type=Path, default=None,
                    help="the encoders directory (default: $MOTIONS_ENCODERS, else the shipped encoders)")
+    r.add_argument("--library-phrases", action="store_true",
+                   help="take each style's phrases from the style library as it is now (default: the phrases the "
+                        "bundle was banked with)")
 
     b = sub.add_parser("bundle", help="export a trained character run as a runtime bundle",
                        description="Export a `motions-train character` run: style_encoder.onnx, "
@@ -106,7 +109,7 @@ def _cmd_rebank(args) -> int:
     from motions_export.rebank import rebank
 
     for b in args.bundle:
-        m = rebank(b, args.encoders)
+        m = rebank(b, args.encoders, library_phrases=args.library_phrases)
         print(f"rebanked {m.path}: encoders {m.encoders['sha256'][:12]}..., style_bank.npz {m.files['style_bank.npz'][:12]}...")
     return 0
 

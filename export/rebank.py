@@ -119,10 +119,14 @@ def load_bank(path: Path) -> StyleBank:
     return style_bank.load_bank(path)
 
 
-def rebank(bundle: str | os.PathLike, encoders: str | os.PathLike | None = None) -> B.Manifest:
+def rebank(bundle: str | os.PathLike, encoders: str | os.PathLike | None = None, *,
+           library_phrases: bool = False) -> B.Manifest:
     """Recompute an existing bundle's style bank with the encoders ``encoders`` (default:
     the first encoders directory found, :func:`motions_runtime.bundle.default_encoders_dirs`,
-    i.e. the shipped ones) and point the bundle at them (module docstring).
+    i.e. the shipped ones) and point the bundle at them (module docstring). The phrases are
+    the ones the bundle names (``style_bank.phrases``), or with ``library_phrases`` the
+    style library's now (:func:`style_phrases_for`): the labels only steer which entries a
+    text prompt reaches, so a trained bundle takes new phrases without retraining.
 
     Raises:
         BundleError: the bundle or the encoders fail verification.
@@ -134,7 +138,7 @@ def rebank(bundle: str | os.PathLike, encoders: str | os.PathLike | None = None)
     enc = resolve_encoders(encoders)
     text = TextEncoder.from_encoders(enc, int(m.encoders["text_dim"]))
     old = load_bank(m.file(m.style_bank["file"]))
-    phrases = m.style_bank.get("phrases") or None
+    phrases = None if library_phrases else (m.style_bank.get("phrases") or None)
     new, phrases = bank_with_labels(old, text, phrases)
     new = bank_with_traits(new, str(m.character.get("license", "")))
     if np.allclose(new.label, old.label, atol=LABEL_ATOL, rtol=0):
