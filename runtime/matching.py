@@ -360,9 +360,10 @@ def prompt_style(prompt, encoders_dir: str | os.PathLike | None = None, *, bank_
 
 def matching_motions(example: Motion, style: str, *, frames: int, variations: int, seed: int,
                      intensity: float = 1.0, names: Sequence[str] | None = None,
-                     fps: float = CANONICAL_FPS) -> list[Motion]:
+                     fps: float = CANONICAL_FPS, profile=None) -> list[Motion]:
     """Steps 3-4 of the module docstring: ``variations`` clips of ``frames`` frames at
-    ``fps``, GenMM over ``example`` in ``style`` (``char_styles.PROFILES``) at
+    ``fps``, GenMM over ``example`` in ``style`` (``char_styles.PROFILES``, or ``profile``,
+    a ``char_styles.StyleProfile`` such as one fitted to real mocap, named ``style``) at
     ``intensity`` in [0, 1] (0: the clip's own style).
 
     Args:
@@ -386,7 +387,7 @@ def matching_motions(example: Motion, style: str, *, frames: int, variations: in
     if src.num_frames < MIN_FRAMES:
         raise GenMMError(f"clip {example.name!r} has {src.num_frames} frames at {fps:g} fps; the matching engine needs "
                          f"at least {MIN_FRAMES}")
-    styled = stylize_character(src, style, intensity)           # (F', J, 4): tempo may change F'
+    styled = stylize_character(src, style, intensity, profile=profile)   # (F', J, 4): tempo may change F'
     patch = min(PATCH_SIZE, styled.num_frames, frames)
     world = styled.root_pos[0] @ styled.skeleton.base[:3, :3].T + styled.skeleton.base[:3, 3]
     return genmm_clips(styled, frames, variations, seed, fps=fps, layout=FeatureLayout.for_motion(styled),

@@ -40,6 +40,7 @@ def run(tmp_path_factory):
 
 def test_section_json(run):
     from motions_training.evaluation.real_style_section import GATES, NEUTRAL_PROMPTS
+    from motions_training.style_library import REAL_STYLES
 
     docs, doc = run
     for k, v in OTHER.items():                       # the merge keeps every other key as it was
@@ -50,7 +51,7 @@ def test_section_json(run):
     assert len(res["real_change_sd"]) == 6 and res["data"]["takes"] == 70
     b = res["bundles"]["spearman-walk"]
     assert b["bank"] == "operators" and b["settings"]["seeds"] == 2 and b["settings"]["frames"] == 16
-    for kind, n_prompts in (("text", 3), ("motion", 2)):
+    for kind, n_prompts in (("text", 1 + len(REAL_STYLES["active"].held_out_labels)), ("motion", 2)):
         assert tuple(b[kind]) == STYLES
         for style, s in b[kind].items():
             assert -1.0 <= s["cosine"] <= 1.0 and s["rank"] in range(1, 7)
@@ -62,7 +63,7 @@ def test_section_json(run):
     assert all(v["max_sd"] >= 0 and v["within"] == (v["max_sd"] <= 0.5) for v in b["neutral"].values())
     mr, tr = b["retrieval"]["motion"], b["retrieval"]["text"]
     assert mr["total"] == 6 and {t["style"] for t in mr["takes"]} == {"active", "elderly", "normal"}
-    assert tr["phrases"] == 6 and tr["styles"] == 3
+    assert tr["phrases"] == 3 * len(REAL_STYLES["active"].held_out_labels) and tr["styles"] == 3
     assert set(b["gates"]) == set(GATES)
     assert all(0 <= g["value"] <= g["of"] and g["pass"] == (g["value"] >= g["need"]) for g in b["gates"].values())
     for style in STYLES:
@@ -121,3 +122,19 @@ def test_merge_section_and_bad_inputs(tmp_path):
     with pytest.raises(FormatError, match="not a JSON object"):
         write_section({"bundles": {}}, tmp_path, command="x")
     assert not (tmp_path / "results.md").exists()
+
+
+def test_matching_engine_row_moves_the_real_way():
+    """The training-free engine beside the non-commercial human bundle: elderly through its
+    fitted real profile moves like the real elderly takes (the profiles' own held-out cosine
+    is 0.61-0.99, docs/evaluation.md)."""
+    from motions_training.evaluation import real_style_section as R
+
+    spec = R.parse_bundle_arg(f"{ROOT / 'models/bundles-nc/canonical-human-walk'}:"
+                              f"{ROOT / 'models/bundles-nc/characters/canonical_human_walk.glb'}", "matching")
+    cfg = R.SectionConfig(seeds=2, styles=("elderly",), retrieval_contents=("walk",), sheets=False)
+    res = R.measure_real_styles([spec], cfg)
+    b = res["bundles"]["canonical-human-walk (matching)"]
+    assert b["engine"] == "matching" and b["bank"] == "real styles"
+    assert b["text"]["elderly"]["cosine"] > 0.6 and b["text"]["elderly"]["rank"] == 1
+    assert b["retrieval"]["motion"]["hits"] == b["retrieval"]["motion"]["total"]   # by their traits

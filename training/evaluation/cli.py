@@ -96,9 +96,12 @@ def real_style_main(argv: list[str]) -> int:
     from motions_training.evaluation import real_style_section as R
 
     ap = argparse.ArgumentParser(prog="motions-eval real-style", description=real_style_main.__doc__.split("\n\n")[0])
-    ap.add_argument("--bundle", action="append", required=True, metavar="DIR[:CHARACTER_FILE]",
+    ap.add_argument("--bundle", action="append", default=[], metavar="DIR[:CHARACTER_FILE]",
                     help="a bundle and its character file (default: the manifest's character.source_file under "
                          "the sample data); repeat for several")
+    ap.add_argument("--matching", action="append", default=[], metavar="DIR[:CHARACTER_FILE]",
+                    help="also measure the training-free matching engine with this bundle's bank and training "
+                         "clip (real styles take their fitted profiles); repeat for several")
     ap.add_argument("--seeds", type=int, default=4, help="variations per prompt (default 4)")
     ap.add_argument("--styles", nargs="+", default=None, choices=R.SCORED_STYLES, help="default: all six")
     ap.add_argument("--frames", type=int, default=None, help="output length (default: the bundle's)")
@@ -119,7 +122,8 @@ def real_style_main(argv: list[str]) -> int:
     try:
         from tqdm import tqdm
 
-        specs = [R.parse_bundle_arg(b) for b in args.bundle]
+        specs = [R.parse_bundle_arg(b) for b in args.bundle] + [R.parse_bundle_arg(b, "matching")
+                                                                for b in args.matching]
         cfg = R.SectionConfig(seeds=args.seeds, styles=tuple(args.styles or R.SCORED_STYLES), frames=args.frames,
                               steps=args.steps, plant_feet=not args.no_plant_feet,
                               retrieval_contents=args.retrieval_contents and tuple(args.retrieval_contents))

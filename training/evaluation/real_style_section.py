@@ -100,10 +100,17 @@ class RealStyleSectionError(MotionsError):
 
 @dataclass(frozen=True)
 class BundleSpec:
-    """A bundle directory and the character file it is sampled on (its training clip's file)."""
+    """A bundle directory and the character file it is sampled on (its training clip's file).
+
+    ``engine``: "diffusion" samples the bundle's denoiser; "matching" makes the clips with the
+    runtime's training-free engine (``matching.matching_motions``: GenMM variations of the
+    bundle's training clip restyled in the character's body parts), the style being the
+    top-1 style the prompt reaches in the bundle's bank and its profile the fitted real
+    profile for a real style (``real_styles.real_profiles``), else the operator's."""
 
     path: Path
     character: Path
+    engine: str = "diffusion"
 
 
 @dataclass(frozen=True)
@@ -136,7 +143,7 @@ class SectionConfig:
             raise RealStyleSectionError(f"seeds must be an integer >= 1, got {self.seeds!r}")
 
 
-def parse_bundle_arg(arg: str) -> BundleSpec:
+def parse_bundle_arg(arg: str, engine: str = "diffusion") -> BundleSpec:
     """``DIR[:CHARACTER_FILE]`` -> ``BundleSpec``; without a character file, the manifest's
     ``character.source_file`` found under the sample data's ``characters`` folder.
 
@@ -164,7 +171,13 @@ def parse_bundle_arg(arg: str) -> BundleSpec:
         char = hits[0]
     if not char.is_file():
         raise RealStyleSectionError(f"{char}: character file not found (--bundle {path}:CHARACTER_FILE)")
-    return BundleSpec(path, char)
+    if engine not in ENGINES:
+        raise RealStyleSectionError(f"engine must be one of {ENGINES}, got {engine!r}")
+    return BundleSpec(path, char, engine)
+
+
+#: how a bundle's clips are made (``BundleSpec.engine``)
+ENGINES = ("diffusion", "matching")
 
 
 # --------------------------------------------------------------------------- sampling
@@ -205,6 +218,39 @@ class _Sampler:
         base = default_name(prompt)
         clips = sample_motions(self.manifest, self.denoiser, self.code(prompt), self.skeleton, self.settings,
                                names=[f"{base}_{i}" for i in range(self.settings.variations)])
+        return [finish_clip(c, plant=self.plant, root_motion=RootMotion.KEEP) for c in clips]
+
+
+class _MatchingSampler(_Sampler):
+    """The matching engine beside a bundle: the bundle's prompt encoder and training clip,
+    clips by ``matching.matching_motions`` (``BundleSpec.engine``)."""
+
+    def __init__(self, spec: BundleSpec, cfg: SectionConfig) -> None:
+        super().__init__(spec, cfg)
+        from motions_runtime.char_styles import PROFILES
+        from motions_training.real_styles import real_profiles
+
+        self.profiles = dict(PROFILES)
+        if any(x in REAL_STYLES for x in self.encoder.bank.styles):
+            self.profiles.update(real_profiles())
+        self.frames = cfg.frames or 2 * int(self.manifest.character.get("source_frames") or self.source.num_frames)
+
+    def sample(self, prompt: Prompt) -> list[Motion]:
+        from motions_runtime.footplant import RootMotion, finish_clip
+        from motions_runtime.matching import matching_motions
+        from motions_runtime.stylize import default_name
+
+        code = self.code(prompt)
+        style = code.report.styles[0][0] if code.report is not None and code.report.styles else NEUTRAL_STYLE
+        profile = self.profiles.get(style)
+        if style == NEUTRAL_STYLE or profile is None:       # normal (the source's own style) or no profile
+            style, profile, intensity = "neutral", None, 0.0
+        else:
+            intensity = 1.0
+        base = default_name(prompt)
+        clips = matching_motions(self.source, style, frames=self.frames, variations=self.settings.variations,
+                                 seed=0, intensity=intensity, names=[f"{base}_{i}" for i in range(self.settings.variations)],
+                                 fps=float(self.manifest.fps), profile=profile)
         return [finish_clip(c, plant=self.plant, root_motion=RootMotion.KEEP) for c in clips]
 
 
@@ -309,7 +355,7 @@ def _measure_bundle(spec: BundleSpec, cfg: SectionConfig, records: Sequence[Styl
     from motions_training.evaluation.real_style import real_vs_ours_sheet
 
     t0 = time.perf_counter()
-    s = _Sampler(spec, cfg)
+    s = (_MatchingSampler if spec.engine == "matching" else _Sampler)(spec, cfg)
     m = s.manifest
     real_bank = any(x in REAL_STYLES and x != NEUTRAL_STYLE for x in s.encoder.bank.styles)
     base = traits(s.source).vector()
@@ -343,13 +389,14 @@ def _measure_bundle(spec: BundleSpec, cfg: SectionConfig, records: Sequence[Styl
             mid = (take.num_frames - n) // 2
             # fitting_form folds Bandai-Namco's static joint_Root into the pelvis (same world positions)
             real_take = fitting_form(take.slice(mid, mid + n)).replace(name=f"{held_walk[st][0].path.stem} (real)")
-            png = docs / f"real-style-{m.name}-{st}.png"
+            png = docs / f"real-style-{m.name}{'-' + spec.engine if spec.engine != 'diffusion' else ''}-{st}.png"
             real_vs_ours_sheet(real_take, ours.replace(name=f"{m.name}: {REAL_STYLES[st].labels[0]!r}"), png,
                                source=s.source, labels=("real", "ours", "source"))
             sheets[st] = png.name
     b = {"path": _shown(spec.path), "character": _shown(spec.character), "animation": m.character.get("animation"),
          "bundle_id": m.sha256, "license": m.character.get("license"),
          "bank": "real styles" if real_bank else "operators", "bank_styles": sorted(set(s.encoder.bank.styles)),
+         "engine": spec.engine,
          "settings": {"frames": s.settings.frames, "seeds": s.settings.variations, "seed": s.settings.seed,
                       "sampler": s.settings.sampler.value, "steps": s.settings.steps, "alpha": s.settings.alpha,
                       "plant_feet": cfg.plant_feet},
@@ -412,7 +459,7 @@ def measure_real_styles(bundles: Sequence[BundleSpec], cfg: SectionConfig = Sect
     out: dict[str, dict] = {}
     for spec in bundles:
         b = _measure_bundle(spec, cfg, records, real, ddir, tick)
-        name = Path(spec.path).name
+        name = Path(spec.path).name + (f" ({spec.engine})" if spec.engine != "diffusion" else "")
         out[name if name not in out else str(spec.path)] = b
         log.info("%s: %s", spec.path, {k: v["pass"] for k, v in b["gates"].items()})
     return {"data": {"folder": _shown(folder), "license": "CC BY-NC 4.0", "content": CONTENT,
