@@ -469,7 +469,7 @@ def export_bundle(
     bank = cr.bank
 
     # ---- the bank's phrase vectors from the very text graph the runtime runs
-    from motions_export.rebank import bank_with_labels, bank_with_traits, save_bank
+    from motions_export.rebank import PROFILES_FILE, bank_with_labels, bank_with_traits, bundle_profiles_text, save_bank
     from motions_runtime.prompt_encoding import TextEncoder
 
     say(f"style bank: phrase vectors from {enc.text_encoder}")
@@ -487,6 +487,9 @@ def export_bundle(
         for gname, blob in blobs.items():
             (tmp / f"{gname}.onnx").write_bytes(blob)
         save_bank(bank, tmp / "style_bank.npz")
+        profiles = bundle_profiles_text(bank, license)
+        if profiles is not None:
+            (tmp / PROFILES_FILE).write_text(profiles, encoding="utf-8")
         for f in sorted(p.name for p in tmp.iterdir()):
             files[f] = B.sha256_file(tmp / f)
         src = cr.info["source"]
@@ -501,7 +504,7 @@ def export_bundle(
             "style_norm": cr.style_norm.to_dict(),
             "sampler_defaults": dict(SAMPLER_DEFAULTS),
             "style_bank": {"file": "style_bank.npz", "k": LOOKUP_K, "temperature": LOOKUP_TEMPERATURE,
-                           "phrases": phrases},
+                           "phrases": phrases, **({"profiles": PROFILES_FILE} if profiles is not None else {})},
             "graphs": {gname: ex.manifest_entry(f"{gname}.onnx") for gname, ex in graphs.items()},
             "configs": {"tsd": model.config.to_dict(), "style_model": sm.config.to_dict()},
             "encoders": {"sha256": enc.sha256, "text_dim": text_dim},

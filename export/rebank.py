@@ -94,6 +94,28 @@ def bank_with_traits(bank: StyleBank, license: str) -> StyleBank:
     return bank.with_traits(table)
 
 
+#: The file a non-commercial bundle carries its styles' fitted profiles in (``style_bank.profiles``
+#: names it; ``motions_runtime.style_profiles``): the matching engine's profiles of the real styles.
+PROFILES_FILE = "style_profiles.json"
+
+
+def bundle_profiles_text(bank: StyleBank, license: str) -> str | None:
+    """The text of the bundle's ``style_profiles.json``: the committed fitted profiles
+    (``real_styles.PROFILES_FILE``, derived from CC BY-NC 4.0 data) for a non-commercial
+    bundle whose bank holds the real styles, else None (a permissive bundle never has one)."""
+    from motions_export.bundle import NONCOMMERCIAL_LICENSE
+    from motions_runtime.paths import project_path
+    from motions_runtime.style_profiles import read_profiles
+    from motions_training import real_styles as rs
+
+    if license != NONCOMMERCIAL_LICENSE:
+        return None
+    path = project_path(rs.PROFILES_FILE)
+    if not set(read_profiles(path)) <= set(bank.styles):
+        return None
+    return path.read_text(encoding="utf-8")
+
+
 def _same_traits(a: StyleBank, b: StyleBank) -> bool:
     if a.traits is None or b.traits is None:
         return a.traits is b.traits
@@ -140,22 +162,35 @@ def rebank(bundle: str | os.PathLike, encoders: str | os.PathLike | None = None,
     old = load_bank(m.file(m.style_bank["file"]))
     phrases = None if library_phrases else (m.style_bank.get("phrases") or None)
     new, phrases = bank_with_labels(old, text, phrases)
-    new = bank_with_traits(new, str(m.character.get("license", "")))
+    license = str(m.character.get("license", ""))
+    new = bank_with_traits(new, license)
+    profiles = bundle_profiles_text(new, license)
+    old_profiles = m.style_bank.get("profiles")
+    same_profiles = (profiles is None and old_profiles is None) or (
+        old_profiles == PROFILES_FILE and profiles is not None
+        and (src / PROFILES_FILE).read_text(encoding="utf-8") == profiles)
     if np.allclose(new.label, old.label, atol=LABEL_ATOL, rtol=0):
         same_traits = _same_traits(new, old)
         new = old.with_traits(new.traits)  # the same labels up to this CPU's int8 kernels: they stay
-        if m.encoders.get("sha256") == enc.sha256 and m.style_bank.get("phrases") == phrases and same_traits:
+        if (m.encoders.get("sha256") == enc.sha256 and m.style_bank.get("phrases") == phrases and same_traits
+                and same_profiles):
             log.info("%s: already banked with encoders %s (labels within %.0e here)", src, enc.sha256[:12], LABEL_ATOL)
             return m
     d = json.loads((src / B.MANIFEST_NAME).read_text(encoding="utf-8"))
     tmp = _tmp_dir_beside(src)
     try:
         for f in d["files"]:
-            if f != m.style_bank["file"]:
+            if f not in (m.style_bank["file"], PROFILES_FILE):
                 shutil.copy2(src / f, tmp / f)
         save_bank(new, tmp / m.style_bank["file"])
-        d["files"] = {f: B.sha256_file(tmp / f) for f in sorted(d["files"])}
-        d["style_bank"] = {**d["style_bank"], "phrases": phrases}
+        names = set(d["files"]) - {PROFILES_FILE}
+        sb = {k: v for k, v in d["style_bank"].items() if k != "profiles"}
+        if profiles is not None:
+            (tmp / PROFILES_FILE).write_text(profiles, encoding="utf-8")
+            names.add(PROFILES_FILE)
+            sb["profiles"] = PROFILES_FILE
+        d["files"] = {f: B.sha256_file(tmp / f) for f in sorted(names)}
+        d["style_bank"] = {**sb, "phrases": phrases}
         d["encoders"] = {**d["encoders"], "sha256": enc.sha256}
         for g, spec in d["graphs"].items():  # bundles exported before the manifest listed each graph's ops
             spec.setdefault("ops", graph_ops(src / spec["file"]))

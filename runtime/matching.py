@@ -315,6 +315,10 @@ def style_bank_bundle(dirs: Sequence[str | os.PathLike] | None = None) -> Path:
                      f"reinstall the package or set $MOTIONS_MODELS)")
 
 
+#: the real styles' neutral class (``style_library.REAL_STYLES``): no profile, the clip as it is
+NEUTRAL_REAL_STYLE = "normal"
+
+
 @dataclass(frozen=True)
 class MatchingStyle:
     """What a prompt became for the matching engine: ``style`` (a key of
@@ -325,6 +329,7 @@ class MatchingStyle:
     style: str
     code: object  # prompt_encoding.StyleCode
     bank: Path
+    profile: object = None  # char_styles.StyleProfile from the bank's style_profiles.json, or None: PROFILES[style]
 
 
 def prompt_style(prompt, encoders_dir: str | os.PathLike | None = None, *, bank_dir: str | os.PathLike | None = None,
@@ -351,11 +356,20 @@ def prompt_style(prompt, encoders_dir: str | os.PathLike | None = None, *, bank_
     ranked = [s for s, _ in (code.report.styles if code.report is not None else ())]
     if not ranked:
         raise GenMMError(f"{path}: the prompt {prompt.describe()} reached no style of the bank")
-    if ranked[0] not in PROFILES:
+    fitted = {}
+    if manifest.style_bank.get("profiles"):  # a non-commercial bundle's fitted real profiles
+        from motions_runtime.style_profiles import read_profiles
+
+        fitted = read_profiles(manifest.file(manifest.style_bank["profiles"]))
+    if ranked[0] == NEUTRAL_REAL_STYLE and ranked[0] not in fitted:   # the real normal: the clip's own style
+        log.info("matching engine: %s -> the clip's own style (bank %s)", prompt.describe(), path)
+        return MatchingStyle("neutral", code, path)
+    if ranked[0] not in PROFILES and ranked[0] not in fitted:
         raise GenMMError(f"{path}: the bank's style {ranked[0]!r} has no character profile; profiles are "
-                         f"{sorted(PROFILES)}")
-    log.info("matching engine: %s -> profile %r (bank %s)", prompt.describe(), ranked[0], path)
-    return MatchingStyle(ranked[0], code, path)
+                         f"{sorted(set(PROFILES) | set(fitted))}")
+    log.info("matching engine: %s -> profile %r%s (bank %s)", prompt.describe(), ranked[0],
+             " (fitted to real mocap)" if ranked[0] in fitted else "", path)
+    return MatchingStyle(ranked[0], code, path, fitted.get(ranked[0]))
 
 
 def matching_motions(example: Motion, style: str, *, frames: int, variations: int, seed: int,

@@ -91,17 +91,17 @@ ENGINES = ("auto", "matching", "diffusion")
 
 
 def train_commands(character_file: str | os.PathLike, animation: str | None) -> str:
-    """The commands that give a character a bundle, as one line: ``motions-train character
-    CHAR --animation CLIP --out runs/<stem>-<clip>``, then ``motions-export bundle`` of that
-    run (``animation`` None: CLIP is a placeholder)."""
+    """The command that gives a character a bundle: ``motions-train character CHAR
+    --animation CLIP --out runs/<stem>-<clip> --bundle models/bundles/<stem>-<clip>`` (trains
+    and exports; ``animation`` None: CLIP is a placeholder)."""
     import shlex
 
     stem = re.sub(r"[^a-z0-9]+", "-", Path(character_file).stem.lower()).strip("-") or "character"
     clip = re.sub(r"[^a-z0-9]+", "-", (animation or "").lower()).strip("-")
     run = f"runs/{stem}-{clip}" if clip else f"runs/{stem}"
     anim = shlex.quote(animation) if animation is not None else "CLIP"
-    return (f"`motions-train character {shlex.quote(os.fspath(character_file))} --animation {anim} --out {run}`, "
-            f"then `motions-export bundle {run} --out models/bundles/{run.split('/', 1)[1]}`")
+    return (f"`motions-train character {shlex.quote(os.fspath(character_file))} --animation {anim} --out {run} "
+            f"--bundle models/bundles/{run.split('/', 1)[1]}`")
 
 
 @dataclass(frozen=True)
@@ -124,8 +124,9 @@ class EngineChoice:
         if self.engine == "diffusion":
             return f"engine: diffusion (trained bundle {self.bundle.name if self.bundle else '?'})"
         why = "no trained bundle fits this character" if self.fallback else "as asked"
+        bank = f", styles of {self.bundle.name}'s bank" if self.bundle is not None and not self.fallback else ""
         return (f"engine: matching ({why}; GenMM variations of its clip {self.clip!r} in the {self.style!r} "
-                f"profile, no training); to train its diffusion model: {self.train}")
+                f"profile{bank}, no training); to train its diffusion model: {self.train}")
 
 
 # --------------------------------------------------------------------------- bundles
@@ -541,8 +542,6 @@ def stylize(character_path: str | os.PathLike, bundle_dir: str | os.PathLike | N
     mode = _root_mode(root_motion, in_place)
     if engine not in ENGINES:
         raise StylizeError(f"engine must be one of {list(ENGINES)}, got {engine!r}")
-    if engine == "matching" and bundle_dir is not None:
-        raise StylizeError("a bundle is for the diffusion engine; drop --bundle or --engine matching")
     character = _load_character(character_path)
     diffusion_only = {k: v for k, v in (("steps", steps), ("sampler", sampler), ("eta", eta), ("guidance", guidance),
                                         ("noise", noise), ("on_noise", on_noise), ("loop", loop or None),
@@ -562,7 +561,7 @@ def stylize(character_path: str | os.PathLike, bundle_dir: str | os.PathLike | N
                                  variations=variations, seed=seed, alpha=alpha, in_place=in_place,
                                  encoders_dir=encoders_dir, optimization=optimization, plant_feet=plant_feet,
                                  mode=mode, clip=clip, on_style=on_style, on_engine=on_engine,
-                                 fallback=engine == "fallback")
+                                 fallback=engine == "fallback", bank_dir=bundle_dir)
     if clip is not None:
         raise StylizeError("a clip is chosen by the matching engine only (a bundle was trained on its own)")
     manifest = _resolve_bundle(character, character_path, bundle_dir, expect_bundle_sha256)
@@ -583,8 +582,11 @@ def _stylize_matching(character, character_path: Path, prompt: Prompt, *, frames
                       variations: int, seed: int, alpha: float | None, in_place: bool,
                       encoders_dir: str | os.PathLike | None, optimization: Optimization, plant_feet: bool,
                       mode: RootMotion, clip: str | None, on_style: Callable[[StyleCode], None] | None,
-                      on_engine: Callable[[EngineChoice], None] | None, fallback: bool) -> list[Motion]:
-    """The matching engine's path of :func:`stylize` (``motions_runtime.matching``)."""
+                      on_engine: Callable[[EngineChoice], None] | None, fallback: bool,
+                      bank_dir: str | os.PathLike | None = None) -> list[Motion]:
+    """The matching engine's path of :func:`stylize` (``motions_runtime.matching``); its
+    styles come from ``bank_dir``'s bank and fitted profiles (``--engine matching --bundle``),
+    else from the permissive bank (``matching.style_bank_bundle``)."""
     from motions_runtime import matching
     from motions_runtime.spec import CANONICAL_FPS
 
@@ -603,7 +605,9 @@ def _stylize_matching(character, character_path: Path, prompt: Prompt, *, frames
     if variations * frames > 4 * limits.MAX_OUTPUT_FRAMES:
         raise StylizeError(f"{variations} variations x {frames} frames is over the limit of "
                            f"{4 * limits.MAX_OUTPUT_FRAMES} frames in one batch (docs/reliability.md)")
-    style = matching.prompt_style(prompt, encoders_dir, optimization=optimization)
+    # --engine matching --bundle B: B's bank (and its fitted profiles); else the permissive bank
+    style = matching.prompt_style(prompt, encoders_dir, optimization=optimization,
+                                  bank_dir=bank_dir)
     if on_engine is not None:
         on_engine(EngineChoice("matching", style.bank, train_commands(character_path, example.name),
                                clip=example.name, style=style.style, fallback=fallback))
@@ -614,7 +618,8 @@ def _stylize_matching(character, character_path: Path, prompt: Prompt, *, frames
     log.info("matching engine: %d x %d frames of %r in %r at %g (seed %d)", variations, frames, example.name,
              style.style, intensity, seed)
     motions = matching.matching_motions(example, style.style, frames=frames, variations=variations, seed=seed,
-                                        intensity=intensity, names=[f"{base}_{i}" for i in range(variations)], fps=fps)
+                                        intensity=intensity, names=[f"{base}_{i}" for i in range(variations)], fps=fps,
+                                        profile=style.profile)
     return _finish(motions, plant_feet, mode)
 
 

@@ -71,7 +71,7 @@ def test_diffusion_without_a_bundle_names_the_train_command(tmp_path, capsys):
     rc = main(["stylize", str(CAMEL), "--style", "sad", "--engine", "diffusion", "-o", str(tmp_path / "x.glb")])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and "no bundle fits" in err[0]
-    assert "motions-train character" in err[0] and "motions-export bundle runs/camel-walk" in err[0]
+    assert "motions-train character" in err[0] and "--bundle models/bundles/camel-walk" in err[0]
     assert not (tmp_path / "x.glb").exists()
     # sampler settings are the diffusion engine's: refused, not ignored
     rc = main(["stylize", str(SPEARMAN), "--style", "sad", "--engine", "matching", "--steps", "5",
@@ -121,3 +121,17 @@ def test_torch_clis_without_torch_print_one_line(module, prog, extra):
     assert r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
     assert r.stderr.startswith(f"{prog}: error: torch is not installed")
     assert f'pip install -c constraints.txt ".[{extra}]"' in r.stderr
+
+
+def test_matching_engine_takes_a_bundles_bank_and_fitted_profiles(tmp_path):
+    """--engine matching --bundle NC: the non-commercial bank reaches a real style and the
+    bundle's style_profiles.json gives its fitted profile (torso forward for elderly)."""
+    from motions_runtime.matching import prompt_style
+    from motions_runtime.prompt_encoding import Prompt
+
+    nc = REPO / "models" / "bundles-nc" / "fox-walk"
+    got = prompt_style(Prompt.text("a frail old grandmother shuffling along"), bank_dir=nc)
+    assert got.style == "elderly" and got.profile is not None and got.profile.torso_pitch > 0
+    assert prompt_style(Prompt.text("walking normally"), bank_dir=nc).style == "neutral"   # the clip as it is
+    # the permissive default bank has no fitted profiles
+    assert prompt_style(Prompt.text("a frail old grandmother shuffling along")).profile is None

@@ -49,6 +49,9 @@ from motions_runtime.paths import project_path, shared_data_dir
 from motions_runtime.skeleton import Skeleton
 from motions_runtime.style_traits import TRAIT_NAMES, traits
 
+from motions_runtime.style_profiles import (FIT_FIELDS, PROFILES_FORMAT, STANDING_POSTURE_GAIN, _field,  # noqa: F401
+                                            _profile, profile_from_dict, profile_to_dict, read_profiles,
+                                            standing_posture)
 from motions_training.char_styles import StyleProfile, stylize_character
 
 log = logging.getLogger(__name__)
@@ -72,7 +75,6 @@ NEAREST_PROFILE: dict[str, str] = {"elderly": "old", "exhausted": "sad", "active
                                    "youthful": "bouncy"}
 #: The committed fitted profiles (``real_profiles``).
 PROFILES_FILE = "data/real_styles/bandai-namco-2-profiles.json"
-PROFILES_FORMAT = "motions-real-profiles/1"
 
 _NAME = re.compile(r"^(?P<set>[^_]+)_(?P<content>[^_]+)_(?P<style>[^_]+)_(?P<take>\d+)$")
 
@@ -263,29 +265,10 @@ def fitting_form(motion: Motion) -> Motion:
     return motion.replace(skeleton=rest)
 
 
-#: The ``StyleProfile`` parameters fitted to a real style, their neutral values and bounds.
-#: ``amp_arms`` / ``amp_legs`` / ``amp_torso`` are ``amplitude["arms"/"legs"/"torso"]``.
-FIT_FIELDS: dict[str, tuple[float, float, float]] = {
-    "tempo": (1.0, 0.6, 1.6), "amp_arms": (1.0, 0.3, 2.2), "amp_legs": (1.0, 0.4, 1.8),
-    "amp_torso": (1.0, 0.3, 2.5), "torso_pitch": (0.0, -30.0, 40.0), "head_pitch": (0.0, -30.0, 40.0),
-    "arm_raise": (0.0, -30.0, 60.0), "bounce": (0.0, 0.0, 0.06), "stride": (1.0, 0.4, 1.8)}
 #: Finite-difference steps of the Jacobian, per field. ``bounce`` adds to the clip's own bob,
 #: so its effect on ``hip_bounce`` is nearly quadratic at 0: a wide step sees its secant.
 _STEPS = {"tempo": 0.05, "amp_arms": 0.1, "amp_legs": 0.1, "amp_torso": 0.2, "torso_pitch": 4.0,
           "head_pitch": 4.0, "arm_raise": 6.0, "bounce": 0.02, "stride": 0.1}
-
-
-def _profile(theta: np.ndarray) -> StyleProfile:
-    d = dict(zip(FIT_FIELDS, (float(x) for x in theta)))
-    amp = {"arms": d.pop("amp_arms"), "legs": d.pop("amp_legs"), "torso": d.pop("amp_torso")}
-    return StyleProfile(amplitude=amp, **d)
-
-
-def _field(p: StyleProfile, k: str) -> float:
-    if k.startswith("amp_"):
-        part = {"amp_arms": "left_arm", "amp_legs": "left_leg", "amp_torso": "torso"}[k]
-        return p.part_amplitude(part)
-    return float(getattr(p, k))
 
 
 def profile_change(sources: Sequence[Motion], profile: StyleProfile, name: str = "fitted") -> np.ndarray:
@@ -336,62 +319,15 @@ def fit_profile(sources: Sequence[Motion], target: np.ndarray, scale: np.ndarray
     return _profile(theta), float(np.linalg.norm(r))
 
 
-def profile_to_dict(p: StyleProfile) -> dict[str, float]:
-    """The fitted fields of ``p`` (``FIT_FIELDS``) as a JSON-ready dict."""
-    return {k: round(_field(p, k), 4) for k in FIT_FIELDS}
-
-
-def profile_from_dict(d: dict, where: str = "profile") -> StyleProfile:
-    """Inverse of ``profile_to_dict``; ``MotionsError`` naming ``where`` for unknown or
-    missing fields and values outside ``FIT_FIELDS``' bounds."""
-    if not isinstance(d, dict) or set(d) != set(FIT_FIELDS):
-        got = sorted(d) if isinstance(d, dict) else type(d).__name__
-        raise MotionsError(f"{where}: a fitted profile has the fields {list(FIT_FIELDS)}, got {got}")
-    theta = []
-    for k, (_, lo, hi) in FIT_FIELDS.items():
-        v = d[k]
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not lo <= float(v) <= hi:
-            raise MotionsError(f"{where}: {k} must be a number in [{lo}, {hi}], got {v!r}")
-        theta.append(float(v))
-    return _profile(np.array(theta))
-
-
-#: On a character whose arms stand on the ground (a quadruped: ``char_styles.STANDING_ARM_POSTURE``)
-#: a human's torso pitch can only bend the neck, and its few degrees are lost against the
-#: neck's own swing; the posture a real style measures is carried over ×this, and the tail
-#: follows the neck (a lowered neck tucks it, a raised head lifts it). Ours, not measured:
-#: the same rule as the operators' ``standing`` fields (old: 32° on a biped, 45° + tail 45°
-#: on a quadruped).
-STANDING_POSTURE_GAIN = 2.5
-
-
-def standing_posture(p: StyleProfile) -> dict[str, object]:
-    """The ``StyleProfile.standing`` fields of a fitted profile (:data:`STANDING_POSTURE_GAIN`)."""
-    g = STANDING_POSTURE_GAIN
-    torso, head = p.torso_pitch * g, p.head_pitch * g
-    return {"torso_pitch": torso, "head_pitch": head, "tail_pitch": float(np.clip(torso + head, -45.0, 45.0)),
-            "ear_droop": float(np.clip(torso + head, 0.0, 40.0))}
-
-
 def real_profiles(path: str | os.PathLike | None = None) -> dict[str, StyleProfile]:
     """The profiles fitted to the real styles (style -> ``StyleProfile``), read from
     ``PROFILES_FILE`` (derived from CC BY-NC 4.0 data: non-commercial), each with its
-    quadruped posture (:func:`standing_posture`).
+    quadruped posture (``style_profiles.standing_posture``).
 
     Raises:
         FormatError: the file is missing, not JSON, of another format or a bad profile.
     """
-    from motions_runtime.errors import read_json_file
-
-    p = project_path(PROFILES_FILE) if path is None else Path(path)
-    doc = read_json_file(p, "fitted real-style profiles")
-    if not isinstance(doc, dict) or doc.get("format") != PROFILES_FORMAT or not isinstance(doc.get("profiles"), dict):
-        raise FormatError(p, f"not a {PROFILES_FORMAT} file (a 'format' and a 'profiles' object)")
-    try:
-        fitted = {s: profile_from_dict(v, f"profile {s!r}") for s, v in sorted(doc["profiles"].items())}
-    except MotionsError as e:
-        raise FormatError(p, str(e)) from None
-    return {s: dataclasses.replace(f, standing=standing_posture(f)) for s, f in fitted.items()}
+    return read_profiles(project_path(PROFILES_FILE) if path is None else Path(path))
 
 
 # --------------------------------------------------------------------------- trait table
