@@ -290,6 +290,56 @@ def probe_bundle(bundle_dir: str | os.PathLike, character: str | os.PathLike | N
                        pr.style_separation(clips, distance="posture"), time.perf_counter() - t0, source, clips)
 
 
+def probe_matching(character: str | os.PathLike, bank_dir: str | os.PathLike | None = None, *,
+                   prompts: Sequence[str] = PROMPTS, seeds: int = 4, frames: int | None = None,
+                   encoders_dir: str | os.PathLike | None = None, plant_feet: bool = True) -> BundleProbe:
+    """The same probe of the training-free matching engine on a character
+    (``stylize(engine="matching")``): its clip ``matching.pick_clip``, the styles of
+    ``bank_dir``'s bank and fitted profiles (default: the permissive bank,
+    ``matching.style_bank_bundle``); ``frames`` None: 2x the clip at 30 fps."""
+    from motions_runtime.formats.character import load_character
+    from motions_runtime.matching import pick_clip, style_bank_bundle
+    from motions_runtime.spec import CANONICAL_FPS
+
+    t0 = time.perf_counter()
+    character = Path(character)
+    if not character.is_file():
+        raise FormatError(character, "character file not found")
+    bank = Path(bank_dir) if bank_dir is not None else style_bank_bundle()
+    manifest = load_bundle_manifest(bank)
+    prompts = list(prompts)
+    check_unseen(prompts, manifest)
+    if isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 2:
+        raise SpeciesStylesError(f"seeds must be an integer >= 2 (the within-prompt distance), got {seeds!r}")
+    ch = load_character(character)
+    src = pick_clip(ch.animations, None, character).resample(CANONICAL_FPS)
+    frames = frames or 2 * src.num_frames
+    source = looped(src, frames)
+    s_period, s_bounce = cycle_period(source), root_bounce(src)
+    clips: dict[str, list[Motion]] = {}
+    figures = []
+    for text in prompts:
+        codes: list[StyleCode] = []
+        clips[text] = stylize(character, bank, Prompt.text(text), frames=frames, variations=seeds, seed=0,
+                              encoders_dir=encoders_dir, on_style=codes.append, plant_feet=plant_feet,
+                              engine="matching")
+        rep = codes[0].report
+        periods = tuple(cycle_period(c) for c in clips[text])
+        found = [p for p in periods if p is not None]
+        tempo = float(np.mean(found)) / s_period if found and s_period else None
+        bounce = float(np.mean([root_bounce(c) for c in clips[text]]))
+        figures.append(PromptFigures(text, tuple((s, float(w)) for s, w in rep.styles) if rep else (),
+                                     float(rep.match) if rep else float("nan"), bool(rep.weak) if rep else True,
+                                     periods, tempo, bounce, bounce / s_bounce if s_bounce >= BOUNCE_FLOOR else None))
+    pairs = tuple((a, b, pr.style_separation({a: clips[a], b: clips[b]}, distance="posture"))
+                  for a, b in combinations(prompts, 2))
+    name = f"{character.stem}-{re.sub(r'[^a-z0-9]+', '-', src.name.lower()).strip('-')} (matching, {bank.name} bank)"
+    return BundleProbe(name, str(bank), manifest.sha256, str(character), src.name, CANONICAL_FPS, frames, seeds,
+                       {"sampler": "matching", "steps": 0, "eta": None, "alpha": 1.0, "guidance": None},
+                       s_period, s_bounce, tuple(figures), pairs, pr.style_separation(clips, distance="posture"),
+                       time.perf_counter() - t0, source, clips)
+
+
 # --------------------------------------------------------------------------- sheets
 def draw_sheet(result: BundleProbe, out: str | os.PathLike, *, poses: int = 8, cell: int = 200,
                mesh: bool = True) -> Path:
@@ -344,7 +394,8 @@ def markdown(results: Sequence[BundleProbe]) -> str:
 def run(bundles: Sequence[str | os.PathLike], characters: Sequence[str | os.PathLike] | None = None, *,
         prompts: Sequence[str] = PROMPTS, seeds: int = 4, steps: int | None = None, frames: int | None = None,
         sheets: str | None = None, json_path: str | os.PathLike | None = None, command: str = "",
-        encoders_dir: str | os.PathLike | None = None) -> list[BundleProbe]:
+        encoders_dir: str | os.PathLike | None = None, matching: Sequence[str | os.PathLike] = (),
+        bank: str | os.PathLike | None = None) -> list[BundleProbe]:
     """:func:`probe_bundle` on every bundle (``characters`` in the same order, or None to
     find each), a sheet per bundle where ``sheets`` is a path pattern with ``{name}`` (the
     bundle's name), and the JSON of all of them at ``json_path`` (written atomically once
@@ -361,6 +412,11 @@ def run(bundles: Sequence[str | os.PathLike], characters: Sequence[str | os.Path
         if sheets is not None:
             draw_sheet(r, sheets.format(name=r.bundle))
         out.append(r)
+    for c in matching:
+        r = probe_matching(c, bank, prompts=prompts, seeds=seeds, frames=frames, encoders_dir=encoders_dir)
+        if sheets is not None:
+            draw_sheet(r, sheets.format(name=f"matching-{Path(c).stem}"))
+        out.append(r)
     if json_path is not None:
         doc = {"format": RESULT_FORMAT, "date": time.strftime("%Y-%m-%d"), "command": command,
                "prompts": list(prompts), "seeds": seeds, "bundles": [r.to_dict() for r in out]}
@@ -370,7 +426,11 @@ def run(bundles: Sequence[str | os.PathLike], characters: Sequence[str | os.Path
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--bundle", action="append", required=True, help="a bundle directory (repeat for several)")
+    ap.add_argument("--bundle", action="append", default=[], help="a bundle directory (repeat for several)")
+    ap.add_argument("--matching", action="append", default=[], metavar="CHARACTER",
+                    help="also probe the training-free matching engine on this character file (repeat)")
+    ap.add_argument("--bank", default=None, help="with --matching: the bundle whose bank and fitted profiles give the "
+                                                 "styles (default: the permissive bank)")
     ap.add_argument("--character", action="append", default=None,
                     help="the character file of each --bundle, in order (default: the manifest's source_file, "
                          "found in the sample data)")
@@ -388,7 +448,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         results = run(args.bundle, args.character, prompts=args.prompt or PROMPTS, seeds=args.seeds, steps=args.steps,
                       frames=args.frames, sheets=args.sheets, json_path=args.json, command=command,
-                      encoders_dir=args.encoders)
+                      encoders_dir=args.encoders, matching=args.matching, bank=args.bank)
     except MotionsError as e:
         print(f"species_styles: {e}", file=sys.stderr)
         return 2
