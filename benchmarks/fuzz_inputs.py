@@ -26,9 +26,30 @@ What each kind runs:
     bank        ``style_bank.load_bank`` (a bundle's ``style_bank.npz``: .npy headers that
                 declare huge shapes or other dtypes over the same data, dropped arrays)
 
+The command kinds run commands in processes forked from the case process (the sampling of
+``motions-runtime stylize`` replaced by a fixed clip, as in tests/test_hostile_inputs.py):
+    concurrent  2-4 writers started at once on one output (``stylize`` -> out.glb, with or
+                without --bvh out.bvh; ``add_animations``; ``write_bvh``; ``atomic_write_bytes``),
+                random sleeps before the temporary file is made and renamed, over an old
+                output or none, with or without a reader reading it over and over: each
+                output is byte-for-byte the whole file of exactly one writer and reads back,
+                every read saw a whole file, every writer exits 0 or with one line
+    signal      SIGINT or SIGTERM to ``stylize`` after a random delay (0-1.3 x its own run
+                time) or at a hooked instant (the temporary file about to be made / just made,
+                half a GLB written, just before / after the rename, the clean-up's unlink):
+                the whole output or no new output, no ``.tmp``, exit 130 / 143 with one stderr
+                line that tells the truth about the outputs (or 0, finished)
+    env         hostile ``MOTIONS_*`` values (the limits of ``limits._FROM_ENV``:
+                empty, negative, NaN, huge, non-numeric, non-UTF-8, tiny; ``MOTIONS_MODELS``
+                / ``MOTIONS_ENCODERS`` / ``MOTIONS_DATA``: missing, a file, a FIFO, a loop, a
+                name too long, non-UTF-8, a list, folders of broken bundles) for ``info``,
+                ``data``, ``stylize``, ``find_bundle`` + ``find_encoders`` or a reader: works,
+                or one line that, from the CLI, names a variable that is set
+
 Usage (from the repository root)::
 
-    nice -n 15 .venv/bin/python benchmarks/fuzz_inputs.py --cases 10000 --workers 1
+    OMP_NUM_THREADS=1 nice -n 10 .venv/bin/python benchmarks/fuzz_inputs.py --cases 10000 --seed 0 --workers 1 \
+        --out benchmarks/results/fuzz_inputs_10k.json
     .venv/bin/python benchmarks/fuzz_inputs.py --cases 300 --seed 1     # the CI sample size
 
 Writes ``benchmarks/results/fuzz_inputs.json`` (``--out``) and prints the Markdown table of
