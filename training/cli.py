@@ -521,7 +521,12 @@ def _cmd_sample(args, argv) -> int:
                                progress=bar.update)
     bar.close()
     names = [f"{args.name}_{i}" for i in range(len(motions))]
-    written = write_character_outputs(load_character(src_file), motions, out, names, fps=args.fps)
+    character = load_character(src_file)
+    if info["source"].get("canonical"):   # trained on the canonical retarget: the clips are on that skeleton
+        from motions_runtime.formats.character import MotionCharacter
+
+        character = MotionCharacter(src_file, motions[0].skeleton, {}, float(motions[0].fps))
+    written = write_character_outputs(character, motions, out, names, fps=args.fps)
     print(f"wrote {', '.join(map(str, written))} ({len(motions)} animations, {motions[0].duration:.2f} s each)")
     return 0
 
