@@ -87,7 +87,11 @@ def bank_with_traits(bank: StyleBank, license: str) -> StyleBank:
 
     if license != NONCOMMERCIAL_LICENSE:
         return bank.with_traits(None)
-    table = real_trait_table()
+    try:
+        table = real_trait_table()
+    except FormatError as e:  # an install without the checkout's data/real_styles
+        log.warning("no trait table for the style bank: %s", e)
+        return bank.with_traits(None)
     if not set(table.styles) <= set(bank.styles):
         log.info("style bank lacks the real styles %s: no trait table", sorted(set(table.styles) - set(bank.styles)))
         return bank.with_traits(None)
@@ -111,6 +115,9 @@ def bundle_profiles_text(bank: StyleBank, license: str) -> str | None:
     if license != NONCOMMERCIAL_LICENSE:
         return None
     path = project_path(rs.PROFILES_FILE)
+    if not path.is_file():  # an install without the checkout's data/real_styles
+        log.warning("%s: not found; the bundle carries no fitted profiles", path)
+        return None
     if not set(read_profiles(path)) <= set(bank.styles):
         return None
     return path.read_text(encoding="utf-8")
