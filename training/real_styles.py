@@ -50,8 +50,8 @@ from motions_runtime.skeleton import Skeleton
 from motions_runtime.style_traits import TRAIT_NAMES, traits
 
 from motions_runtime.style_profiles import (FIT_FIELDS, PROFILES_FORMAT, STANDING_POSTURE_GAIN, _field,  # noqa: F401
-                                            _profile, profile_from_dict, profile_to_dict, read_profiles,
-                                            standing_posture)
+                                            _profile, fit_profile, profile_change, profile_from_dict,
+                                            profile_to_dict, read_profiles, standing_posture)
 from motions_training.char_styles import StyleProfile, stylize_character
 
 log = logging.getLogger(__name__)
@@ -263,60 +263,6 @@ def fitting_form(motion: Motion) -> Motion:
     offsets[0] = motion.root_pos[0]
     rest = Skeleton(sk.names, sk.parents, offsets, mean, sk.rest_scale, sk.base, sk.unit)
     return motion.replace(skeleton=rest)
-
-
-#: Finite-difference steps of the Jacobian, per field. ``bounce`` adds to the clip's own bob,
-#: so its effect on ``hip_bounce`` is nearly quadratic at 0: a wide step sees its secant.
-_STEPS = {"tempo": 0.05, "amp_arms": 0.1, "amp_legs": 0.1, "amp_torso": 0.2, "torso_pitch": 4.0,
-          "head_pitch": 4.0, "arm_raise": 6.0, "bounce": 0.02, "stride": 0.1}
-
-
-def profile_change(sources: Sequence[Motion], profile: StyleProfile, name: str = "fitted") -> np.ndarray:
-    """Mean over ``sources`` (in ``fitting_form``) of traits(stylize_character(source,
-    profile)) - traits(source), (len(TRAIT_NAMES),)."""
-    out = [traits(stylize_character(m, name, profile=profile)).vector() - traits(m).vector() for m in sources]
-    return np.mean(out, axis=0)
-
-
-def fit_profile(sources: Sequence[Motion], target: np.ndarray, scale: np.ndarray, *, rounds: int = 4,
-                ridge: float = 0.05) -> tuple[StyleProfile, float]:
-    """The profile whose ``profile_change`` on ``sources`` best matches ``target`` (both in
-    units of ``scale``): Gauss-Newton with a finite-difference Jacobian re-measured every
-    round, parameters kept in ``FIT_FIELDS``' bounds, a ``ridge`` pull towards neutral (per
-    parameter, in units of a quarter of its range). Returns (profile, residual norm in units
-    of ``scale``)."""
-    names = list(FIT_FIELDS)
-    lo = np.array([FIT_FIELDS[k][1] for k in names])
-    hi = np.array([FIT_FIELDS[k][2] for k in names])
-    neutral = np.array([FIT_FIELDS[k][0] for k in names])
-    step = np.array([_STEPS[k] for k in names])
-    target = np.asarray(target, np.float64) / scale
-    theta = neutral.copy()
-
-    def resid(th: np.ndarray) -> np.ndarray:
-        return profile_change(sources, _profile(th)) / scale - target
-
-    r = resid(theta)
-    for k in range(rounds):
-        jac = np.empty((len(r), len(names)))
-        for i in range(len(names)):
-            h = step[i] if theta[i] + step[i] <= hi[i] else -step[i]
-            th = theta.copy()
-            th[i] += h
-            jac[:, i] = (resid(th) - r) / h
-        # minimise |r + J d|^2 + ridge |(theta + d - neutral) / (range / 4)|^2
-        w = np.diag(ridge / ((hi - lo) / 4) ** 2)
-        d = np.linalg.solve(jac.T @ jac + w, -(jac.T @ r) - w @ (theta - neutral))
-        new = np.clip(theta + d, lo, hi)
-        r_new = resid(new)
-        while np.linalg.norm(r_new) > np.linalg.norm(r) and np.linalg.norm(new - theta) > 1e-6:
-            new = 0.5 * (new + theta)                  # step back towards the last point
-            r_new = resid(new)
-        log.info("fit round %d: residual %.3f -> %.3f", k + 1, np.linalg.norm(r), np.linalg.norm(r_new))
-        if np.linalg.norm(r_new) >= np.linalg.norm(r):
-            break
-        theta, r = new, r_new
-    return _profile(theta), float(np.linalg.norm(r))
 
 
 def real_profiles(path: str | os.PathLike | None = None) -> dict[str, StyleProfile]:
