@@ -22,6 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
+from motions_runtime import diffusion as dif
+
 
 def _hf(x: np.ndarray) -> float:
     return float(np.abs(x[:, 2:] - 2 * x[:, 1:-1] + x[:, :-2]).mean())
@@ -34,7 +36,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--prompts-from", type=Path, default=Path("models/characters/horse-walk/prompts.npz"))
     ap.add_argument("--prompt", default="an old man walking")
     ap.add_argument("--seeds", type=int, default=4)
-    ap.add_argument("--steps", type=int, default=50)
+    ap.add_argument("--steps", type=int, default=dif.DEFAULT_DDIM_STEPS)
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.ERROR)
 
@@ -67,7 +69,7 @@ def main(argv: list[str] | None = None) -> int:
 
         model._joints, model._canonical = record_joints, record_detail
         sample_character(model, ck, f_p, mu, sg, frames=2 * ck.spec.source_frames, variations=args.seeds, seed=0,
-                         alpha=1.0, steps=args.steps)
+                         alpha=dif.DEFAULT_ALPHA, steps=args.steps)
         j, d = seen["joints"], seen["detail"]
         print(f"| {path} | {np.sqrt((j ** 2).mean()):.3f} | {_hf(j):.4f} | {np.sqrt((d ** 2).mean()):.3f} | "
               f"{_hf(d):.4f} | {_hf(j + d):.4f} |", flush=True)

@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from motions_runtime import diffusion as dif
 from motions_runtime.formats import load_motion
 from motions_training import nets, probe as pr
 from motions_training.style_model import load_checkpoint
@@ -41,7 +42,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("run", type=Path)
     ap.add_argument("--style-model", type=Path, default=Path("models/style/model.safetensors"))
     ap.add_argument("--styles", nargs="+", default=list(STYLES))
-    ap.add_argument("--steps", type=int, default=50)
+    ap.add_argument("--steps", type=int, default=dif.DEFAULT_DDIM_STEPS)
     ap.add_argument("--json", type=Path)
     args = ap.parse_args(argv)
     torch.set_num_threads(1)

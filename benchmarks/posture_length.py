@@ -27,7 +27,10 @@ from pathlib import Path
 
 import numpy as np
 
+from motions_runtime import diffusion as dif
+
 PROMPTS = ("an old man walking", "walking like a zombie")
+BUNDLE = dif.SamplerDefaults()  # the sampler a newly exported bundle names
 STYLES = ("old", "zombie")
 
 
@@ -70,7 +73,8 @@ def main(argv: list[str] | None = None) -> int:
                 f_p, mu, sg = ps.bank.lookup(ps.text_emb[ps.texts.index(text)])
                 frames = int(round(mult * extra.spec.source_frames))
                 clips[text] = sample_character(model, extra, f_p, mu, sg, frames=frames, variations=args.seeds,
-                                               seed=0, alpha=1.0, steps=10, sampler="dpmpp_2m")
+                                               seed=0, alpha=BUNDLE.alpha, steps=BUNDLE.steps,
+                                               sampler=dif.Sampler(BUNDLE.sampler))
             within = float(np.mean([pr.posture_distance(a, b) for a, b in _pairs_within(clips)]))
             between = float(np.mean([pr.posture_distance(a, b) for a, b in zip(*clips.values())]))
             keep = [j for j in range(source.skeleton.num_joints) if j not in frame.ears]

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from motions_runtime import diffusion as dif
 from motions_runtime.formats import load_motion
 from motions_training import probe as pr
 from motions_training.style_model import load_checkpoint
@@ -31,9 +32,9 @@ PROMPTS = ("an old man walking", "walking like a zombie", "walking proudly with 
            "a sad person walking")
 
 
-def probe_run(run: Path, style_model: Path, guidance: float, seeds: int, steps: int, alpha: float = 1.0,
+def probe_run(run: Path, style_model: Path, guidance: float, seeds: int, steps: int, alpha: float = dif.DEFAULT_ALPHA,
               prompts: tuple[str, ...] = PROMPTS, weights: str = "model.safetensors",
-              sampler: str = "ddim") -> tuple[dict, dict]:
+              sampler: str = dif.Sampler.DDIM.value) -> tuple[dict, dict]:
     sm, _ = load_checkpoint(style_model)
     model, extra = load_character_model(run / weights, sm)
     ps = PromptSet.load(run / "prompts.npz")
@@ -64,11 +65,11 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("runs", type=Path, nargs="+")
     ap.add_argument("--style-model", type=Path, default=Path("models/style/model.safetensors"))
-    ap.add_argument("--guidance", type=float, nargs="+", default=[1.0])
-    ap.add_argument("--alpha", type=float, default=1.0)
+    ap.add_argument("--guidance", type=float, nargs="+", default=[dif.DEFAULT_GUIDANCE])
+    ap.add_argument("--alpha", type=float, default=dif.DEFAULT_ALPHA)
     ap.add_argument("--seeds", type=int, default=2)
-    ap.add_argument("--steps", type=int, default=50)
-    ap.add_argument("--sampler", default="ddim", help="a runtime.diffusion.Sampler value")
+    ap.add_argument("--steps", type=int, default=dif.DEFAULT_DDIM_STEPS)
+    ap.add_argument("--sampler", default=dif.Sampler.DDIM.value, help="a runtime.diffusion.Sampler value")
     ap.add_argument("--weights", nargs="+", default=["model.safetensors"],
                     help="weight files in each run (e.g. snap-1000.safetensors) for a learning curve")
     ap.add_argument("--json", type=Path)

@@ -43,6 +43,8 @@ from pathlib import Path
 
 import numpy as np
 
+from motions_runtime import diffusion as dif
+
 TEXTS = {"old": "an old man walking", "zombie": "walking like a zombie"}
 METHODS = ("motions", "motions_no_tet")
 
@@ -123,7 +125,7 @@ def main(argv: list[str] | None = None) -> int:
         for style, text in TEXTS.items():
             f_p, mu, sg = ps.bank.lookup(ps.text_emb[ps.texts.index(text)])
             clips[style] = sample_character(model, ck, f_p, mu, sg, frames=2 * ck.spec.source_frames, variations=6,
-                                            seed=0, alpha=1.0, steps=50)
+                                            seed=0, alpha=dif.DEFAULT_ALPHA, steps=dif.DEFAULT_DDIM_STEPS)
         feet = body_parts(src.skeleton).feet
         ms = [m for c in clips.values() for m in c]
         s_travel = pr.root_travel(src)

@@ -22,6 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
+from motions_runtime import diffusion as dif
+
 SOURCES = ("human_walk", "human_run", "human_jump")
 STYLES = ("old", "zombie")
 TEXTS = {"old": "an old man walking", "zombie": "walking like a zombie"}
@@ -82,7 +84,7 @@ def main(argv: list[str] | None = None) -> int:
                 f_p, mu, sg = ps.bank.lookup(ps.text_emb[ps.texts.index(text)])
                 for alpha in (0.0, 1.0):
                     clips = sample_character(model, ck, f_p, mu, sg, frames=2 * ck.spec.source_frames, variations=4,
-                                             seed=0, alpha=alpha, steps=50)
+                                             seed=0, alpha=alpha, steps=dif.DEFAULT_DDIM_STEPS)
                     row.append(f"{st} α={alpha:g} {np.mean([root_travel(c) for c in clips]) / unit:.2f}")
             print(f"{path}: " + ", ".join(row), flush=True)
     return 0

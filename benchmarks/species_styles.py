@@ -54,6 +54,7 @@ from typing import Sequence
 
 import numpy as np
 
+from motions_runtime import diffusion as dif
 from motions_runtime import paths
 from motions_runtime.bundle import Manifest, load_bundle_manifest
 from motions_runtime.errors import FormatError, MotionsError
@@ -335,7 +336,7 @@ def probe_matching(character: str | os.PathLike, bank_dir: str | os.PathLike | N
                   for a, b in combinations(prompts, 2))
     name = f"{character.stem}-{re.sub(r'[^a-z0-9]+', '-', src.name.lower()).strip('-')} (matching, {bank.name} bank)"
     return BundleProbe(name, str(bank), manifest.sha256, str(character), src.name, CANONICAL_FPS, frames, seeds,
-                       {"sampler": "matching", "steps": 0, "eta": None, "alpha": 1.0, "guidance": None},
+                       {"sampler": "matching", "steps": 0, "eta": None, "alpha": dif.DEFAULT_ALPHA, "guidance": None},
                        s_period, s_bounce, tuple(figures), pairs, pr.style_separation(clips, distance="posture"),
                        time.perf_counter() - t0, source, clips)
 

@@ -23,6 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
+from motions_runtime import diffusion as dif
+
 
 def relative_aa(q: np.ndarray) -> np.ndarray:
     """(F, 4) local rotations of one joint → (F, 3) axis-angle relative to the clip's mean
@@ -60,8 +62,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--text", default=None, help="a training phrase of the style (default: its first)")
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--style-model", type=Path, default=Path("models/style/model.safetensors"))
-    ap.add_argument("--sampler", default="dpmpp_2m")
-    ap.add_argument("--steps", type=int, default=10)
+    ap.add_argument("--sampler", default=dif.SamplerDefaults().sampler)
+    ap.add_argument("--steps", type=int, default=dif.SamplerDefaults().steps)
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
     sm, _ = load_checkpoint(args.style_model)

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
-from motions_runtime.diffusion import Sampler
+from motions_runtime.diffusion import SamplerDefaults
 from motions_runtime.errors import FormatError
 from motions_runtime.paths import ENCODERS_ENV
 from motions_runtime.spec import CharacterSpec, SpecError
@@ -240,17 +240,7 @@ def check_manifest_values(path: Path, d: Mapping[str, Any]) -> None:
     for k, v in d["schedule"].items():
         if k not in ("kind", "num_steps"):
             need(_is_num(v), f"schedule.{k}", "a number", v)
-    sd = d["sampler_defaults"]
-    samplers = tuple(s.value for s in Sampler)
-    need(get("sampler_defaults", "sampler") in samplers, "sampler_defaults.sampler", f"one of {samplers}",
-         sd["sampler"])
-    pos_int("sampler_defaults.steps", get("sampler_defaults", "steps"))
-    need(_is_num(get("sampler_defaults", "eta")) and sd["eta"] >= 0, "sampler_defaults.eta", "a number >= 0", sd["eta"])
-    need(_is_num(get("sampler_defaults", "alpha")) and 0 <= sd["alpha"] <= 1, "sampler_defaults.alpha",
-         "a number in 0..1", sd["alpha"])
-    if "guidance" in sd:
-        need(_is_num(sd["guidance"]) and 0 <= sd["guidance"] <= 10, "sampler_defaults.guidance", "a number in 0..10",
-             sd["guidance"])
+    read_sampler_defaults(path, d)
     need(isinstance(get("style_bank", "file"), str), "style_bank.file", "a string", d["style_bank"]["file"])
     pos_int("style_bank.k", get("style_bank", "k"))
     need(_is_num(get("style_bank", "temperature")) and d["style_bank"]["temperature"] > 0, "style_bank.temperature",
@@ -286,6 +276,16 @@ def check_manifest_values(path: Path, d: Mapping[str, Any]) -> None:
         need(_is_sha256(digest), f"files.{rel}", "a sha256 hex digest", digest)
 
 
+def read_sampler_defaults(path: Path, d: Mapping[str, Any]) -> SamplerDefaults:
+    """The manifest's ``sampler_defaults`` as a :class:`~motions_runtime.diffusion.SamplerDefaults`
+    (its strict ``from_dict``; ``steps`` at most the schedule's length); a bad field is a
+    :class:`BundleError` naming ``path`` and the field."""
+    try:
+        return SamplerDefaults.from_dict(d["sampler_defaults"], path, max_steps=d["schedule"]["num_steps"])
+    except FormatError as e:
+        raise BundleError(path, e.problem) from None
+
+
 def _manifest_path(path: PathLike) -> Path:
     p = Path(path)
     return p / MANIFEST_NAME if p.is_dir() else p
@@ -294,7 +294,8 @@ def _manifest_path(path: PathLike) -> Path:
 # --------------------------------------------------------------------------- bundles
 @dataclass(frozen=True, eq=False)
 class Manifest:
-    """A character bundle's parsed ``manifest.json`` (every contract key, as JSON values).
+    """A character bundle's parsed ``manifest.json`` (every contract key, as JSON values,
+    but ``sampler_defaults``: a :class:`~motions_runtime.diffusion.SamplerDefaults`).
 
     ``path`` is the bundle directory and ``sha256`` the digest of its manifest.json;
     ``spec`` is the character's :class:`~motions_runtime.spec.CharacterSpec` (skeleton,
@@ -318,7 +319,7 @@ class Manifest:
     style_norm: dict
     schedule: dict
     prediction: str
-    sampler_defaults: dict
+    sampler_defaults: SamplerDefaults
     style_bank: dict
     graphs: dict
     configs: dict
@@ -350,11 +351,13 @@ class Manifest:
             spec = CharacterSpec.from_manifest(d, str(mpath))
         except SpecError as e:
             raise BundleError(mpath, str(e).removeprefix(f"{mpath}: ")) from None
-        return cls(path=Path(path), sha256=sha256, spec=spec, **{k: d[k] for k in BUNDLE_KEYS})
+        return cls(path=Path(path), sha256=sha256, spec=spec,
+                   **{k: d[k] for k in BUNDLE_KEYS} | {"sampler_defaults": read_sampler_defaults(mpath, d)})
 
     def to_dict(self) -> dict:
-        """The JSON object (contract keys only)."""
-        return {k: getattr(self, k) for k in BUNDLE_KEYS}
+        """The JSON object (contract keys only; ``sampler_defaults`` with every field, a
+        legacy manifest's missing ones filled in)."""
+        return {k: getattr(self, k) for k in BUNDLE_KEYS} | {"sampler_defaults": self.sampler_defaults.to_dict()}
 
     def file(self, rel: str) -> Path:
         """Absolute path of a listed file."""

@@ -291,7 +291,7 @@ def _cmd_info(args) -> int:
     sd = info["sampler_defaults"]
     sch = info["schedule"]
     print(f"sampling   {sd['sampler']} {sd['steps']} steps, eta {sd['eta']:g}, alpha {sd['alpha']:g}, "
-          f"guidance {sd.get('guidance', 1.0):g}; "
+          f"guidance {sd['guidance']:g}; "
           f"{sch.get('kind')} schedule of {sch.get('num_steps')} steps, predicts {info['prediction']}")
     sb = info["style_bank"]
     print(f"style bank {sb.get('entries')} entries, k {sb.get('k')}, temperature {sb.get('temperature')}: "

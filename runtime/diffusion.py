@@ -30,12 +30,13 @@ from __future__ import annotations
 
 import enum
 import logging
+import os
 from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
 
-from motions_runtime.errors import MotionsError
+from motions_runtime.errors import FormatError, MotionsError
 
 log = logging.getLogger(__name__)
 
@@ -51,6 +52,21 @@ DEFAULT_DPM_STEPS = 10
 #: bundle (benchmarks/bench_sampler_steps.py, docs/performance.md).
 DEFAULT_SAMPLER = "dpmpp_2m"
 DEFAULT_SAMPLER_STEPS = DEFAULT_DPM_STEPS
+#: DDIM's stochasticity eta in the defaults (0: deterministic; DPM-Solver++ ignores it).
+DEFAULT_ETA = 0.0
+#: The branch blend alpha in the defaults: 1 = the stylize branch only (0 = content).
+DEFAULT_ALPHA = 1.0
+#: The classifier-free guidance scale in the defaults: 1 = no guidance (one plain call).
+DEFAULT_GUIDANCE = 1.0
+#: The largest guidance scale a manifest or a caller may name.
+MAX_GUIDANCE = 10.0
+#: T, the length of the noise schedule every model is trained with (DESIGN §7).
+DEFAULT_SCHEDULE_STEPS = 1000
+
+#: Legacy: the ``sampler_defaults`` keys a bundle's manifest may lack, with the value each
+#: takes. Bundles exported before classifier-free guidance (commit 51a483b, 2026-12-17)
+#: name no ``guidance``; they sample without it.
+LEGACY_SAMPLER_DEFAULTS: dict[str, float] = {"guidance": DEFAULT_GUIDANCE}
 
 
 class Prediction(enum.Enum):
@@ -71,23 +87,69 @@ class Sampler(enum.Enum):
 
 @dataclass(frozen=True)
 class SamplerDefaults:
-    """The one home of the sampling settings a new bundle's manifest names
-    (``sampler_defaults``): the runtime takes each setting a caller leaves as None from
-    there. ``sampler`` is a :class:`Sampler` value, ``alpha`` the branch blend in [0, 1],
-    ``guidance`` the classifier-free guidance scale (1 = none)."""
+    """The one home of the sampling settings a bundle's manifest names
+    (``sampler_defaults``, read back as ``Manifest.sampler_defaults``): the runtime takes
+    each setting a caller leaves as None from there. ``sampler`` is a :class:`Sampler`
+    value, ``steps`` the chain length, ``eta`` DDIM's stochasticity (>= 0), ``alpha`` the
+    branch blend in [0, 1], ``guidance`` the classifier-free guidance scale in [0, 10]
+    (1 = none). ``SamplerDefaults()`` is what a newly exported bundle names."""
 
     sampler: str = DEFAULT_SAMPLER
     steps: int = DEFAULT_SAMPLER_STEPS
-    eta: float = 0.0
-    alpha: float = 1.0
-    guidance: float = 1.0
+    eta: float = DEFAULT_ETA
+    alpha: float = DEFAULT_ALPHA
+    guidance: float = DEFAULT_GUIDANCE
 
     def __post_init__(self) -> None:
         Sampler(self.sampler)  # a ValueError names a sampler that does not exist
 
+    def chain_steps(self, sampler: Sampler | str, total: int) -> int:
+        """The chain length of a caller who names no ``steps``: every step of the
+        schedule (``total``) for DDPM, else :attr:`steps` (at most ``total``)."""
+        return total if Sampler(sampler) is Sampler.DDPM else min(self.steps, total)
+
     def to_dict(self) -> dict:
         return {"sampler": self.sampler, "steps": self.steps, "eta": self.eta, "alpha": self.alpha,
                 "guidance": self.guidance}
+
+    @classmethod
+    def from_dict(cls, d: object, path: str | os.PathLike | None = None, *, max_steps: int | None = None,
+                  field_name: str = "sampler_defaults") -> "SamplerDefaults":
+        """Read a manifest's ``sampler_defaults`` object strictly: every field of
+        :meth:`to_dict` must be present (only :data:`LEGACY_SAMPLER_DEFAULTS` may be
+        missing) with its type and range (``steps`` at most ``max_steps``, the schedule's
+        length, when given); keys this runtime does not read are ignored, as
+        everywhere in a manifest. Raises :class:`~motions_runtime.errors.FormatError`
+        naming ``path`` (the manifest) and the field, e.g.
+        ``.../manifest.json: sampler_defaults.steps must be an integer in 1..1000, got 'ten'``."""
+        if not isinstance(d, dict):
+            raise FormatError(path, f"{field_name} must be a JSON object, got {type(d).__name__}")
+
+        def value(key: str):
+            if key in d:
+                return d[key]
+            if key in LEGACY_SAMPLER_DEFAULTS:
+                return LEGACY_SAMPLER_DEFAULTS[key]
+            raise FormatError(path, f"{field_name}: missing key {key!r}")
+
+        def need(ok: bool, key: str, want: str, v) -> None:
+            if not ok:
+                raise FormatError(path, f"{field_name}.{key} must be {want}, got {repr(v)[:60]}")
+
+        def num(v) -> bool:
+            return isinstance(v, (int, float)) and not isinstance(v, bool) and bool(np.isfinite(v))
+
+        samplers = tuple(s.value for s in Sampler)
+        sampler, steps, eta, alpha, guidance = (value(k) for k in ("sampler", "steps", "eta", "alpha", "guidance"))
+        need(sampler in samplers, "sampler", f"one of {samplers}", sampler)
+        hi = f" in 1..{max_steps}" if max_steps is not None else " >= 1"
+        need(isinstance(steps, int) and not isinstance(steps, bool) and 1 <= steps <= (max_steps or steps), "steps",
+             f"an integer{hi}", steps)
+        need(num(eta) and eta >= 0, "eta", "a number >= 0", eta)
+        need(num(alpha) and 0 <= alpha <= 1, "alpha", "a number in 0..1", alpha)
+        need(num(guidance) and 0 <= guidance <= MAX_GUIDANCE, "guidance", f"a number in 0..{MAX_GUIDANCE:g}",
+             guidance)
+        return cls(sampler, int(steps), float(eta), float(alpha), float(guidance))
 
 
 def _frozen(a: np.ndarray) -> np.ndarray:
@@ -172,7 +234,7 @@ class Schedule:
             raise MotionsError(f"bad parameters for a {kind} schedule {d}: {e}") from None
 
 
-def cosine_schedule(num_steps: int = 1000, s: float = 0.008, max_beta: float = 0.999) -> Schedule:
+def cosine_schedule(num_steps: int = DEFAULT_SCHEDULE_STEPS, s: float = 0.008, max_beta: float = 0.999) -> Schedule:
     """The cosine schedule of Nichol & Dhariwal 2021 (Eq. 17).
 
     ``f(t) = cos(((t / T + s) / (1 + s)) * pi / 2) ** 2`` and
@@ -190,7 +252,8 @@ def cosine_schedule(num_steps: int = 1000, s: float = 0.008, max_beta: float = 0
     return Schedule("cosine", {"s": float(s), "max_beta": float(max_beta)}, betas)
 
 
-def linear_schedule(num_steps: int = 1000, beta_start: float = 1e-4, beta_end: float = 0.02) -> Schedule:
+def linear_schedule(num_steps: int = DEFAULT_SCHEDULE_STEPS, beta_start: float = 1e-4,
+                    beta_end: float = 0.02) -> Schedule:
     """The linear schedule of Ho et al. 2020 (betas from ``beta_start`` to ``beta_end``),
     scaled by 1000 / T so that any T covers the same noise range."""
     num_steps = int(num_steps)
@@ -360,7 +423,7 @@ def sample(
     schedule: Schedule,
     shape: tuple[int, ...],
     *,
-    sampler: Sampler = Sampler.DDIM,
+    sampler: Sampler,
     steps: int | None = None,
     eta: float = 0.0,
     rng: np.random.Generator,
@@ -396,7 +459,8 @@ def sample(
         denoise: the model adapter ``(x_t float32, t int) -> prediction``.
         schedule: the noise schedule.
         shape: sample shape, e.g. (B, F, dim).
-        sampler: ``Sampler.DDPM``, ``Sampler.DDIM`` or ``Sampler.DPMPP_2M``.
+        sampler: ``Sampler.DDPM``, ``Sampler.DDIM`` or ``Sampler.DPMPP_2M`` (no default: a
+            bundle names its own in ``sampler_defaults``, see :class:`SamplerDefaults`).
         steps: chain length (see :func:`timestep_pairs`).
         eta: DDIM stochasticity, >= 0 (DDPM and DPM-Solver++ ignore it).
         rng: the only source of randomness.

@@ -303,7 +303,7 @@ class SampleSettings:
     sampler: dif.Sampler
     eta: float
     in_place: bool
-    guidance: float = 1.0
+    guidance: float = dif.DEFAULT_GUIDANCE
 
 
 def _int(name: str, v, lo: int) -> int:
@@ -329,26 +329,25 @@ def resolve_settings(manifest: Manifest, *, frames: int | None, variations: int,
         raise StylizeError(f"{variations} variations x {frames} frames is over the limit of "
                            f"{4 * limits.MAX_OUTPUT_FRAMES} frames in one batch (docs/reliability.md)")
     seed = _int("seed", seed, 0)
-    alpha = float(d["alpha"] if alpha is None else alpha)
+    alpha = float(d.alpha if alpha is None else alpha)
     if not (np.isfinite(alpha) and 0.0 <= alpha <= 1.0):
         raise StylizeError(f"alpha must be in [0, 1] (0 = content branch, 1 = stylized), got {alpha:g}")
-    eta = float(d["eta"] if eta is None else eta)
+    eta = float(d.eta if eta is None else eta)
     if not (np.isfinite(eta) and eta >= 0.0):
         raise StylizeError(f"eta must be >= 0, got {eta:g}")
     try:
-        sampler = dif.Sampler(d["sampler"] if sampler is None else sampler)
+        sampler = dif.Sampler(d.sampler if sampler is None else sampler)
     except ValueError:
         raise StylizeError(f"sampler must be one of {[s.value for s in dif.Sampler]}, got {sampler!r}") from None
-    total = int(manifest.schedule["num_steps"])
+    total = manifest.build_schedule().num_steps
     if steps is None:
-        steps = total if sampler is dif.Sampler.DDPM else int(d["steps"])
+        steps = d.chain_steps(sampler, total)
     steps = _int("steps", steps, 1)
     if steps > total:
         raise StylizeError(f"steps must be <= {total} (the schedule's length), got {steps}")
-    # bundles before classifier-free guidance have no "guidance" default: 1 = no guidance
-    guidance = float(d.get("guidance", 1.0) if guidance is None else guidance)
-    if not (np.isfinite(guidance) and 0.0 <= guidance <= 10.0):
-        raise StylizeError(f"guidance must be in [0, 10] (1 = none), got {guidance:g}")
+    guidance = float(d.guidance if guidance is None else guidance)
+    if not (np.isfinite(guidance) and 0.0 <= guidance <= dif.MAX_GUIDANCE):
+        raise StylizeError(f"guidance must be in [0, {dif.MAX_GUIDANCE:g}] (1 = none), got {guidance:g}")
     return SampleSettings(frames, variations, seed, alpha, steps, sampler, eta, bool(in_place), guidance)
 
 
@@ -495,7 +494,7 @@ def stylize(character_path: str | os.PathLike, bundle_dir: str | os.PathLike | N
             receives the x_T used (:func:`sample_motions`), e.g. to compare another client.
         expect_bundle_sha256: refuse any bundle whose id (sha256 of its manifest.json,
             shown by ``motions-runtime info``) differs: for engines that pin a bundle.
-        plant_feet: lock the feet in contact (``footplant.plant_feet``, issue 15) where the
+        plant_feet: lock the feet in contact (``footplant.plant_feet``) where the
             character has feet; the ground is each clip's own floor.
         root_motion: ``keep`` (as sampled), ``in-place`` or ``bake`` (travel from the
             feet), ``footplant.RootMotion``; ``in_place=True`` means ``in-place``.
@@ -614,7 +613,7 @@ def _stylize_matching(character, character_path: Path, prompt: Prompt, *, frames
     if on_style is not None:
         on_style(style.code)
     base = default_name(prompt)
-    intensity = 1.0 if alpha is None else float(alpha)
+    intensity = dif.DEFAULT_ALPHA if alpha is None else float(alpha)
     log.info("matching engine: %d x %d frames of %r in %r at %g (seed %d)", variations, frames, example.name,
              style.style, intensity, seed)
     motions = matching.matching_motions(example, style.style, frames=frames, variations=variations, seed=seed,
@@ -739,7 +738,7 @@ def bundle_info(bundle_dir: str | os.PathLike) -> dict:
         "character": dict(m.character),
         "skeleton": {"joints": sk.num_joints, "roots": [sk.names[r] for r in sk.roots], "names": list(sk.names)},
         "fps": float(m.fps), "length_unit": float(m.length_unit), "feature_dim": FeatureLayout.from_dict(m.feature_layout).dim,
-        "schedule": dict(m.schedule), "prediction": m.prediction, "sampler_defaults": dict(m.sampler_defaults),
+        "schedule": dict(m.schedule), "prediction": m.prediction, "sampler_defaults": m.sampler_defaults.to_dict(),
         "style_bank": {**m.style_bank, "entries": entries, "styles": styles},
         "graphs": {g: {"file": s["file"], "bytes": sizes.get(s["file"]), "inputs": s["inputs"], "outputs": s["outputs"],
                        "opset": s["opset"], "ir_version": s["ir_version"]} for g, s in m.graphs.items()},

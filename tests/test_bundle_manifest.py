@@ -51,7 +51,7 @@ def make_bundle(d: Path, **override) -> dict:
         "feature_layout": FeatureLayout(sk.num_joints).to_dict(),
         "norm": {"mean": [0.0] * 147, "std": [1.0] * 147}, "style_norm": {"mean": [0.5] * 147, "std": [2.0] * 147},
         "schedule": cosine_schedule(1000).to_dict(), "prediction": "x0",
-        "sampler_defaults": {"sampler": "ddim", "steps": 50, "eta": 0.0, "alpha": 1.0},
+        "sampler_defaults": {"sampler": "ddim", "steps": 50, "eta": 0.0, "alpha": 1.0, "guidance": 1.0},
         "style_bank": {"file": "style_bank.npz", "k": 8, "temperature": 0.05},
         "graphs": {g: _graph(g) for g in B.GRAPH_NAMES}, "configs": {"tsd": {}, "style_model": {}},
         "encoders": {"sha256": "0" * 64, "text_dim": 384}, "body_parts": {"torso": ["pelvis"]},

@@ -168,7 +168,7 @@ def test_ddim_oracle_recovers_x0_and_stays_on_the_trajectory(steps):
 @pytest.mark.parametrize("steps", [3, 40])
 def test_ddim_eps_prediction_oracle(steps):
     x0 = _x0()
-    out = D.sample(Oracle(x0, Prediction.EPS), SCHED, x0.shape, steps=steps,
+    out = D.sample(Oracle(x0, Prediction.EPS), SCHED, x0.shape, sampler=Sampler.DDIM, steps=steps,
                    rng=np.random.default_rng(0), prediction=Prediction.EPS)
     np.testing.assert_allclose(out, x0, atol=1e-4)
 
@@ -177,8 +177,9 @@ def test_ddim_eta_one_oracle_returns_x0_and_uses_the_rng():
     x0 = _x0()
     o1, o2 = Oracle(x0), Oracle(x0)
     noise = np.zeros(x0.shape)
-    a = D.sample(o1, SCHED, x0.shape, steps=10, eta=1.0, rng=np.random.default_rng(0), noise=noise)
-    D.sample(o2, SCHED, x0.shape, steps=10, eta=0.0, rng=np.random.default_rng(0), noise=noise)
+    a = D.sample(o1, SCHED, x0.shape, sampler=Sampler.DDIM, steps=10, eta=1.0, rng=np.random.default_rng(0),
+                 noise=noise)
+    D.sample(o2, SCHED, x0.shape, sampler=Sampler.DDIM, steps=10, eta=0.0, rng=np.random.default_rng(0), noise=noise)
     np.testing.assert_array_equal(a, x0)
     assert not np.allclose(o1.calls[3][0], o2.calls[3][0])  # eta > 0 adds noise on the way
 
@@ -279,27 +280,27 @@ def test_sampler_is_deterministic_given_the_rng():
         assert not np.allclose(a, c)
     # the documented draw order: the initial noise is the rng's first standard normal
     noise = np.random.default_rng(9).standard_normal(shape)
-    a = D.sample(denoise, SCHED, shape, steps=5, rng=np.random.default_rng(9))
-    b = D.sample(denoise, SCHED, shape, steps=5, rng=np.random.default_rng(123), noise=noise)
+    a = D.sample(denoise, SCHED, shape, sampler=Sampler.DDIM, steps=5, rng=np.random.default_rng(9))
+    b = D.sample(denoise, SCHED, shape, sampler=Sampler.DDIM, steps=5, rng=np.random.default_rng(123), noise=noise)
     np.testing.assert_array_equal(a, b)
 
 
 def test_sample_clip_and_progress_and_errors():
     seen = []
-    out = D.sample(lambda x, t: np.full(x.shape, 5.0, np.float32), SCHED, (3, 2), steps=4,
+    out = D.sample(lambda x, t: np.full(x.shape, 5.0, np.float32), SCHED, (3, 2), sampler=Sampler.DDIM, steps=4,
                    rng=np.random.default_rng(0), clip_x0=1.0, progress=lambda i, n: seen.append((i, n)))
     np.testing.assert_array_equal(out, np.ones((3, 2), np.float32))
     assert seen == [(1, 4), (2, 4), (3, 4), (4, 4)]
     ok = lambda x, t: x  # noqa: E731
     rng = np.random.default_rng(0)
     with pytest.raises(MotionsError, match="shape"):
-        D.sample(lambda x, t: x[:1], SCHED, (3, 2), steps=4, rng=rng)
+        D.sample(lambda x, t: x[:1], SCHED, (3, 2), sampler=Sampler.DDIM, steps=4, rng=rng)
     with pytest.raises(MotionsError, match="noise"):
-        D.sample(ok, SCHED, (3, 2), steps=4, rng=rng, noise=np.zeros((2, 2)))
+        D.sample(ok, SCHED, (3, 2), sampler=Sampler.DDIM, steps=4, rng=rng, noise=np.zeros((2, 2)))
     with pytest.raises(MotionsError, match="eta"):
-        D.sample(ok, SCHED, (3, 2), steps=4, rng=rng, eta=-1)
+        D.sample(ok, SCHED, (3, 2), sampler=Sampler.DDIM, steps=4, rng=rng, eta=-1)
     with pytest.raises(MotionsError, match="rng"):
-        D.sample(ok, SCHED, (3, 2), steps=4, rng=np.random.RandomState(0))
+        D.sample(ok, SCHED, (3, 2), sampler=Sampler.DDIM, steps=4, rng=np.random.RandomState(0))
     with pytest.raises(ValueError):
         D.sample(ok, SCHED, (3, 2), steps=4, rng=rng, sampler="euler")
 

@@ -1,4 +1,4 @@
-"""The evaluation harness (issue 6): ranking, ILVR, the classifiers, SinMDM, and
+"""The evaluation harness: ranking, ILVR, the classifiers, SinMDM, and
 ``motions-eval --quick`` end to end."""
 
 from __future__ import annotations
@@ -51,11 +51,12 @@ def test_sample_guide_is_called_and_shape_checked():
         calls.append(t_prev)
         return x
 
-    dif.sample(lambda x, t: np.zeros_like(x), sched, (1, 8, 2), steps=5, rng=np.random.default_rng(0), guide=guide)
+    dif.sample(lambda x, t: np.zeros_like(x), sched, (1, 8, 2), sampler=dif.Sampler.DDIM, steps=5,
+               rng=np.random.default_rng(0), guide=guide)
     assert len(calls) == 4 and min(calls) >= 0           # every step but the last
     with pytest.raises(MotionsError, match="guide returned shape"):
-        dif.sample(lambda x, t: np.zeros_like(x), sched, (1, 8, 2), steps=3, rng=np.random.default_rng(0),
-                   guide=lambda x, t: x[:, :4])
+        dif.sample(lambda x, t: np.zeros_like(x), sched, (1, 8, 2), sampler=dif.Sampler.DDIM, steps=3,
+                   rng=np.random.default_rng(0), guide=lambda x, t: x[:, :4])
 
 
 # ----------------------------------------------------------------------------- ranking

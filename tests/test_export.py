@@ -184,8 +184,9 @@ def test_bundle_verifies_with_every_contract_key(bundle, encoders, run):
     assert layout.dim == sk.num_joints * 6 + 3 == m.build_norm().dim
     assert m.build_style_norm().dim == 147 and m.build_schedule().num_steps == 1000
     assert m.prediction == "x0" and m.fps == 17.0 and m.length_unit > 0   # model_fps: the 109-frame walk
-    assert m.sampler_defaults == {"sampler": "dpmpp_2m", "steps": D.DEFAULT_DPM_STEPS, "eta": 0.0, "alpha": 1.0,
-                                  "guidance": 1.0}
+    assert m.sampler_defaults == D.SamplerDefaults()
+    written = json.loads((m.path / "manifest.json").read_text())["sampler_defaults"]
+    assert written == {"sampler": "dpmpp_2m", "steps": D.DEFAULT_DPM_STEPS, "eta": 0.0, "alpha": 1.0, "guidance": 1.0}
     phrases = m.style_bank["phrases"]
     assert {k: v for k, v in m.style_bank.items() if k != "phrases"} == {"file": "style_bank.npz", "k": 8,
                                                                         "temperature": 0.05}

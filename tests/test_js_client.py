@@ -40,12 +40,12 @@ def _python_reference(text: str, x_t: np.ndarray, steps: int):
     den = Graph.from_manifest_entry(m.path, m.graphs["denoiser"])
     b = x_t.shape[0]
     rep = {k: np.repeat(getattr(code, k)[None], b, axis=0) for k in ("f_p", "mu", "sigma")}
-    alpha = np.full((b,), float(m.sampler_defaults["alpha"]), np.float32)
+    alpha = np.full((b,), m.sampler_defaults.alpha, np.float32)
 
     def denoise(x, t):
         return den.run(x_s=x, s=np.full((b,), float(t), np.float32), alpha=alpha, **rep)["x0"]
 
-    x = dif.sample(denoise, m.build_schedule(), x_t.shape, sampler=dif.Sampler(m.sampler_defaults["sampler"]),
+    x = dif.sample(denoise, m.build_schedule(), x_t.shape, sampler=dif.Sampler(m.sampler_defaults.sampler),
                    steps=steps, eta=0.0,
                    noise=x_t, rng=np.random.default_rng(0), prediction=dif.Prediction(m.prediction))
     sk = m.build_skeleton()

@@ -1,4 +1,4 @@
-"""Loops made in the sampler and the loop-seam metric (issue 15)."""
+"""Loops made in the sampler and the loop-seam metric."""
 
 from __future__ import annotations
 
@@ -83,8 +83,9 @@ def test_circular_sampling_closes_the_seam():
         inner = np.abs(np.diff(x, axis=1)).mean()
         return float(np.abs(x[:, -1] - x[:, 0]).mean() / inner)
 
-    plain = dif.sample(smooth, sched, (4, f, 3), steps=30, rng=np.random.default_rng(0))
-    loop = dif.sample(circular(smooth, f), sched, (4, f, 3), steps=30, rng=np.random.default_rng(0))
+    plain = dif.sample(smooth, sched, (4, f, 3), sampler=dif.Sampler.DDIM, steps=30, rng=np.random.default_rng(0))
+    loop = dif.sample(circular(smooth, f), sched, (4, f, 3), sampler=dif.Sampler.DDIM, steps=30,
+                      rng=np.random.default_rng(0))
     assert seam(loop) < 1.5 < 3 * 1.5 < seam(plain)
 
 

@@ -21,7 +21,7 @@ import sys
 from pathlib import Path
 
 from motions_runtime import paths
-from motions_runtime.diffusion import DEFAULT_DDIM_STEPS
+from motions_runtime.diffusion import Sampler, SamplerDefaults
 from motions_runtime.errors import MotionsError
 
 log = logging.getLogger("motions_training")
@@ -160,11 +160,16 @@ def _parser() -> argparse.ArgumentParser:
     m.add_argument("--frames", type=int, default=None, help="frames to generate (default: 2x the source)")
     m.add_argument("--variations", type=int, default=1)
     m.add_argument("--seed", type=int, default=0)
-    m.add_argument("--alpha", type=float, default=1.0)
-    m.add_argument("--steps", type=int, default=DEFAULT_DDIM_STEPS, help="DDIM steps")
-    m.add_argument("--guidance", type=float, default=1.0,
-                   help="classifier-free guidance scale on the style (1 = none; the content branch is the "
-                        "unconditioned model)")
+    sd = SamplerDefaults()  # what a bundle exported from the run samples with
+    m.add_argument("--alpha", type=float, default=sd.alpha,
+                   help=f"content (0) to stylised (1) blend (default {sd.alpha:g})")
+    m.add_argument("--sampler", choices=[s.value for s in Sampler], default=sd.sampler,
+                   help=f"default {sd.sampler}, as an exported bundle")
+    m.add_argument("--steps", type=int, default=None,
+                   help=f"sampler steps (default {sd.steps}; ddpm: every step of the schedule)")
+    m.add_argument("--guidance", type=float, default=sd.guidance,
+                   help=f"classifier-free guidance scale on the style (default {sd.guidance:g} = none; the content "
+                        "branch is the unconditioned model)")
     m.add_argument("--name", default="stylized", help="animation name prefix")
 
     ce = sub.add_parser("character-eval", help="checks of trained character models (motion, diversity, content, style)")
@@ -515,9 +520,11 @@ def _cmd_sample(args, argv) -> int:
             fp_t, _, mu_t, sg_t = sm.encoder(x)
         f_p, mu, sigma = fp_t[0].numpy(), mu_t[0].numpy(), sg_t[0].numpy()
     frames = args.frames or 2 * ck.spec.source_frames
-    bar = ProgressBar("sampling", args.steps, unit="step")
+    sampler = Sampler(args.sampler)
+    steps = SamplerDefaults().chain_steps(sampler, ck.spec.schedule.num_steps) if args.steps is None else args.steps
+    bar = ProgressBar("sampling", steps, unit="step")
     motions = sample_character(model, ck, f_p, mu, sigma, frames=frames, variations=args.variations,
-                               seed=args.seed, alpha=args.alpha, steps=args.steps, guidance=args.guidance,
+                               seed=args.seed, alpha=args.alpha, steps=steps, sampler=sampler, guidance=args.guidance,
                                progress=bar.update)
     bar.close()
     names = [f"{args.name}_{i}" for i in range(len(motions))]

@@ -27,6 +27,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from motions_runtime import diffusion as dif
 from motions_runtime.bodyparts import body_parts
 from motions_runtime.features import character_length, motion_to_features
 from motions_runtime.formats import load_motion
@@ -65,7 +66,8 @@ class CharacterEval:
 
 
 @torch.no_grad()
-def evaluate_character(run: Path, prompts=DEFAULT_PROMPTS, seeds=(0, 1), steps: int = 50) -> CharacterEval:
+def evaluate_character(run: Path, prompts=DEFAULT_PROMPTS, seeds=(0, 1),
+                       steps: int = dif.DEFAULT_DDIM_STEPS) -> CharacterEval:
     import time
 
     from motions_training.encoders import MiniLMEfficientNetEncoder

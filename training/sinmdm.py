@@ -106,7 +106,7 @@ def train_sinmdm(run: Path, motion: Motion, cfg: CharacterTrainConfig, *, source
     stepper = L.Stepper(model, model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay, warmup=cfg.warmup,
                         steps=cfg.steps, ema=cfg.ema)
     net = dist.wrap(model)
-    sched = dif.cosine_schedule(1000)
+    sched = dif.cosine_schedule(dif.DEFAULT_SCHEDULE_STEPS)
     noiser = L.Noiser(sched)
     sampler = ClipSampler(xn, cfg, rng)
     spec = CharacterSpec(sk, layout, stats, sched, fps, unit, dif.Prediction.X0, int(feats.shape[0]),
@@ -142,7 +142,7 @@ def train_sinmdm(run: Path, motion: Motion, cfg: CharacterTrainConfig, *, source
 
 
 def sample_sinmdm(model: SinMDMModel, ck: CharacterCheckpoint, *, frames: int, variations: int = 1, seed: int = 0,
-                  steps: int = 50, reference: Motion | None = None, ilvr_factor: int = 4,
+                  steps: int = dif.DEFAULT_DDIM_STEPS, reference: Motion | None = None, ilvr_factor: int = 4,
                   ilvr_stop_below: int = 0) -> list[Motion]:
     """``variations`` clips of ``frames`` frames (DDIM, the runtime sampler). With a
     ``reference`` motion on the same skeleton (resampled to the model's fps, looped to

@@ -6,6 +6,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+from motions_runtime import diffusion as dif
 from motions_runtime import paths
 from motions_runtime.errors import MotionsError
 
@@ -89,8 +90,8 @@ class EvalConfig:
     batch: int = 8
     max_minutes: float | None = 20.0       # per model (a safety cap: 1000 steps take 2.5-7 CPU min)
     samples: int = 10                      # N per (source, prompt)
-    sample_steps: int = 50                 # DDIM steps
-    alpha: float = 1.0                     # the TSD's content (0) to stylised (1) blend: the bundles' default
+    sample_steps: int = dif.DEFAULT_DDIM_STEPS  # DDIM steps
+    alpha: float = dif.DEFAULT_ALPHA       # the TSD's content (0) to stylised (1) blend: the bundles' default
     length_factor: float = 2.0             # samples are this × the source length
     ilvr_factor: int = 8                   # SinMDM harmonisation low-pass (frames)
     seed: int = 0
