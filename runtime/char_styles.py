@@ -1,4 +1,4 @@
-"""Style targets in the character's own body parts (issue 10, "Fix it in the method").
+"""Style targets in the character's own body parts.
 
 The style operators of ``style_ops`` act on canonical human motion only. A quadruped, a
 bird or a six-bone toy has no "spine2" or "l_knee", but it has the five body parts of

@@ -1,4 +1,4 @@
-"""Foot contacts on any skeleton: the one definition (issue 15), numpy only.
+"""Foot contacts on any skeleton: the one definition, numpy only.
 
 The evaluation's foot-skating figure (``motions_training.metrics``) and the runtime's
 clean-up (``motions_runtime.footplant``) use these functions, so "in contact" means one

@@ -1,4 +1,4 @@
-"""Loops made in the sampler (issue 15): circular denoising, numpy only.
+"""Loops made in the sampler: circular denoising, numpy only.
 
 A clip that loops must have its last frame flow into its first. Cross-fading the ends
 afterwards smears the motion; instead the sampler makes the clip circular while it

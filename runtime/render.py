@@ -1,4 +1,4 @@
-"""A small software renderer for looking at clips: contact sheets and GIFs (issue 15).
+"""A small software renderer for looking at clips: contact sheets and GIFs.
 
 numpy + Pillow, no GPU, no torch. ``render_clip`` draws a ``Motion`` frame by frame:
 

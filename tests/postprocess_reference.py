@@ -277,7 +277,7 @@ def plant_feet(motion: Motion, *, root_motion: RootMotion | str = RootMotion.KEE
             find a frame pair it did not see before (a foot that the IK brought into the
             bottom quarter of its lift, next to a locked run); the second round locks it.
             On the spearman's sampled loops one round left up to 0.19 lengths/s of skating
-            where two leave at most 0.043 (docs/game-ready.md, "Session 8").
+            where two leave at most 0.043 (docs/game-ready.md, "the cheaper layout, two planting rounds, 6000 steps").
 
     Returns:
         a ``PlantResult``.

@@ -53,7 +53,7 @@ def test_committed_runs_give_the_spec_their_bundles_say():
 
 
 def test_a_legacy_checkpoint_reads_as_the_spec_of_its_bundle():
-    """A motions-tsd/1 checkpoint's flat metadata (the horse of session 4, kept in
+    """A motions-tsd/1 checkpoint's flat metadata (the horse of 2026-12-17 morning, kept in
     tests/data/legacy with its bundle's manifest) reads through the legacy reader as the
     spec the bundle's manifest holds."""
     from motions_runtime.spec import CharacterSpec, spec_from_legacy_extra

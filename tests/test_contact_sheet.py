@@ -1,4 +1,4 @@
-"""Contact sheets (issue 6 item 4): stick-figure PNGs of real motions, atomic writing."""
+"""Contact sheets: stick-figure PNGs of real motions, atomic writing."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Foot contacts, planted feet and root-motion modes (issue 15)."""
+"""Foot contacts, planted feet and root-motion modes."""
 
 from __future__ import annotations
 
@@ -277,10 +277,10 @@ def test_bake_puts_the_travel_on_the_horses_root_bone():
 
 def test_a_second_round_locks_the_contacts_the_first_one_made():
     """A loop the committed spearman bundle sampled (``motions-runtime stylize ... --loop``,
-    the DeepMimic walk as the prompt, seed 0, clip 1; session 8): one round of contacts and IK
+    the DeepMimic walk as the prompt, seed 0, clip 1; the bundle of commit 7de8605): one round of contacts and IK
     leaves 0.135 lengths/s of skating, because the IK brings a foot into the bottom of its
     lift next to a locked run; the default two rounds leave less than the source's own
-    0.055 (docs/game-ready.md, "Session 8")."""
+    0.055 (docs/game-ready.md, "the cheaper layout, two planting rounds, 6000 steps")."""
     import motions_runtime.footplant as fp
     from motions_runtime.motion import Motion
 
@@ -301,7 +301,7 @@ def test_feet_that_hover_under_a_character_in_place_do_not_make_it_glide(walk):
     """An in-place walk that stops: its last 30 frames hold one pose with the root raised so
     that both feet hover above the contact bound (but within the 5 % height bound). Baking
     gives that stretch no travel (the feet stand under the body); carrying the last
-    contact's pace across it, as before session 13, moved the root on at the walking pace."""
+    contact's pace across it, as before commit ceb196d, moved the root on at the walking pace."""
     still = _in_place(walk)
     n, hold = still.num_frames, 30
     unit = character_length(still.skeleton)

@@ -1,4 +1,4 @@
-"""Hostile glTF files (issue 12): external uris stay inside the character's folder, and no
+"""Hostile glTF files: external uris stay inside the character's folder, and no
 byte from outside it reaches the output."""
 
 from __future__ import annotations

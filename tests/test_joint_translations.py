@@ -1,6 +1,6 @@
 """Animated translations of joints other than 0 (``Motion.translated`` / ``joint_pos``,
 ``FeatureLayout.translated``): every channel a source animates is read, encoded, learned
-and written back (issue 10, item 3)."""
+and written back."""
 
 from __future__ import annotations
 

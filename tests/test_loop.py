@@ -193,8 +193,9 @@ def test_a_config_saved_before_the_later_fields_reads_as_it_was_trained(caplog):
     from motions_runtime.errors import MotionsError
     from motions_training.train_character import CharacterTrainConfig
 
-    # a session-11 run's config.json: no root weight, no foot-term options; a session-4 one
-    # also lacks the swing term, the velocity term, wrapping crops and the foot term
+    # a config.json from before commit 572fee9: no root weight, no foot-term options; one of
+    # the morning of 2026-12-17 also lacks the swing term, the velocity term, wrapping crops
+    # and the foot term
     d = CharacterTrainConfig().to_dict()
     for k in ("root_weight", "foot_weighting", "foot_grad"):
         d.pop(k)

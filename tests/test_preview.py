@@ -1,4 +1,4 @@
-"""``motions-runtime preview`` (issue 15): skinning, the renderer, sheets and GIFs."""
+"""``motions-runtime preview``: skinning, the renderer, sheets and GIFs."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
-"""Retargeting canonical motion onto character skeletons (the SinMDM baseline's style motion,
-issue 6): a human round trip through the 0 A.D. spearman, and real walks on Wuson, the horse
+"""Retargeting canonical motion onto character skeletons (the SinMDM baseline's style motion):
+a human round trip through the 0 A.D. spearman, and real walks on Wuson, the horse
 and the chicken whose legs must move, alternate and stay on the ground."""
 
 from __future__ import annotations

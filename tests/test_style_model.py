@@ -146,7 +146,7 @@ def test_decoder_frame_depends_only_on_its_key_window():
 
 def test_decoder_queries_once_in_eval_are_the_per_frame_queries_of_training():
     """In eval, D's first self-attention runs once on the frame-independent queries and the
-    cross-attention broadcasts them (issue 13); in training every (sample, frame) has its own
+    cross-attention broadcasts them; in training every (sample, frame) has its own
     copy. Without dropout the two are one function, with or without the absolute time code."""
     for absolute_time in (False, True):
         d = tiny(dropout=0.0).decoder

@@ -96,7 +96,7 @@ def test_shapes_on_the_sample_skeletons(n: int, style_tiny: StyleModel) -> None:
 def test_decoder_queries_once_in_eval_are_the_per_frame_queries_of_training(self_attention: bool,
                                                                             style_tiny: StyleModel) -> None:
     """The diffusion decoder's queries are broadcast in eval and copied per (sample, frame)
-    in training (for dropout): without dropout, one function (issue 13)."""
+    in training (for dropout): without dropout, one function."""
     cfg = tsd_config("tiny", 9, dropout=0.0, dec_self_attention=self_attention)
     dec = DiffusionDecoder(cfg, _random_skeleton(9).adjacency())
     f = torch.randn(2, 7, N_OMEGA, cfg.dim, generator=torch.Generator().manual_seed(1))

@@ -1,4 +1,4 @@
-"""``motions-runtime view`` (issue 15): the local server, and the page in headless Chromium."""
+"""``motions-runtime view``: the local server, and the page in headless Chromium."""
 
 from __future__ import annotations
 

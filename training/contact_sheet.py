@@ -1,4 +1,4 @@
-"""Contact sheets: a PNG of stick-figure poses, one row per labelled motion (issue 6).
+"""Contact sheets: a PNG of stick-figure poses, one row per labelled motion.
 
 ``contact_sheet(rows, path)`` draws ``frames`` poses evenly spaced over each clip, left to
 right, one row per motion, the row's label on the left and ``#frame  time`` under each

@@ -260,7 +260,7 @@ def foot_contacts(motion: Motion, feet: Sequence[int] | None = None, height_tol:
     [0.01, ``height_tol``] character lengths, so a foot swinging low is not a contact;
     with ``speed_tol`` also when its horizontal (XZ) speed (central differences,
     character lengths / s) is <= speed_tol. ``lift_frac=None``: the height bound alone
-    (the figure before issue 15's fix, which counted low swinging feet).
+    (the figure before the lift rule of 2026-12-17, which counted low swinging feet).
     """
     return runtime_foot_contacts(motion, feet, height_tol, speed_tol, lift_frac=lift_frac)
 

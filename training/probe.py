@@ -1,5 +1,5 @@
-"""The motion probe: does a generated clip move, vary and show its style? (issue 10;
-DESIGN §11 "Motion"; definitions in docs/evaluation.md "The motion probe").
+"""The motion probe: does a generated clip move, vary and show its style?
+(DESIGN §11 "Motion"; definitions in docs/evaluation.md "The motion probe").
 
 All figures are on joint-local rotations (``Motion.local_rot``), so they mean the same on
 any skeleton, and are given relative to the source clip:
@@ -21,10 +21,10 @@ any skeleton, and are given relative to the source clip:
   ``travel_ratio`` = generated / source; None when the source stays in place (under
   :data:`IN_PLACE` character lengths per second: the Wuson, the 0 A.D. quadrupeds; the
   spearman's walk drifts at 0.08). The rotation
-  figures cannot see a clip whose legs run while its root stands still (session 12).
+  figures cannot see a clip whose legs run while its root stands still.
 - ``style_separation``: the mean distance between clips of different prompts over the mean
   distance between clips of the same prompt with different seeds (>= 1.5 wanted), with
-  :func:`clip_distance` (frame-aligned, as the issue defines it: a style that changes the
+  :func:`clip_distance` (frame-aligned: a style that changes the
   tempo also shifts the phase, and the seeds' own phase differences count as "within") or
   with :func:`posture_distance` (``distance="posture"``: the angle between the two clips'
   per-joint mean poses, blind to phase; two seeds of one prompt hold the same posture).
@@ -32,7 +32,7 @@ any skeleton, and are given relative to the source clip:
   target* itself (no model): seed k of every prompt is the target played on a loop from
   the same phase, k/n of its cycle. It is what a model that reproduced its targets
   exactly, and whose seeds only chose where in the cycle a clip starts, would score
-  (session 13: 0.5–1.2 on the probe study's characters, below the 1.5 wanted, because a
+  (2026-12-18: 0.5–1.2 on the probe study's characters, below the 1.5 wanted, because a
   walk half a cycle on differs from itself in every limb joint, while a style turns a few
   joints of the neck, tail and arms). Not an upper bound: a model's seeds are not pure
   phase shifts.

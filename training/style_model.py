@@ -396,7 +396,7 @@ class CanonicalDecoder(nn.Module):
             h = h.expand(b, t, -1, -1)                                    # (B, T, NΩ, C)
         # else the first layer's self-attention runs once on the queries, not once per
         # frame (the same function; a graph's optimiser folds it into a constant), and the
-        # cross-attention broadcasts them to (B, T, NΩ, C) (issue 13)
+        # cross-attention broadcasts them to (B, T, NΩ, C) (docs/performance.md, "Queries computed once")
         for layer in self.layers:
             h = layer(h, memory, memory_mask=mask)
         return self.norm(h)                                               # f_Ω

@@ -114,7 +114,7 @@ class TSDConfig:
             (True, a mirror of D) or cross-attention + FFN only (False: the paper's
             "cross-attention block" of §3.2, about half the cost per layer).
         style_cond: also condition the QnA encoder and the root net on the style: an MLP
-            of (f_p, μ, σ), scaled by α, is added to their step embeddings (ours, issue 10:
+            of (f_p, μ, σ), scaled by α, is added to their step embeddings (ours, 2026-12-17:
             with the style only after the encoder, the stylised branch could change
             postures but not the tempo or the root's travel of a style). False = the
             paper's TSD, where the style enters only through D's f_p key and AdaIN.
@@ -127,7 +127,7 @@ class TSDConfig:
             the root net predicts their 3·K channels after (vx, vz, y).
         detail_head: add a full-rate linear head on the QnA encoder's features f_x
             (C → N·6, zero at init) to the joint channels of both branches: the detail
-            the joint-token stage's stride ``joint_stride`` cannot carry (issue 13: a
+            the joint-token stage's stride ``joint_stride`` cannot carry (a
             longer stride, a cheaper step).
     """
 
@@ -211,19 +211,19 @@ TSD_PRESETS: dict[str, dict[str, Any]] = {
     # As published: C = 512; SinMDM's QnA with 8 blocks, 4 heads, 3-frame windows.
     "paper": dict(dim=512, qna=dict(dim=512, blocks=8, heads=4, window=3, ffn=1024, drop_path=0.5, time_dim=512),
                   dec_layers=4, heads=8, ffn=1024, dropout=0.1, root_hidden=128, joint_stride=1),
-    # 2 CPU cores (session 8, issue 13): the joint-token stage (D and the diffusion decoder)
+    # 2 CPU cores (2026-12-17, commit 017658d): the joint-token stage (D and the diffusion decoder)
     # runs at every 6th frame with one cross-attention decoder layer, and a full-rate linear
     # head on the QnA features carries the detail that stride cannot; 4 QnA blocks. One step
     # is ×1.12-1.16 the speed of the SinMDM-sized reference at 240 frames by wall time,
     # ×1.20-1.25 by CPU time, over four runs, since the decoders' frame-independent queries
-    # are computed once (session 9; ×0.93-1.08 before; it was ×0.37-0.47 as "cpu-s2"),
+    # are computed once (2026-12-18; ×0.93-1.08 before; it was ×0.37-0.47 as "cpu-s2"),
     # 3000 steps take 4-5 CPU minutes instead of 9-11, and the probe's figures hold; the
     # default run is 6000 steps in the old budget (docs/training.md, "A cheaper layout";
     # docs/performance.md, "A cheaper step", "Queries computed once").
     "cpu": dict(dim=64, qna=dict(dim=64, blocks=4, heads=4, window=3, ffn=128, drop_path=0.5, time_dim=128),
                 dec_layers=1, heads=4, ffn=96, dropout=0.0, root_hidden=64, joint_stride=6,
                 dec_self_attention=False, detail_head=True),
-    # The layout of the bundles up to session 7: 1.10 GFLOP per step of a 240-frame, 37-joint
+    # The layout of the bundles before 2026-12-17 22:52 UTC (017658d): 1.10 GFLOP per step of a 240-frame, 37-joint
     # clip (measure_denoise_cost: QnA 0.11, D 0.45, diffusion decoder + heads + root net 0.54);
     # at full rate D alone costs 0.90 and the step 2.06 (2.81 with self-attention), hence the
     # stride 2 and the cross-attention-only decoder layers (paper §3.2).
