@@ -72,6 +72,7 @@ log = logging.getLogger(__name__)
 LEGACY_TRAIN_FIELDS: dict[str, object] = {
     "nu_amp": 0.0, "nu_vel": 0.0, "cyclic": False, "nu_foot": 0.0,
     "root_weight": 1.0, "foot_weighting": "uniform", "foot_grad": "all", "style_set": "operators",
+    "qna_window": None, "qna_blocks": None,
 }
 
 
