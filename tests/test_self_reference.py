@@ -17,7 +17,6 @@ SCANNED = ("runtime", "training", "export", "tests", "docs", "README.md")
 #: Files another rewrite owns right now (2026-12-21); their lines are left to it. Empty this
 #: set as each one is rewritten; the test then holds them too.
 PENDING = {
-    "docs/evaluation.md",
     "docs/training.md",
     "docs/results.md",
     "docs/results.json",
@@ -25,7 +24,6 @@ PENDING = {
     "runtime/style_bank.py",
     "runtime/prompt_encoding.py",
     "training/real_styles.py",
-    "training/train_character.py",
 }
 
 _SESSION, _ISSUE = "sess" + "ion", "iss" + "ue"

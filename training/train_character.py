@@ -14,8 +14,8 @@ branch) and x̂0ᵖ (AdaIN-stylised branch) for a style prompt drawn from the pr
 - L_sty = ‖f_p − E(linear(f_xΩ^styled))‖²                         (Eq. 10)
 - L = L_con + ν_eng L_eng + ν_sty L_sty, ν_eng = 1, ν_sty = 10     (Eq. 11)
 
-That is ``style_target="paper"``. The default, ``"body_parts"`` (ours, issue 10), trains the
-stylised branch on the source restyled in the character's own body parts, with style
+That is ``style_target="paper"``. The default, ``"body_parts"`` (ours, since commit 51a483b),
+trains the stylised branch on the source restyled in the character's own body parts, with style
 dropout: L = L_con on both branches + ν_amp L_amp (``amplitude_loss``) + ν_foot L_foot
 (``FootLoss``: planted feet move as the target's do), with the root's channels weighed
 ×``root_weight`` in the x0-MSE so that the term does not hold the root's travel back
@@ -65,10 +65,10 @@ log = logging.getLogger(__name__)
 
 #: Fields added to CharacterTrainConfig after runs were saved without them, with the value
 #: that reproduces how such a run was trained (``--resume`` of an older run): the swing
-#: term, the velocity term and wrapping crops (session 5), the stance-foot term (session 11),
-#: the root weight and the foot term's two options (session 12). A run saved before
-#: session 3 also lacks that session's fields (the style target, style dropout, ...): it is
-#: refused.
+#: term, the velocity term and wrapping crops (commit b56380b, 2026-12-17), the stance-foot term
+#: (commit 0516002, 2026-12-18), the root weight and the foot term's two options (commit 572fee9,
+#: 2026-12-18). A run saved before commit 51a483b (2026-12-17) also lacks the fields it added (the
+#: style target, style dropout, ...): it is refused.
 LEGACY_TRAIN_FIELDS: dict[str, object] = {
     "nu_amp": 0.0, "nu_vel": 0.0, "cyclic": False, "nu_foot": 0.0,
     "root_weight": 1.0, "foot_weighting": "uniform", "foot_grad": "all", "style_set": "operators",
@@ -81,7 +81,7 @@ class CharacterTrainConfig:
     """Optimisation settings of stage 2 (saved in the run's config.json)."""
 
     model: str = "cpu"               # a preset of tsd_model.TSD_PRESETS
-    steps: int = 6000                # the default preset: ~9 CPU-minutes for a 37-joint character (session 8)
+    steps: int = 6000                # the default preset: ~9 CPU-minutes for a 37-joint character (commit 7de8605)
     batch: int = 8
     crop: int = 96                   # frames per training crop (the clip if shorter)
     lr: float = 3e-4
@@ -99,17 +99,17 @@ class CharacterTrainConfig:
     use_tet: bool = True
     use_gcl: bool = True
     clip_style: bool = False
-    # ours (issue 10): "body_parts" trains the stylised branch as a conditional diffusion
-    # model on the source restyled in the character's own body parts (char_styles), with
+    # ours (since commit 51a483b): "body_parts" trains the stylised branch as a conditional
+    # diffusion model on the source restyled in the character's own body parts (char_styles), with
     # style dropout for classifier-free guidance; "paper" = Eq. 8-11 (+ L_tr).
     style_target: str = "body_parts"
     p_uncond: float = 0.2            # body_parts: share of content-branch (α = 0) samples
     nu_amp: float = 3.0              # body_parts: weight of the swing-amplitude term (amplitude_loss; 0 = none)
     nu_vel: float = 0.0              # body_parts: weight of the frame-to-frame velocity term (MDM's L_vel)
     nu_foot: float = 1.0             # body_parts: weight of the stance-foot term (FootLoss; 0 = none)
-    foot_weighting: str = "uniform"  # FootLoss per sample: "uniform" = 1, "signal" = × ᾱ_t (tried in session 12)
-    foot_grad: str = "all"           # FootLoss reaches: "all" = the root too, "joints" = the rotations only (tried in session 12)
-    root_weight: float = 10.0        # body_parts: x0-MSE weight of each root channel (vx, vz, y) against one other (session 12)
+    foot_weighting: str = "uniform"  # FootLoss per sample: "uniform" = 1, "signal" = × ᾱ_t (tried on 2026-12-18)
+    foot_grad: str = "all"           # FootLoss reaches: "all" = the root too, "joints" = the rotations only (tried on 2026-12-18)
+    root_weight: float = 10.0        # body_parts: x0-MSE weight of each root channel (vx, vz, y) against one other (commit 572fee9)
     cyclic: bool | None = None       # crops wrap across the clip's seam (ClipSampler); None: when it loops
     style_cond: bool = True          # body_parts: the style also conditions the encoder and root net
     drop_path: float | None = 0.1    # QnA stochastic depth for CPU budgets (None = the preset's 0.5, SinMDM's)
@@ -447,14 +447,14 @@ class FootLoss(torch.nn.Module):
     that stay planted").
 
     Which side gives way is ``root_detached`` (``CharacterTrainConfig.foot_grad``). With the
-    gradient reaching the root too (session 11), a model whose legs still swing short (early
-    in training) satisfies the term by travelling less: the root's three channels are 3/D of
-    the x0-MSE and the whole of this term's root share, so a run became a run on the spot
-    (the protocol's human run, content branch: 0.86 against the source's 2.16 character
-    lengths per second). Detached, the root's travel is the x0-MSE's and the legs must keep
-    up with it, which at short budgets costs sliding and style (session 12). The default keeps
-    the gradient and weighs the root's channels ×``CharacterTrainConfig.root_weight`` in the
-    x0-MSE instead (:func:`channel_mse`)."""
+    gradient reaching the root too (the term as commit 0516002 added it), a model whose legs
+    still swing short (early in training) satisfies the term by travelling less: the root's
+    three channels are 3/D of the x0-MSE and the whole of this term's root share, so a run
+    became a run on the spot (the protocol's human run, content branch: 0.86 against the
+    source's 2.16 character lengths per second). Detached, the root's travel is the x0-MSE's
+    and the legs must keep up with it, which at short budgets costs sliding and style
+    (measured on 2026-12-18). The default keeps the gradient and weighs the root's channels
+    ×``CharacterTrainConfig.root_weight`` in the x0-MSE instead (:func:`channel_mse`)."""
 
     def __init__(self, skeleton: Skeleton, length_unit: float, layout: FeatureLayout, feet: tuple[int, ...],
                  fps: float):
