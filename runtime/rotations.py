@@ -39,7 +39,7 @@ def q_identity(shape: tuple[int, ...] = ()) -> np.ndarray:
 def q_normalize(q) -> np.ndarray:
     """Unit quaternions; a zero quaternion becomes the identity."""
     q = _f(q)
-    n = np.sqrt(np.einsum("...i,...i->...", q, q))[..., None]
+    n = np.linalg.norm(q, axis=-1, keepdims=True)  # not einsum: its other summation order moves the last bit
     out = q / np.maximum(n, _EPS)
     small = n[..., 0] <= _EPS
     if np.any(small):
