@@ -459,8 +459,9 @@ def measure_real_styles(bundles: Sequence[BundleSpec], cfg: SectionConfig = Sect
     out: dict[str, dict] = {}
     for spec in bundles:
         b = _measure_bundle(spec, cfg, records, real, ddir, tick)
-        name = Path(spec.path).name + (f" ({spec.engine})" if spec.engine != "diffusion" else "")
-        out[name if name not in out else str(spec.path)] = b
+        tag = f" ({spec.engine})" if spec.engine != "diffusion" else ""
+        name = Path(spec.path).name + tag
+        out[name if name not in out else str(spec.path) + tag] = b
         log.info("%s: %s", spec.path, {k: v["pass"] for k, v in b["gates"].items()})
     return {"data": {"folder": _shown(folder), "license": "CC BY-NC 4.0", "content": CONTENT,
                      "held_out_takes": dict(real.takes), "takes": sum(r.content == CONTENT for r in records)},
