@@ -47,8 +47,8 @@ The engine (``motions-runtime stylize`` when no bundle fits the character, or wi
    (``char_styles.stylize_character`` at intensity ``alpha``), once;
 4. GenMM makes ``variations`` clips of ``frames`` frames of the styled example, variation
    ``i`` seeded by ``np.random.default_rng([seed, i])``, keeping every joint translation
-   the clip animates (``FeatureLayout.for_motion``); the patch is the example's length when
-   the example is shorter than ``PATCH_SIZE``;
+   the clip animates (``FeatureLayout.for_motion``), with patches of ``MATCHING_PATCH_SIZE``
+   frames (the example's length when it is shorter);
 5. the caller plants the feet (``footplant.finish_clip``), as for sampled clips.
 
 numpy only (no torch); one clip of a few hundred frames takes well under a second on one
@@ -81,6 +81,13 @@ __all__ = ["CLIP_WORDS", "ENGINES", "GenMMError", "MatchingStyle", "genmm_clips"
 
 #: the paper's settings
 PATCH_SIZE = 11
+#: The matching engine's patch (frames at 30 fps), wider than the paper's 11: measured
+#: 2026-12-21 on GenMM variations (8 seeds, 2x the clip, feet planted) of six clips, the
+#: cycle's tempo over the source's was 0.75-1.19 with 11 frames, 0.95-1.11 with 15 (horse,
+#: wolf, elephant, Wuson) and the canonical human's cadence 1.60 / 1.85 steps/s against its
+#: 1.82, the seeds as far apart (mean rotation difference 0.029-0.052 either way). Fewer
+#: joins, fewer hitches; docs/notebook.md, 2026-12-21.
+MATCHING_PATCH_SIZE = 15
 ALPHA = 0.01
 STEPS = 3
 PYR_FACTOR = 0.75
@@ -402,7 +409,7 @@ def matching_motions(example: Motion, style: str, *, frames: int, variations: in
         raise GenMMError(f"clip {example.name!r} has {src.num_frames} frames at {fps:g} fps; the matching engine needs "
                          f"at least {MIN_FRAMES}")
     styled = stylize_character(src, style, intensity, profile=profile)   # (F', J, 4): tempo may change F'
-    patch = min(PATCH_SIZE, styled.num_frames, frames)
+    patch = min(MATCHING_PATCH_SIZE, styled.num_frames, frames)
     world = styled.root_pos[0] @ styled.skeleton.base[:3, :3].T + styled.skeleton.base[:3, 3]
     return genmm_clips(styled, frames, variations, seed, fps=fps, layout=FeatureLayout.for_motion(styled),
                        start_xz=(float(world[0]), float(world[2])), names=names, patch_size=patch)
