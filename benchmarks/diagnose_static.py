@@ -1,5 +1,5 @@
-"""Why alpha = 1 was static (issue 10, item 1): the motion probe of a trained character run
-under controlled changes of the stylised branch's inputs.
+"""Why alpha = 1 was static (the diagnosis in docs/training.md): the motion probe of a trained
+character run under controlled changes of the stylised branch's inputs.
 
     python benchmarks/diagnose_static.py models/characters/wuson-walk [--json out.json]
 

@@ -1,5 +1,5 @@
 """How far the frame-aligned style separation can go with our style targets, no model
-involved (docs/training.md, "The frame-aligned separation of a perfect learner (session 13)").
+involved (docs/training.md, "The frame-aligned separation of a perfect learner").
 
 For each probe-study character (its walk at 30 fps, as the evaluation loads it) the two
 probe prompts' training targets (``char_styles.stylize_character``, intensity 1) are cut

@@ -17,7 +17,6 @@ SCANNED = ("runtime", "training", "export", "tests", "docs", "README.md")
 #: Files another rewrite owns right now (2026-12-21); their lines are left to it. Empty this
 #: set as each one is rewritten; the test then holds them too.
 PENDING = {
-    "docs/training.md",
     "docs/results.md",
     "docs/results.json",
     "training/evaluation/real_style_section.py",
