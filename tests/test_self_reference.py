@@ -16,14 +16,7 @@ SCANNED = ("runtime", "training", "export", "tests", "docs", "README.md")
 
 #: Files another rewrite owns right now (2026-12-21); their lines are left to it. Empty this
 #: set as each one is rewritten; the test then holds them too.
-PENDING = {
-    "docs/results.md",
-    "docs/results.json",
-    "training/evaluation/real_style_section.py",
-    "runtime/style_bank.py",
-    "runtime/prompt_encoding.py",
-    "training/real_styles.py",
-}
+PENDING: set[str] = set()
 
 _SESSION, _ISSUE = "sess" + "ion", "iss" + "ue"
 #: "<word> 8", "<word>-8", "<word>8", "<word> #8" (any case).
