@@ -855,6 +855,11 @@ def _run_signal(folder: Path, plan: dict, time_cap: float) -> tuple[str, str]:
 
     def command():
         os.close(ready_r)
+        # the console script's imports come before main: a signal during them is Python's start-up
+        # (docs/reliability.md, "Left undone"), not the command's, so they are done before "ready"
+        import motions_runtime.cli  # noqa: F401
+        import motions_runtime.stylize  # noqa: F401
+
         if "hook" in plan:
             _signal_hook(plan)
         os.write(ready_w, b"1")  # the command starts: what came before is this harness's, not the product's
