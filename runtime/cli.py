@@ -63,6 +63,11 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--steps", type=int, default=None, help="sampling steps (default: bundle's; DDPM: all)")
     s.add_argument("--sampler", choices=["ddim", "ddpm", "dpmpp_2m"], default=None, help="sampler (default: bundle's)")
     s.add_argument("--eta", type=float, default=None, help="DDIM stochasticity (default: bundle's)")
+    s.add_argument("--init", choices=["noise", "matching"], default="noise",
+                   help="diffusion: start each chain from pure noise (default) or from a matching-engine variation "
+                        "of the bundle's training clip, partly noised (keeps its rhythm; docs/notebook.md)")
+    s.add_argument("--strength", type=float, default=None,
+                   help="with --init matching: how far the variation is noised, in (0, 1] (default 0.5)")
     s.add_argument("--seed", type=int, default=0, help="random seed (same seed, same output bytes; default 0)")
     s.add_argument("--variations", type=int, default=1, help="how many clips to add (default 1)")
     s.add_argument("--name", default=None, help="animation base name; clips are NAME_0, NAME_1, ... "
@@ -207,7 +212,8 @@ def _stylize_in_scope(args) -> int:
                           expect_bundle_sha256=args.expect_bundle_sha256,
                           plant_feet=args.plant_feet, root_motion=args.root_motion, loop=args.loop,
                           on_style=lambda code: _print_style(prompt, code), engine=args.engine, clip=args.clip,
-                          on_engine=lambda choice: print(choice.describe(), flush=True))
+                          on_engine=lambda choice: print(choice.describe(), flush=True), init=args.init,
+                          strength=args.strength)
     finally:
         for bar in bars:
             bar.close()

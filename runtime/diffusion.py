@@ -340,12 +340,15 @@ def ddim_sigma(schedule: Schedule, t: int, t_prev: int, eta: float) -> float:
     return float(eta * np.sqrt((1.0 - ab_p) / (1.0 - ab_t)) * np.sqrt(1.0 - ab_t / ab_p))
 
 
-def timestep_pairs(schedule: Schedule, num_steps: int | None, sampler: Sampler) -> list[tuple[int, int]]:
+def timestep_pairs(schedule: Schedule, num_steps: int | None, sampler: Sampler,
+                   start: int | None = None) -> list[tuple[int, int]]:
     """The explicit ``(t, t_prev)`` pairs a sampler walks, first to last.
 
-    The timesteps are ``round(linspace(T - 1, 0, num_steps))``: they start at T - 1 (pure
-    noise level), end at 0, are strictly decreasing and evenly spaced; each pair's
-    ``t_prev`` is the next pair's ``t``, and the last pair's ``t_prev`` is -1 (clean).
+    The timesteps are ``round(linspace(start, 0, num_steps))`` with ``start`` = T - 1 (pure
+    noise level) unless given (a chain from a partly noised clip, :func:`sample`'s ``init``;
+    at most ``start + 1`` steps then): they end at 0, are strictly decreasing and evenly
+    spaced; each pair's ``t_prev`` is the next pair's ``t``, and the last pair's ``t_prev``
+    is -1 (clean).
 
     Args:
         num_steps: chain length, 1..T. None: every step (T) for DDPM,
@@ -363,7 +366,11 @@ def timestep_pairs(schedule: Schedule, num_steps: int | None, sampler: Sampler) 
     num_steps = int(num_steps)
     if not 1 <= num_steps <= total:
         raise MotionsError(f"steps must lie in [1, {total}], got {num_steps}")
-    ts = np.round(np.linspace(total - 1, 0, num_steps)).astype(np.int64)
+    first = total - 1 if start is None else int(start)
+    if not 0 <= first <= total - 1:
+        raise MotionsError(f"the chain's first timestep must lie in [0, {total - 1}], got {first}")
+    num_steps = min(num_steps, first + 1)
+    ts = np.round(np.linspace(first, 0, num_steps)).astype(np.int64)
     assert np.all(np.diff(ts) < 0), ts  # spacing >= 1 keeps rounded steps distinct
     prev = np.concatenate([ts[1:], [-1]])
     return [(int(a), int(b)) for a, b in zip(ts, prev)]
@@ -432,8 +439,16 @@ def sample(
     clip_x0: float | None = None,
     progress: Callable[[int, int], None] | None = None,
     guide: Callable[[np.ndarray, int], np.ndarray] | None = None,
+    init: np.ndarray | None = None,
+    strength: float = 1.0,
 ) -> np.ndarray:
     """Draw samples by iterating the reverse process over :func:`timestep_pairs`.
+
+    With ``init`` (clean samples of ``shape``, e.g. the matching engine's clips as features),
+    the chain starts from ``init`` noised to t0 = round(strength · (T − 1)) (SDEdit, Meng et
+    al. 2022): x_t0 = sqrt(ab_t0) · init + sqrt(1 − ab_t0) · noise, then ``steps`` steps from
+    t0 to 0. The clip keeps the init's coarse structure (its rhythm) and the model redraws the
+    rest; ``strength`` 1 starts from (almost) pure noise.
 
     Each step calls ``denoise(x_t, t)`` with ``x_t`` float32 of ``shape`` and ``t`` the
     integer timestep of the original schedule; it returns the network's prediction
@@ -486,13 +501,24 @@ def sample(
         raise MotionsError(f"clip_x0 must be positive or None, got {clip_x0}")
     if not isinstance(rng, np.random.Generator):
         raise MotionsError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
-    pairs = timestep_pairs(schedule, steps, sampler)
+    t0 = None
+    if init is not None:
+        if not (np.isfinite(strength) and 0.0 < strength <= 1.0):
+            raise MotionsError(f"strength must be in (0, 1], got {strength}")
+        t0 = int(round(float(strength) * (schedule.num_steps - 1)))
+    pairs = timestep_pairs(schedule, steps, sampler, start=t0)
     if noise is None:
         x = rng.standard_normal(shape)
     else:
         x = np.asarray(noise, dtype=np.float64)
         if x.shape != shape:
             raise MotionsError(f"noise must have shape {shape}, got {x.shape}")
+    if init is not None:
+        x0_init = np.asarray(init, dtype=np.float64)
+        if x0_init.shape != shape or not np.all(np.isfinite(x0_init)):
+            raise MotionsError(f"init must be finite of shape {shape}, got {x0_init.shape}")
+        ab = schedule.alpha_bar(t0)
+        x = np.sqrt(ab) * x0_init + np.sqrt(1.0 - ab) * x
     stochastic = sampler is Sampler.DDPM or (sampler is Sampler.DDIM and eta > 0)
     history: tuple[np.ndarray, float] | None = None  # DPM-Solver++: (x0_hat, h) of the last step
     log.debug("sampling %s x%d (%s, eta=%g, %s)", shape, len(pairs), sampler.value, eta, prediction.value)

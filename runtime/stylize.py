@@ -401,7 +401,7 @@ def check_bundle_id(manifest: Manifest, expect_sha256: str | None) -> None:
 def sample_motions(manifest: Manifest, denoiser: Graph, code: StyleCode, skeleton: Skeleton, settings: SampleSettings,
                    *, progress: Callable[[int, int], None] | None = None, names: Sequence[str] | None = None,
                    noise: np.ndarray | None = None, on_noise: Callable[[np.ndarray], None] | None = None,
-                   loop: bool = False) -> list[Motion]:
+                   loop: bool = False, init: np.ndarray | None = None, strength: float = 1.0) -> list[Motion]:
     """Sample ``settings.variations`` clips conditioned on ``code`` (steps 4-5 of the
     module docstring). ``skeleton`` must hold the bundle's joints in the bundle's order.
 
@@ -416,6 +416,9 @@ def sample_motions(manifest: Manifest, denoiser: Graph, code: StyleCode, skeleto
 
     ``loop``: sample a loop (``looping.circular``: the clip is denoised as a circle) and
     close it (``looping.close_loop``): F + 1 frames, the last one the first again.
+
+    ``init``: normalised features (B, F, D) to start from, noised to ``strength``
+    (``diffusion.sample``; ``stylizer.matching_init`` makes them); None: pure noise.
     """
     layout = manifest.build_layout()
     if layout.num_joints != skeleton.num_joints:
@@ -448,7 +451,7 @@ def sample_motions(manifest: Manifest, denoiser: Graph, code: StyleCode, skeleto
         on_noise(noise)
     x = dif.sample(denoise, schedule, (b, f, layout.dim), sampler=settings.sampler, steps=settings.steps,
                    eta=settings.eta, rng=rng, noise=noise, prediction=dif.Prediction(manifest.prediction),
-                   progress=progress)
+                   progress=progress, init=init, strength=strength)
     feats = norm.denormalize(x)  # (B, F, N·6+3+3·K), K = len(layout.translated)
     if loop:
         feats = close_loop(feats)  # (B, F + 1, ...)
@@ -470,8 +473,13 @@ def stylize(character_path: str | os.PathLike, bundle_dir: str | os.PathLike | N
             expect_bundle_sha256: str | None = None, plant_feet: bool = True,
             root_motion: str = "keep", loop: bool = False,
             on_style: Callable[[StyleCode], None] | None = None, engine: str = "auto", clip: str | None = None,
-            on_engine: Callable[[EngineChoice], None] | None = None) -> list[Motion]:
+            on_engine: Callable[[EngineChoice], None] | None = None, init: str = "noise",
+            strength: float | None = None) -> list[Motion]:
     """Stylize a character with a prompt (module docstring).
+
+    ``init`` / ``strength``: how the diffusion engine's chains start (``stylizer.Stylizer.generate``:
+    "noise", or "matching", a matching-engine variation of the bundle's training clip noised
+    to ``strength``, default ``stylizer.INIT_STRENGTH``).
 
     Args:
         character_path: the ``.glb``/``.gltf`` character.
@@ -569,12 +577,30 @@ def stylize(character_path: str | os.PathLike, bundle_dir: str | os.PathLike | N
                                train_commands(character_path, manifest.character.get("animation"))))
     from motions_runtime.stylizer import Stylizer  # the warm API: the one diffusion path
 
+    from motions_runtime.stylizer import INIT_STRENGTH
+
     st = Stylizer.from_manifest(manifest, skeleton=character.skeleton, encoders_dir=encoders_dir,
                                 optimization=optimization, lazy=True)
+    example = None
+    if init == "matching":  # the bundle's training clip of this character, at the bundle's rate
+        example = _bundle_clip(character, manifest, character_path)
     return st.generate(prompt, frames=frames, seconds=seconds, seed=seed, variations=variations, alpha=alpha,
                        steps=steps, sampler=sampler, eta=eta, guidance=guidance, plant_feet=plant_feet,
                        root_motion=mode, loop=loop, noise=noise, on_noise=on_noise, progress=progress,
-                       on_style=on_style)
+                       on_style=on_style, init=init, strength=INIT_STRENGTH if strength is None else strength,
+                       example=example)
+
+
+def _bundle_clip(character, manifest: Manifest, character_path) -> Motion:
+    """The bundle's training clip (``character.animation``, a ``NAME[START:STOP]`` range
+    allowed) of the character, at the bundle's fps; ``StylizeError`` when the file lacks it."""
+    from motions_runtime.formats import load_motion
+
+    anim = manifest.character.get("animation")
+    try:
+        return load_motion(character_path, anim).resample(float(manifest.fps))
+    except MotionsError as e:
+        raise StylizeError(f"{character_path}: --init matching needs the bundle's training clip {anim!r}: {e}") from None
 
 
 def _stylize_matching(character, character_path: Path, prompt: Prompt, *, frames: int | None, seconds: float | None,

@@ -46,6 +46,32 @@ __all__ = ["Stylizer", "PROMPT_CACHE"]
 PROMPT_CACHE = 64
 
 
+#: How a chain starts (``Stylizer.generate``'s ``init``): pure noise, or a matching-engine
+#: variation of the training clip noised to ``INIT_STRENGTH``.
+INITS = ("noise", "matching")
+#: The share of the schedule a matching init is noised to. Measured 2026-12-21 on the
+#: canonical human (docs/notebook.md): 0.3, 0.5 and 0.7 give the same style changes; at 0.5
+#: a neutral prompt keeps every trait within 0.5 SD of the source, at 1.0 (pure noise) the
+#: cadence falls 4.2 SD.
+INIT_STRENGTH = 0.5
+
+
+def matching_init(manifest, example: Motion, skeleton: Skeleton, frames: int, variations: int,
+                  seed: int) -> np.ndarray:
+    """The normalised features (variations, frames, D) of ``variations`` matching-engine
+    clips of ``example`` in its own style (``matching.matching_motions`` at intensity 0,
+    seed ``seed``) on ``skeleton`` at the bundle's fps: the init of a chain."""
+    from motions_runtime.features import motion_to_features
+    from motions_runtime.matching import matching_motions
+
+    layout, norm = manifest.build_layout(), manifest.build_norm()
+    clips = matching_motions(example, "neutral", frames=frames, variations=variations, seed=seed, intensity=0.0,
+                             fps=float(manifest.fps))
+    feats = [norm.normalize(motion_to_features(c.replace(skeleton=skeleton), float(manifest.length_unit), layout))
+             for c in clips]
+    return np.stack(feats).astype(np.float64)
+
+
 class Stylizer:
     """A character bundle loaded once (module docstring).
 
@@ -145,12 +171,17 @@ class Stylizer:
                  loop: bool = False, names: Sequence[str] | None = None, noise: np.ndarray | None = None,
                  on_noise: Callable[[np.ndarray], None] | None = None,
                  progress: Callable[[int, int], None] | None = None,
-                 on_style: Callable[[StyleCode], None] | None = None) -> list[Motion]:
+                 on_style: Callable[[StyleCode], None] | None = None, init: str = "noise",
+                 strength: float = INIT_STRENGTH, example: Motion | None = None) -> list[Motion]:
         """``variations`` clips of ``prompt``'s style, in memory.
 
         Args: as ``stylize.stylize`` (frames >= ``MIN_FRAMES`` or seconds; None takes the
         manifest's ``sampler_defaults``, frames 2 × the training clip); ``names``: one per
-        variation (default ``<stylize.default_name(prompt)>_<i>``).
+        variation (default ``<stylize.default_name(prompt)>_<i>``). ``init`` "matching":
+        each chain starts from a matching-engine variation of ``example`` (the bundle's
+        training clip on ``self.skeleton``; its own style, same seed) noised to ``strength``
+        (``diffusion.sample``'s ``init``): the clip keeps that variation's rhythm and the
+        denoiser redraws its style; "noise" (the default): from pure noise.
 
         Returns:
             ``variations`` Motions on ``self.skeleton`` at the bundle's fps (F frames, F + 1
@@ -184,6 +215,17 @@ class Stylizer:
             raise StylizeError(f"{len(names)} names for {settings.variations} variations")
         log.info("sampling %d x %d frames (%s, %d steps, alpha %g, seed %d)", settings.variations, settings.frames,
                  settings.sampler.value, settings.steps, settings.alpha, settings.seed)
+        start = None
+        if init not in INITS:
+            raise StylizeError(f"init must be one of {list(INITS)}, got {init!r}")
+        if init == "matching":
+            if example is None:
+                raise StylizeError("init 'matching' needs the bundle's training clip (example=)")
+            if loop:
+                raise StylizeError("init 'matching' makes no loop: drop --loop or --init matching")
+            start = matching_init(self.manifest, example, self.skeleton, settings.frames, settings.variations,
+                                  settings.seed)
         motions = sample_motions(self.manifest, self.denoiser, code, self.skeleton, settings, progress=progress,
-                                 names=list(names), loop=loop, noise=noise, on_noise=on_noise)
+                                 names=list(names), loop=loop, noise=noise, on_noise=on_noise, init=start,
+                                 strength=strength)
         return [finish_clip(m, plant=plant_feet, root_motion=mode, loop=loop) for m in motions]

@@ -102,6 +102,9 @@ def real_style_main(argv: list[str]) -> int:
     ap.add_argument("--matching", action="append", default=[], metavar="DIR[:CHARACTER_FILE]",
                     help="also measure the training-free matching engine with this bundle's bank and training "
                          "clip (real styles take their fitted profiles); repeat for several")
+    ap.add_argument("--matching-init", action="append", default=[], metavar="DIR[:CHARACTER_FILE]",
+                    help="also measure the bundle's denoiser started from matching-engine variations of its training "
+                         "clip (stylize --init matching); repeat for several")
     ap.add_argument("--seeds", type=int, default=4, help="variations per prompt (default 4)")
     ap.add_argument("--styles", nargs="+", default=None, choices=R.SCORED_STYLES, help="default: all six")
     ap.add_argument("--frames", type=int, default=None, help="output length (default: the bundle's)")
@@ -122,8 +125,8 @@ def real_style_main(argv: list[str]) -> int:
     try:
         from tqdm import tqdm
 
-        specs = [R.parse_bundle_arg(b) for b in args.bundle] + [R.parse_bundle_arg(b, "matching")
-                                                                for b in args.matching]
+        specs = ([R.parse_bundle_arg(b) for b in args.bundle] + [R.parse_bundle_arg(b, "matching") for b in args.matching]
+                 + [R.parse_bundle_arg(b, "matching-init") for b in args.matching_init])
         cfg = R.SectionConfig(seeds=args.seeds, styles=tuple(args.styles or R.SCORED_STYLES), frames=args.frames,
                               steps=args.steps, plant_feet=not args.no_plant_feet,
                               retrieval_contents=args.retrieval_contents and tuple(args.retrieval_contents))

@@ -106,7 +106,9 @@ class BundleSpec:
     runtime's training-free engine (``matching.matching_motions``: GenMM variations of the
     bundle's training clip restyled in the character's body parts), the style being the
     top-1 style the prompt reaches in the bundle's bank and its profile the fitted real
-    profile for a real style (``real_styles.real_profiles``), else the operator's."""
+    profile for a real style (``real_styles.real_profiles``), else the operator's;
+    "matching-init" samples the denoiser from matching-engine variations of the training
+    clip noised to ``stylizer.INIT_STRENGTH`` (``stylize --init matching``)."""
 
     path: Path
     character: Path
@@ -177,7 +179,7 @@ def parse_bundle_arg(arg: str, engine: str = "diffusion") -> BundleSpec:
 
 
 #: how a bundle's clips are made (``BundleSpec.engine``)
-ENGINES = ("diffusion", "matching")
+ENGINES = ("diffusion", "matching", "matching-init")
 
 
 # --------------------------------------------------------------------------- sampling
@@ -203,6 +205,7 @@ class _Sampler:
         anim = m.character.get("animation")
         self.source = load_motion(spec.character, anim).resample(float(m.fps)).replace(name=f"{m.name} source")
         self.plant = cfg.plant_feet
+        self.engine = spec.engine
         self._codes: dict[Prompt, StyleCode] = {}
 
     def code(self, prompt: Prompt) -> StyleCode:
@@ -216,8 +219,16 @@ class _Sampler:
         from motions_runtime.stylize import default_name, sample_motions
 
         base = default_name(prompt)
+        init, strength = None, 1.0
+        if self.engine == "matching-init":
+            from motions_runtime.stylizer import INIT_STRENGTH, matching_init
+
+            init = matching_init(self.manifest, self.source, self.skeleton, self.settings.frames,
+                                 self.settings.variations, self.settings.seed)
+            strength = INIT_STRENGTH
         clips = sample_motions(self.manifest, self.denoiser, self.code(prompt), self.skeleton, self.settings,
-                               names=[f"{base}_{i}" for i in range(self.settings.variations)])
+                               names=[f"{base}_{i}" for i in range(self.settings.variations)], init=init,
+                               strength=strength)
         return [finish_clip(c, plant=self.plant, root_motion=RootMotion.KEEP) for c in clips]
 
 
