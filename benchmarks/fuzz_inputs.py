@@ -599,6 +599,27 @@ def _lines(path: Path) -> list[str]:
         return []
 
 
+def _interrupted_before_main(err_file: Path) -> bool:
+    """Whether a stderr holds a KeyboardInterrupt traceback none of whose frames lies in the
+    product past the first line of ``cli.main`` (only harness frames, or main's ``def``)."""
+    err = _lines(err_file)
+    if not err or not err[-1].startswith("KeyboardInterrupt") or not any(ln.startswith("Traceback") for ln in err):
+        return False
+    import inspect
+    import re
+
+    from motions_runtime import cli
+
+    src, first = inspect.getsourcelines(cli.main)
+    try_line = first + next(i for i, ln in enumerate(src) if ln.strip() == "try:")
+    frames = [ln.strip() for ln in err if ln.strip().startswith("File ")]
+    product = [f for f in frames if "motions_runtime" in f or "/runtime/" in f]
+    if not product:
+        return True
+    m = re.search(r"line (\d+), in main$", product[0])
+    return len(product) == 1 and m is not None and int(m.group(1)) < try_line
+
+
 def _check_stderr(folder: Path, name: str) -> list[str]:
     """The non-empty stderr lines of process ``name``; a traceback there is a CaseFailure."""
     err = _lines(folder / f"{name}.err")
@@ -873,6 +894,13 @@ def _run_signal(folder: Path, plan: dict, time_cap: float) -> tuple[str, str]:
         time.sleep(plan["delay"] * _PRE["signal_seconds"])
         os.kill(pid, sig)  # a zombie if it finished: nothing happens
     code = _reap([pid], 2 * time_cap)[pid]
+    if _interrupted_before_main(folder / "cmd.err"):
+        # the signal came in the few bytecodes between "ready" and main's try: the harness's
+        # own frames, or main's first line (Python's start-up window of a console script, a
+        # known limit: docs/reliability.md); nothing of the product ran
+        if any((folder / n).exists() and (folder / n).read_bytes() != old.get(n) for n in outputs):
+            raise CaseFailure("partial", "interrupted before main, yet an output changed")
+        return "ok", "interrupted before the command's main (start-up)"
     err = _check_stderr(folder, "cmd")
     new = [n for n in outputs if (folder / n).exists() and (folder / n).read_bytes() != old.get(n)]
     for n in new:
