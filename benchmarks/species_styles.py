@@ -197,6 +197,18 @@ class PromptFigures:
                 "bounce_ratio": None if self.bounce_ratio is None else round(self.bounce_ratio, 3)}
 
 
+def prompt_figures(text: str, clips: Sequence[Motion], rep, s_period: float | None,
+                   s_bounce: float) -> PromptFigures:
+    """One prompt's figures (:class:`PromptFigures`) from its clips and its lookup report."""
+    periods = tuple(cycle_period(c) for c in clips)
+    found = [p for p in periods if p is not None]
+    tempo = float(np.mean(found)) / s_period if found and s_period else None
+    bounce = float(np.mean([root_bounce(c) for c in clips]))
+    return PromptFigures(text, tuple((s, float(w)) for s, w in rep.styles) if rep else (),
+                         float(rep.match) if rep else float("nan"), bool(rep.weak) if rep else True,
+                         periods, tempo, bounce, bounce / s_bounce if s_bounce >= BOUNCE_FLOOR else None)
+
+
 @dataclass(frozen=True)
 class BundleProbe:
     """The probe of one bundle (module docstring). ``clips``: prompt → its clips, and
@@ -273,13 +285,7 @@ def probe_bundle(bundle_dir: str | os.PathLike, character: str | os.PathLike | N
                               seed=0, steps=settings.steps, encoders_dir=encoders_dir, on_style=codes.append,
                               plant_feet=plant_feet)
         rep = codes[0].report
-        periods = tuple(cycle_period(c) for c in clips[text])
-        found = [p for p in periods if p is not None]
-        tempo = float(np.mean(found)) / s_period if found and s_period else None
-        bounce = float(np.mean([root_bounce(c) for c in clips[text]]))
-        figures.append(PromptFigures(text, tuple((s, float(w)) for s, w in rep.styles) if rep else (),
-                                     float(rep.match) if rep else float("nan"), bool(rep.weak) if rep else True,
-                                     periods, tempo, bounce, bounce / s_bounce if s_bounce >= BOUNCE_FLOOR else None))
+        figures.append(prompt_figures(text, clips[text], rep, s_period, s_bounce))
         log.info("%s: %r reached %s", manifest.name, text, rep.describe() if rep else "nothing")
     pairs = tuple((a, b, pr.style_separation({a: clips[a], b: clips[b]}, distance="posture"))
                   for a, b in combinations(prompts, 2))
@@ -324,14 +330,7 @@ def probe_matching(character: str | os.PathLike, bank_dir: str | os.PathLike | N
         clips[text] = stylize(character, bank, Prompt.text(text), frames=frames, variations=seeds, seed=0,
                               encoders_dir=encoders_dir, on_style=codes.append, plant_feet=plant_feet,
                               engine="matching")
-        rep = codes[0].report
-        periods = tuple(cycle_period(c) for c in clips[text])
-        found = [p for p in periods if p is not None]
-        tempo = float(np.mean(found)) / s_period if found and s_period else None
-        bounce = float(np.mean([root_bounce(c) for c in clips[text]]))
-        figures.append(PromptFigures(text, tuple((s, float(w)) for s, w in rep.styles) if rep else (),
-                                     float(rep.match) if rep else float("nan"), bool(rep.weak) if rep else True,
-                                     periods, tempo, bounce, bounce / s_bounce if s_bounce >= BOUNCE_FLOOR else None))
+        figures.append(prompt_figures(text, clips[text], codes[0].report, s_period, s_bounce))
     pairs = tuple((a, b, pr.style_separation({a: clips[a], b: clips[b]}, distance="posture"))
                   for a, b in combinations(prompts, 2))
     name = f"{character.stem}-{re.sub(r'[^a-z0-9]+', '-', src.name.lower()).strip('-')} (matching, {bank.name} bank)"
