@@ -407,7 +407,19 @@ class Terminated(BaseException):
     """SIGTERM, raised in the main thread so that ``finally`` blocks remove temporary files."""
 
 
+#: set as ``main``'s ``finally`` starts: its work is done (or failed with its one line), so a
+#: SIGTERM from then on takes the signal's default action, as it will once the old handler is back
+_FINISHING = [False]
+
+
 def _on_sigterm(signum, frame):
+    if _FINISHING[0]:
+        import os
+        import signal
+
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        os.kill(os.getpid(), signal.SIGTERM)
+        return
     raise Terminated()
 
 
@@ -416,6 +428,7 @@ def main(argv: list[str] | None = None) -> int:
     # is the one line below (Python acts on a signal after a call or at a function's start)
     old = args = stdout_errors = errstate = None
     entered = reconfigure = False
+    _FINISHING[0] = False
     try:
         import signal
         import threading
@@ -462,6 +475,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"motions-runtime: terminated; {_outputs_left(args)}", file=sys.stderr)
         return 143
     finally:
+        _FINISHING[0] = True  # no call before it: a SIGTERM from here on is the default action
         if entered:
             errstate.__exit__(None, None, None)
         if old is not None:
