@@ -48,7 +48,9 @@ The engine (``motions-runtime stylize`` when no bundle fits the character, or wi
 4. GenMM makes ``variations`` clips of ``frames`` frames of the styled example, variation
    ``i`` seeded by ``np.random.default_rng([seed, i])``, keeping every joint translation
    the clip animates (``FeatureLayout.for_motion``), with patches of ``MATCHING_PATCH_SIZE``
-   frames (the example's length when it is shorter);
+   frames (the example's length when it is shorter), the example's gait phase as two more
+   channels (``PHASE_WEIGHT``) and a looping example played ``LOOP_TILES`` times, so that
+   patches join in step (``genmm_clips``);
 5. the caller plants the feet (``footplant.finish_clip``), as for sampled clips.
 
 numpy only (no torch); one clip of a few hundred frames takes well under a second on one
@@ -75,7 +77,8 @@ from motions_runtime.motion import Motion
 
 log = logging.getLogger(__name__)
 
-__all__ = ["CLIP_WORDS", "ENGINES", "GenMMError", "MatchingStyle", "genmm_clips", "genmm_generate", "match_and_blend",
+__all__ = ["CLIP_WORDS", "ENGINES", "GenMMError", "MatchingStyle", "gait_phase", "genmm_clips", "genmm_generate",
+           "is_loop", "match_and_blend",
            "matching_motions", "nearest_patch_distance", "pick_clip", "prompt_style", "pyramid_lengths",
            "resample_time", "style_bank_bundle"]
 
@@ -88,6 +91,23 @@ PATCH_SIZE = 11
 #: 1.82, the seeds as far apart (mean rotation difference 0.029-0.052 either way). Fewer
 #: joins, fewer hitches; docs/notebook.md, 2026-12-21.
 MATCHING_PATCH_SIZE = 15
+#: The matching engine's other settings (the GenMM baseline keeps the paper's): a gait
+#: phase channel of this weight (:func:`gait_phase`; the sum of its two channels' squared
+#: weights is ``PHASE_WEIGHT**2`` times the mean feature channel's, × D), a coarsest level of
+#: this many patches, and the completeness weight. Measured 2026-12-22 (docs/notebook.md,
+#: "the matching engine's hitches"): on the canonical human's 240-frame walk, 16 seeds of
+#: twice its length, steps held for more than 1.5x the source's step interval (or cut to
+#: under half) went from 2.75 per clip to 0.06 and the cadence's spread over seeds from
+#: 0.20 to 0.08 steps/s; the seeds as far apart.
+PHASE_WEIGHT = 2.0
+MATCHING_COARSE_PATCHES = 3.0
+MATCHING_ALPHA = 0.1
+#: A clip whose seam (last frame -> first, ``looping.seam_ratios``) moves at most this many
+#: mean steps is matched as a loop: the example is tiled ``LOOP_TILES`` times, so the patches
+#: that run over the seam exist in it (0 A.D.'s cycles are one stride long: 49 frames hold
+#: 35 patches of 15 frames and none across the seam, so every seed hitched).
+LOOP_SEAM_RATIO = 3.0
+LOOP_TILES = 3
 ALPHA = 0.01
 STEPS = 3
 PYR_FACTOR = 0.75
@@ -224,9 +244,46 @@ def nearest_patch_distance(generated: np.ndarray, source: np.ndarray, patch_size
                           _patches(np.asarray(source, np.float64), patch_size)).min(axis=1).mean())
 
 
+def gait_phase(feats: np.ndarray, period: float) -> np.ndarray:
+    """(F, 2) cos and sin of the clip's cycle phase, from its normalised features (F, D):
+    of the clip's first six principal components, the one with the most power between 0.5
+    and 1.6 cycles per ``period`` frames, band-passed there, and the angle of its analytic
+    signal (FFT, negative frequencies dropped). Any skeleton: it needs no feet, only a
+    rhythm (``char_styles.gait_period``)."""
+    x = np.asarray(feats, np.float64)
+    x = x - x.mean(axis=0)
+    f = x.shape[0]
+    vt = np.linalg.svd(x, full_matrices=False)[2][:6]
+    spec = np.fft.fft(x @ vt.T, axis=0)                                 # (F, <=6)
+    freq = np.fft.fftfreq(f)
+    band = (np.abs(freq) > 0.5 / period) & (np.abs(freq) < 1.6 / period)
+    k = int(np.argmax((np.abs(spec[band]) ** 2).sum(axis=0))) if band.any() else 0
+    one_sided = np.where((freq > 0.5 / period) & (freq < 1.6 / period), 2.0, 0.0)
+    ph = np.angle(np.fft.ifft(spec[:, k] * one_sided))
+    return np.stack([np.cos(ph), np.sin(ph)], axis=1)
+
+
+def is_loop(motion: Motion) -> bool:
+    """Whether ``motion`` plays as a loop: its seam (last frame -> first) moves at most
+    :data:`LOOP_SEAM_RATIO` mean steps (``looping.seam_ratios`` of ``looping.loop_poses``)."""
+    from motions_runtime.looping import loop_poses, seam_ratios
+
+    return motion.num_frames >= 4 and seam_ratios(loop_poses(motion))["pose_ratio"] <= LOOP_SEAM_RATIO
+
+
+def _tiled(feats: np.ndarray, tiles: int, root: slice) -> np.ndarray:
+    """A loop's (normalised) features played ``tiles`` times: the root displacement across
+    the seam (frame 0's after a roll, or a repeat's first, which ``motion_to_features``
+    does not have) is the mean of its two neighbours'."""
+    rep = np.array(feats)
+    rep[0, root] = 0.5 * (feats[1, root] + feats[-1, root])
+    return np.concatenate([rep] * tiles, axis=0)
+
+
 def genmm_clips(example: Motion, frames: int, variations: int, seed: int, *, guide: Motion | None = None,
                 fps: float = CANONICAL_FPS, layout: FeatureLayout | None = None,
-                start_xz: Sequence[float] = (0.0, 0.0), names: Sequence[str] | None = None, **kw) -> list[Motion]:
+                start_xz: Sequence[float] = (0.0, 0.0), names: Sequence[str] | None = None,
+                phase_weight: float = 0.0, loop: bool = False, **kw) -> list[Motion]:
     """``variations`` GenMM clips of ``frames`` frames at ``fps`` on the example's skeleton.
 
     Features: ``motion_to_features`` in character lengths with ``layout`` (None: rotations
@@ -236,21 +293,43 @@ def genmm_clips(example: Motion, frames: int, variations: int, seed: int, *, gui
     ``np.random.default_rng([seed, i])``. The root starts at ``start_xz`` (world x, z, file
     units). ``names``: the clips' names (default ``genmm-<i>``). ``kw`` goes to
     :func:`genmm_generate`.
+
+    The matching engine's two additions (the paper's GenMM has neither; both off by
+    default): ``loop`` matches a looping example as the loop played :data:`LOOP_TILES`
+    times; ``phase_weight`` > 0 appends the example's cycle phase (:func:`gait_phase`, when
+    ``char_styles.gait_period`` finds a cycle shorter than the clip or the clip loops) as
+    two channels of that weight, so that patches join where their phases agree; the
+    channels are dropped from the output.
     """
+    from motions_runtime.char_styles import gait_period
+
     sk = example.skeleton
     if guide is not None and guide.skeleton.num_joints != sk.num_joints:
         raise GenMMError(f"GenMM: the guide has {guide.skeleton.num_joints} joints, the example {sk.num_joints}")
     if names is not None and len(names) != variations:
         raise GenMMError(f"GenMM: {len(names)} names for {variations} variations")
     unit = character_length(sk)
-    feats = motion_to_features(example.resample(fps), unit, layout)
+    ex = example.resample(fps)
+    feats = motion_to_features(ex, unit, layout)
     g = None if guide is None else motion_to_features(guide.resample(fps), unit, layout)
     stats = NormStats.fit([feats] + ([g] if g is not None else []))
     xn = stats.normalize(feats)
     gn = None if g is None else stats.normalize(g)
+    d = xn.shape[1]
+    period = gait_period(ex)
+    if phase_weight > 0 and gn is None and (loop or period < ex.num_frames):
+        phase = gait_phase(xn, min(period, ex.num_frames))
+        xn = np.concatenate([xn, phase_weight * np.sqrt(d / 2.0) * phase], axis=1)
+    r0 = 6 * sk.num_joints
     out = []
     for i in range(variations):
-        z = genmm_generate(xn, frames, np.random.default_rng([seed, i]), guide=gn, **kw)
+        rng = np.random.default_rng([seed, i])
+        x = xn
+        if loop:
+            # a loop has no first frame: each variation plays it from its own (seeded) one,
+            # else GenMM's completeness term draws every seed to the same copy of the tiles
+            x = _tiled(np.roll(xn, -int(rng.integers(len(xn))), axis=0), LOOP_TILES, slice(r0, r0 + 2))
+        z = genmm_generate(x, frames, rng, guide=gn, **kw)[:, :d]
         out.append(features_to_motion(stats.denormalize(z), sk, fps, unit, start_xz=start_xz, layout=layout,
                                       name=f"genmm-{i}" if names is None else names[i]))
     return out
@@ -412,4 +491,6 @@ def matching_motions(example: Motion, style: str, *, frames: int, variations: in
     patch = min(MATCHING_PATCH_SIZE, styled.num_frames, frames)
     world = styled.root_pos[0] @ styled.skeleton.base[:3, :3].T + styled.skeleton.base[:3, 3]
     return genmm_clips(styled, frames, variations, seed, fps=fps, layout=FeatureLayout.for_motion(styled),
-                       start_xz=(float(world[0]), float(world[2])), names=names, patch_size=patch)
+                       start_xz=(float(world[0]), float(world[2])), names=names, patch_size=patch,
+                       phase_weight=PHASE_WEIGHT, loop=is_loop(src), alpha=MATCHING_ALPHA,
+                       coarse_patches=MATCHING_COARSE_PATCHES)

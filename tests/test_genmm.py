@@ -86,3 +86,34 @@ def test_genmm_clips_makes_motions_on_the_skeleton_and_refuses_bad_input():
         genmm_generate(np.zeros((20, 3)), 20, np.random.default_rng(0), noise=2.0)
     with pytest.raises(GenMMError, match="guide"):
         genmm_generate(np.zeros((20, 3)), 20, np.random.default_rng(0), guide=np.zeros((20, 4)))
+
+
+def _rhythm(m, period: float) -> float:
+    """The clip's joint-rotation autocorrelation at one cycle of the source (best lag within
+    +-15 %), over its own power: 1 for a loop played over and over."""
+    from motions_runtime import rotations as rot
+
+    q = rot.q_continuous(m.local_rot, axis=0)
+    x = q.reshape(q.shape[0], -1)
+    x = x - x.mean(0)
+    f, power = x.shape[0], np.mean(np.sum(x * x, 1))
+    lags = range(int(0.85 * period), int(1.15 * period) + 1)
+    return max(float(np.sum(x[:-k] * x[k:]) / (f - k) / power) for k in lags)
+
+
+def test_the_matching_engine_keeps_a_one_stride_loop_in_step():
+    """The spearman's walk is one 49-frame stride that loops. The paper's GenMM joins its
+    35 patches out of step (autocorrelation at one stride, four seeds of three strides:
+    measured 0.03, no rhythm left); matched as a loop with its phase channel (the engine's
+    settings) the clips keep the stride (0.59) and seeds still differ."""
+    from motions_runtime.formats import load_motion
+    from motions_runtime.matching import genmm_clips, is_loop, matching_motions
+
+    walk = load_motion(REPO / "data/characters/zeroad/human_male_spearman.glb", "walk").resample(30.0)
+    assert is_loop(walk) and not is_loop(walk.slice(0, 30))
+    frames = 3 * walk.num_frames
+    engine = matching_motions(walk, "neutral", frames=frames, variations=4, seed=0, intensity=0.0)
+    paper = genmm_clips(walk, frames, 4, seed=0)
+    ours, theirs = (np.mean([_rhythm(c, walk.num_frames) for c in cs]) for cs in (engine, paper))
+    assert ours > 0.45 and theirs < 0.2, (ours, theirs)
+    assert not np.allclose(engine[0].local_rot, engine[1].local_rot, atol=1e-3)
