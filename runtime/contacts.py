@@ -31,8 +31,10 @@ thing everywhere.
 
 from __future__ import annotations
 
+import functools
 import logging
-from typing import Sequence
+import weakref
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -44,7 +46,7 @@ from motions_runtime.skeleton import Skeleton
 
 log = logging.getLogger(__name__)
 
-__all__ = ["HEIGHT_TOL", "MIN_HEIGHT_TOL", "LIFT_FRAC", "SPEED_TOL", "IN_PLACE_SPEED", "ground_joints", "foot_indices", "foot_contacts", "clean_contacts",
+__all__ = ["skeleton_cached", "HEIGHT_TOL", "MIN_HEIGHT_TOL", "LIFT_FRAC", "SPEED_TOL", "IN_PLACE_SPEED", "ground_joints", "foot_indices", "foot_contacts", "clean_contacts",
            "contact_travel", "skating_speeds"]
 
 #: Highest contact height above the ground, in character lengths.
@@ -63,6 +65,33 @@ IN_PLACE_SPEED = 0.05
 QUADRUPED_HAND_HEIGHT = 0.3
 
 
+#: Per skeleton, what ``skeleton_cached`` functions computed on it (dropped with the skeleton).
+_PER_SKELETON: "weakref.WeakKeyDictionary[Skeleton, dict]" = weakref.WeakKeyDictionary()
+
+
+def skeleton_cached(fn: Callable) -> Callable:
+    """``fn(skeleton, *args)`` computed once per skeleton and hashable ``args``: a
+    ``Skeleton`` is frozen (its arrays read-only, its identity its hash), so what depends
+    on it alone (its feet, leg chains, character length) need not be found again for
+    every clip. The cached value is shared: return tuples, numbers or read-only arrays."""
+
+    @functools.wraps(fn)
+    def cached(skeleton: Skeleton, *args):
+        per = _PER_SKELETON.setdefault(skeleton, {})
+        key = (fn.__qualname__,) + args
+        if key not in per:
+            per[key] = fn(skeleton, *args)
+        return per[key]
+
+    return cached
+
+
+@skeleton_cached
+def _length(skeleton: Skeleton) -> float:
+    return character_length(skeleton)
+
+
+@skeleton_cached
 def ground_joints(skeleton: Skeleton) -> tuple[int, ...]:
     """The joints that stand on the ground: leg ends, then low arm ends (module docstring);
     () when the body parts cannot be found."""
@@ -71,7 +100,7 @@ def ground_joints(skeleton: Skeleton) -> tuple[int, ...]:
     except MotionsError as e:
         log.debug("no body parts, no feet: %s", e)
         return ()
-    feet = tuple(bp.feet)
+    feet = tuple(int(i) for i in bp.feet)
     if not feet:
         return ()
     pos, _ = skeleton.rest_global()
@@ -81,7 +110,7 @@ def ground_joints(skeleton: Skeleton) -> tuple[int, ...]:
     leg_len = float(up[legs].max() - foot_h) if legs else 0.0
     if leg_len <= 0:
         return feet
-    hands = tuple(h for h in bp.hands if up[h] - foot_h <= QUADRUPED_HAND_HEIGHT * leg_len)
+    hands = tuple(int(h) for h in bp.hands if up[h] - foot_h <= QUADRUPED_HAND_HEIGHT * leg_len)
     return feet + hands
 
 
@@ -119,7 +148,7 @@ def foot_contacts(motion: Motion, feet: Sequence[int] | None = None, height_tol:
     """
     idx = foot_indices(motion, feet)
     pos = (motion.positions() if positions is None else positions)[:, idx]  # (F, K, 3)
-    unit = character_length(motion.skeleton)
+    unit = _length(motion.skeleton)
     h = pos[..., 1]
     floor = h.min(axis=0, keepdims=True) if ground is None else np.asarray(ground, np.float64).reshape(1, -1)
     if floor.shape[1] != len(idx):
@@ -140,7 +169,7 @@ def skating_speeds(motion: Motion, feet: Sequence[int] | None = None,
     """Horizontal foot speed per frame pair (F-1, K), character lengths per second."""
     idx = foot_indices(motion, feet)
     xz = (motion.positions() if positions is None else positions)[:, idx][..., [0, 2]]
-    return np.linalg.norm(np.diff(xz, axis=0), axis=-1) * motion.fps / character_length(motion.skeleton)
+    return np.linalg.norm(np.diff(xz, axis=0), axis=-1) * motion.fps / _length(motion.skeleton)
 
 
 def clean_contacts(contact: np.ndarray, min_frames: int = 3, max_gap: int = 2) -> np.ndarray:
@@ -161,12 +190,11 @@ def clean_contacts(contact: np.ndarray, min_frames: int = 3, max_gap: int = 2) -
 
 def _runs(col: np.ndarray) -> list[tuple[int, int, bool]]:
     """Runs of equal values: (start, stop, value)."""
-    out, s = [], 0
-    for i in range(1, len(col) + 1):
-        if i == len(col) or col[i] != col[s]:
-            out.append((s, i, bool(col[s])))
-            s = i
-    return out
+    col = np.asarray(col)
+    if not len(col):
+        return []
+    edges = np.concatenate([[0], np.flatnonzero(col[1:] != col[:-1]) + 1, [len(col)]])
+    return [(int(s), int(e), bool(col[s])) for s, e in zip(edges[:-1], edges[1:])]
 
 
 def contact_travel(motion: Motion, feet: Sequence[int], contact: np.ndarray, *,
@@ -203,7 +231,7 @@ def contact_travel(motion: Motion, feet: Sequence[int], contact: np.ndarray, *,
     have = both.any(axis=1)
     mid = 0.5 * (h[1:] + h[:-1])  # (F-1, K)
     low = np.argmin(np.where(both, mid, np.inf), axis=1)
-    unit = character_length(motion.skeleton)
+    unit = _length(motion.skeleton)
     root_speed = np.linalg.norm(np.diff(allpos[:, 0][:, [0, 2]], axis=0), axis=-1).mean() * motion.fps / unit
     if root_speed < IN_PLACE_SPEED:
         near = ~have & (mid.min(axis=1) <= height_tol * unit)

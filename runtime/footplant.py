@@ -47,9 +47,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from motions_runtime import rotations as rot
-from motions_runtime.contacts import HEIGHT_TOL, clean_contacts, contact_travel, foot_contacts, ground_joints
+from motions_runtime.contacts import (HEIGHT_TOL, clean_contacts, contact_travel, foot_contacts, ground_joints,
+                                      skeleton_cached)
 from motions_runtime.errors import MotionsError
-from motions_runtime.kinematics import chains_ik
+from motions_runtime.kinematics import chains_ik, fk_state
 from motions_runtime.looping import loop_poses, smoothest_start
 from motions_runtime.motion import Motion
 
@@ -120,12 +121,17 @@ def with_root_motion(motion: Motion, mode: RootMotion | str, travel: np.ndarray 
     return add_travel(motion, travel)
 
 
-def _chains(motion: Motion, feet: tuple[int, ...]) -> list[tuple[int, ...]]:
+def _chains(motion: Motion, feet: tuple[int, ...]) -> tuple[tuple[int, ...], ...]:
     """Per foot, its limb from the top (the first joint of the foot's body part below the
-    torso) down to the foot: joint indices, each the parent of the next."""
+    torso) down to the foot: joint indices, each the parent of the next (found once per
+    skeleton)."""
+    return _skeleton_chains(motion.skeleton, tuple(int(c) for c in feet))
+
+
+@skeleton_cached
+def _skeleton_chains(sk, feet: tuple[int, ...]) -> tuple[tuple[int, ...], ...]:
     from motions_runtime.bodyparts import body_parts
 
-    sk = motion.skeleton
     labels = body_parts(sk).labels()
     out = []
     for c in feet:
@@ -136,19 +142,20 @@ def _chains(motion: Motion, feet: tuple[int, ...]) -> list[tuple[int, ...]]:
             log.info("foot %r: limb chain shorter than three joints; not planted", sk.names[c])
             continue
         out.append(tuple(reversed(path)))
-    return out
+    return tuple(out)
+
+
+@skeleton_cached
+def _leg_lengths(sk, chains: tuple[tuple[int, ...], ...]) -> tuple[float, ...]:
+    """Each chain's length in the rest pose (the sum of its bones), file units."""
+    rest, _ = sk.rest_global()
+    return tuple(float(np.linalg.norm(np.diff(rest[list(ch)], axis=0), axis=-1).sum()) for ch in chains)
 
 
 def _runs(col: np.ndarray) -> list[tuple[int, int]]:
-    out, s = [], None
-    for i in range(len(col) + 1):
-        on = i < len(col) and col[i]
-        if on and s is None:
-            s = i
-        elif not on and s is not None:
-            out.append((s, i))
-            s = None
-    return out
+    """The runs of True in a (F,) bool column: (start, stop)."""
+    d = np.diff(np.concatenate([[False], np.asarray(col, bool), [False]]).astype(np.int8))
+    return list(zip(np.flatnonzero(d == 1).tolist(), np.flatnonzero(d == -1).tolist()))
 
 
 def _targets(pos: np.ndarray, steps: np.ndarray, blend: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -160,7 +167,8 @@ def _targets(pos: np.ndarray, steps: np.ndarray, blend: int) -> tuple[np.ndarray
 
     Returns:
         targets (F, 3) (x, z locked, y the clip's own), weights (F,) in [0, 1], and the
-        locked frames (F,) bool.
+        locked frames (F,) bool. A frame near two steps takes the nearer one (the earlier
+        on a tie).
     """
     f = len(pos)
     target = pos.copy()
@@ -170,13 +178,14 @@ def _targets(pos: np.ndarray, steps: np.ndarray, blend: int) -> tuple[np.ndarray
     for s, e in _runs(steps):
         lock = pos[s:e, [0, 2]].mean(axis=0)
         locked[s:e] = True
-        for i in range(max(0, s - blend), min(f, e + blend)):
-            d = 0 if s <= i < e else (s - i if i < s else i - e + 1)
-            if d < dist[i]:
-                dist[i] = d
-                x = 1.0 - d / (blend + 1)
-                weight[i] = x * x * (3 - 2 * x)  # smoothstep
-                target[i, [0, 2]] = lock
+        i = np.arange(max(0, s - blend), min(f, e + blend))
+        d = np.where(i < s, s - i, np.where(i >= e, i - e + 1, 0))  # frames off the step
+        nearer = d < dist[i]
+        i, d = i[nearer], d[nearer]
+        dist[i] = d
+        x = 1.0 - d / (blend + 1)
+        weight[i] = x * x * (3 - 2 * x)  # smoothstep
+        target[i[:, None], [0, 2]] = lock
     return target, weight, locked
 
 
@@ -225,6 +234,7 @@ def plant_feet(motion: Motion, *, root_motion: RootMotion | str = RootMotion.KEE
     if not np.allclose(sk.rest_scale[[i for ch in chains for i in ch]], 1.0, atol=1e-4):
         raise MotionsError("plant_feet needs unscaled leg joints (glTF node scale 1)")
     feet = tuple(ch[-1] for ch in chains)
+    legs = _leg_lengths(sk, chains)
     pos0 = motion.positions()
     if ground is not None:
         low = pos0[:, list(feet), 1].min(axis=0)
@@ -232,14 +242,14 @@ def plant_feet(motion: Motion, *, root_motion: RootMotion | str = RootMotion.KEE
     c0 = foot_contacts(motion, feet, height_tol, ground=ground, positions=pos0)
     travel = contact_travel(motion, feet, c0, positions=pos0, ground=ground)
     planted = add_travel(motion, travel)
-    rest, _ = sk.rest_global()
     contact = np.zeros((f, len(feet)), bool)
     for _ in range(passes):
         moving = planted
-        pos = moving.positions()
+        lp = moving.local_translations() if moving.translated else None
+        state = fk_state(sk, moving.local_rot, moving.root_pos, local_pos=lp)  # the IK starts from it too
+        pos = state[0]
         steps = clean_contacts(foot_contacts(moving, feet, height_tol, speed_tol, ground=ground, positions=pos),
                                min_frames=min_frames)  # (F, K)
-        lp = moving.local_translations() if moving.translated else None
         targets = np.zeros((len(chains), f, 3))
         active = np.zeros((len(chains), f), bool)
         for k, chain in enumerate(chains):
@@ -249,11 +259,10 @@ def plant_feet(motion: Motion, *, root_motion: RootMotion | str = RootMotion.KEE
             on = w > 0
             shift = w[on, None] * (target[on] - pos[on, c])  # (n, 3)
             n = np.linalg.norm(shift, axis=1, keepdims=True)
-            leg = float(np.linalg.norm(np.diff(rest[list(chain)], axis=0), axis=-1).sum())
-            targets[k, on] = pos[on, c] + shift * np.minimum(1.0, max_shift * leg / np.maximum(n, 1e-12))
+            targets[k, on] = pos[on, c] + shift * np.minimum(1.0, max_shift * legs[k] / np.maximum(n, 1e-12))
             active[k] = on
         # every leg at once, each on its own frames (legs share no joints)
-        local = chains_ik(sk, moving.local_rot, moving.root_pos, chains, targets, active, local_pos=lp)
+        local = chains_ik(sk, moving.local_rot, moving.root_pos, chains, targets, active, local_pos=lp, state=state)
         planted = moving.replace(local_rot=local)
     if mode is RootMotion.KEEP:
         planted = add_travel(planted, -travel)

@@ -75,8 +75,8 @@ def _translations(skeleton, root_pos: np.ndarray, lead: tuple[int, ...], local_p
 
 def fk_state(skeleton, local_rot: np.ndarray, root_pos: np.ndarray, world: bool = True,
              local_pos: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``fk`` with everything it accumulates, for solvers that re-place part of the tree
-    (``chain_fk``).
+    """``fk`` with everything it accumulates, for solvers that start from part of the tree
+    (``chains_ik``).
 
     Args: as ``fk``. Returns:
         positions (..., J, 3), rotations (..., J, 4) (not renormalised: ``fk`` normalises
@@ -103,42 +103,6 @@ def fk_state(skeleton, local_rot: np.ndarray, root_pos: np.ndarray, world: bool 
             lin[..., idx, :, :] = lp @ m_local[..., idx, :, :]
             qg[..., idx, :] = rot.q_mul(qg[..., par, :], local_rot[..., idx, :])
     return pos, qg, lin
-
-
-def chain_fk(skeleton, state: tuple[np.ndarray, np.ndarray, np.ndarray], local_rot: np.ndarray,
-             chain, root_pos: np.ndarray | None = None, world: bool = True,
-             local_pos: np.ndarray | None = None) -> None:
-    """Re-place the joints of ``chain`` (top first, each the parent of the next) in an
-    ``fk_state`` after their local rotations changed, in place: the joint above the chain
-    keeps its state, so one step costs the chain's length, not the skeleton's. Joints below
-    the chain are NOT updated (a solver that reads only the chain does not need them).
-
-    Args:
-        state: ``(pos, qg, lin)`` of ``fk_state``, (F, J, ...) each; updated in place.
-        local_rot: (F, J, 4) the new local rotations (only the chain's are read).
-        root_pos, world, local_pos: as ``fk`` (root_pos is read only if joint 0 is in the
-            chain).
-    """
-    pos, qg, lin = state
-    lead = local_rot.shape[:-2]
-    for i in chain:
-        p = int(skeleton.parents[i])
-        if i == 0:
-            t = np.asarray(root_pos, np.float64)
-        elif local_pos is not None:
-            t = np.asarray(local_pos, np.float64)[..., i, :]
-        else:
-            t = np.broadcast_to(np.asarray(skeleton.offsets, np.float64)[i], lead + (3,))
-        m_local = rot.q_to_r(local_rot[..., i, :]) * np.asarray(skeleton.rest_scale, np.float64)[i][None, :]
-        if p < 0:
-            base_lin, base_t, base_q = _base(skeleton, world)
-            pos[..., i, :] = t @ base_lin.T + base_t
-            lin[..., i, :, :] = base_lin @ m_local
-            qg[..., i, :] = rot.q_mul(base_q, local_rot[..., i, :])
-        else:
-            pos[..., i, :] = pos[..., p, :] + (lin[..., p, :, :] @ t[..., :, None])[..., 0]
-            lin[..., i, :, :] = lin[..., p, :, :] @ m_local
-            qg[..., i, :] = rot.q_mul(qg[..., p, :], local_rot[..., i, :])
 
 
 def _orthonormal(m: np.ndarray) -> np.ndarray:
@@ -243,55 +207,39 @@ def chain_ik(skeleton, local_rot: np.ndarray, root_pos: np.ndarray, chain, targe
         damping: the step's damping, as a fraction of the chain's length.
 
     Returns:
-        (F, J, 4) local rotations.
+        (F, J, 4) local rotations (``chains_ik`` with this one chain on every frame).
     """
-    chain = [int(i) for i in chain]
-    if len(chain) < 2 or any(skeleton.parents[c] != p for p, c in zip(chain[:-1], chain[1:])):
-        raise SkeletonError(f"chain_ik needs a parent-to-child chain of at least two joints, got {chain}")
-    q = np.array(local_rot, dtype=np.float64)
-    target = np.asarray(target, np.float64)
-    movers, end = chain[:-1], chain[-1]
-    f = len(q)
-    # the whole tree once; each step re-places the chain only (the joints above it do not move)
-    state = fk_state(skeleton, q, root_pos, local_pos=local_pos)
-    pos, qg, _ = state
-    g_end = rot.q_normalize(qg[:, end])
-    length = float(np.mean(np.sum(np.linalg.norm(np.diff(pos[:, chain], axis=1), axis=-1), axis=1)))
-    lam2 = (damping * max(length, 1e-9)) ** 2
-    _, _, base_q = _base(skeleton, True)
-    parents = [int(skeleton.parents[i]) for i in movers]
-    for _ in range(iters):
-        r = target - pos[:, end]  # (F, 3)
-        if np.max(np.linalg.norm(r, axis=-1), initial=0.0) <= tol * length:
-            break
-        arm = pos[:, end, None] - pos[:, movers]  # (F, n, 3)
-        jac = -_skew(arm)  # (F, n, 3, 3): w_i x arm_i = -[arm_i]x w_i
-        jf = jac.transpose(0, 2, 1, 3).reshape(f, 3, -1)  # (F, 3, 3n)
-        a = jf @ jf.transpose(0, 2, 1) + lam2 * np.eye(3)
-        w = (jf.transpose(0, 2, 1) @ np.linalg.solve(a, r[..., None]))[..., 0].reshape(f, len(movers), 3)
-        # the movers' parents' world rotations before the step (the top's parent, then the
-        # chain's own joints), as the whole-tree FK gives them
-        gp = np.stack([rot.q_normalize(qg[:, p]) if p >= 0 else np.broadcast_to(base_q, (f, 4)) for p in parents],
-                      axis=1)  # (F, n, 4)
-        # turn each mover by w in world axes: local' = gp^-1 exp(w) gp local
-        q[:, movers] = rot.q_mul(rot.q_conj(gp), rot.q_mul(rot.a_to_q(w), rot.q_mul(gp, q[:, movers])))
-        chain_fk(skeleton, state, q, chain, root_pos, local_pos=local_pos)
-    q[:, end] = rot.q_mul(rot.q_conj(rot.q_normalize(qg[:, skeleton.parents[end]])), g_end)
-    q[:, chain] = rot.q_normalize(q[:, chain])
-    return q
+    q = np.asarray(local_rot, dtype=np.float64)
+    return chains_ik(skeleton, q, root_pos, [chain], np.asarray(target, np.float64)[None],
+                     np.ones((1, len(q)), bool), local_pos=local_pos, iters=iters, damping=damping, tol=tol)
+
+
+def _check_chain(skeleton, chain) -> tuple[int, ...]:
+    ch = tuple(int(i) for i in chain)
+    if len(ch) < 2 or any(skeleton.parents[c] != p for p, c in zip(ch[:-1], ch[1:])):
+        raise SkeletonError(f"chain_ik needs a parent-to-child chain of at least two joints, got {list(ch)}")
+    return ch
 
 
 def chains_ik(skeleton, local_rot: np.ndarray, root_pos: np.ndarray, chains, targets: np.ndarray,
               active: np.ndarray, *, local_pos: np.ndarray | None = None, iters: int = 16, damping: float = 0.1,
-              tol: float = 1e-6) -> np.ndarray:
+              tol: float = 1e-6, state: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """``chain_ik`` on several limbs at once, each on its own frames: the same steps, batched
-    over the limbs (padded to the longest) and the frames.
+    over the (frame, limb) pairs that are active.
 
     Limb c is solved on the frames ``active[c]`` only, with its own damping length and its
-    own stopping test, so the result is ``chain_ik`` applied limb after limb on those frames
-    (to rounding); frames a limb is not active on keep its joints' rotations exactly.
-    Limbs must be independent: no joint of one is in another or above another's top (feet
-    of different legs); otherwise they are solved one after the other by ``chain_ik``.
+    own stopping test (every one of its frames within ``tol`` of its length), so the result
+    is ``chain_ik`` applied limb after limb on those frames (to rounding); frames a limb is
+    not active on keep its joints' rotations exactly. Limbs must be independent: no joint
+    of one is in another or above another's top (feet of different legs); otherwise they
+    are solved one after the other.
+
+    A step works on the M active pairs as flat (M, n, ...) arrays (n the longest chain's
+    joints, shorter chains padded at the top with slots that pass their parent's transform
+    through): the Jacobian product is formed in closed form (``sum_i |a_i|^2 I - a_i a_i^T``
+    over the lever arms ``a_i``, and ``w_i = a_i x y`` for ``y`` the damped solve), and each
+    world rotation vector is turned into its joint's parent frame before it is applied
+    (``exp(R_p^T w) q``, the same rotation as ``gp^-1 exp(w) gp q``).
 
     Args:
         skeleton: a ``Skeleton``.
@@ -300,88 +248,107 @@ def chains_ik(skeleton, local_rot: np.ndarray, root_pos: np.ndarray, chains, tar
         targets: (C, F, 3) world positions for each chain's end (read on active frames).
         active: (C, F) bool, the frames each chain is moved on.
         iters, damping, tol: as ``chain_ik``.
+        state: ``fk_state(skeleton, local_rot, root_pos, local_pos=local_pos)`` when the
+            caller has it (it is not modified).
 
     Returns:
         (F, J, 4) local rotations.
     """
-    chains = [tuple(int(i) for i in ch) for ch in chains]
-    for ch in chains:
-        if len(ch) < 2 or any(skeleton.parents[c] != p for p, c in zip(ch[:-1], ch[1:])):
-            raise SkeletonError(f"chain_ik needs a parent-to-child chain of at least two joints, got {list(ch)}")
+    chains = [_check_chain(skeleton, ch) for ch in chains]
     active = np.asarray(active, bool)
     targets = np.asarray(targets, np.float64)
     q0 = np.asarray(local_rot, dtype=np.float64)
     q = np.array(q0)
     if not chains or not active.any():
         return q
-    if not _independent(skeleton, chains) or any(ch[0] == 0 or skeleton.parents[ch[0]] < 0 for ch in chains):
+    if not _independent(skeleton, chains):
         for c, ch in enumerate(chains):
-            on = active[c]
-            if on.any():
-                q[on] = chain_ik(skeleton, q[on], np.asarray(root_pos)[on], ch, targets[c, on],
-                                 local_pos=None if local_pos is None else np.asarray(local_pos)[on],
-                                 iters=iters, damping=damping, tol=tol)
+            if active[c].any():
+                q = chains_ik(skeleton, q, root_pos, [ch], targets[c:c + 1], active[c:c + 1], local_pos=local_pos,
+                              iters=iters, damping=damping, tol=tol)
         return q
+    root_pos = np.asarray(root_pos, np.float64)
     nc, n = len(chains), max(len(ch) for ch in chains)
     ji = np.full((nc, n), -1, np.int64)  # (C, n) chains right-aligned: the ends share the last slot
     for c, ch in enumerate(chains):
         ji[c, n - len(ch):] = ch
     real = ji >= 0
     jj = np.where(real, ji, 0)
-    f = len(q)
-    pos_all, qg_all, lin_all = fk_state(skeleton, q, root_pos, local_pos=local_pos)
-    top_parent = np.asarray(skeleton.parents, np.int64)[[ch[0] for ch in chains]]  # (C,)
-    # the chains in compact (F, C, n, ...) arrays; a padding slot passes its parent's state
-    # through unchanged (identity rotation, no translation, unit scale)
-    p0, q0g, l0 = pos_all[:, top_parent], qg_all[:, top_parent], lin_all[:, top_parent]  # (F, C, ...)
-    cq = np.where(real[None, :, :, None], q[:, jj], rot.q_identity())  # (F, C, n, 4)
+    pos_all, qg_all, lin_all = fk_state(skeleton, q, root_pos, local_pos=local_pos) if state is None else state
+    fi, ci = np.nonzero(active.T)  # (M,) the active (frame, chain) pairs, frame-major
+    m_pairs = len(fi)
+    # the transform above each chain's top: its parent's, or the base for a chain from a root
+    top = np.array([ch[0] for ch in chains])
+    top_parent = np.asarray(skeleton.parents, np.int64)[top]  # (C,)
+    base_lin, base_t, base_q = _base(skeleton, True)
+    from_root = (top_parent < 0)[ci]  # (M,)
+    tp = np.maximum(top_parent, 0)[ci]
+    p0 = np.where(from_root[:, None], base_t, pos_all[fi, tp])  # (M, 3)
+    l0 = np.where(from_root[:, None, None], base_lin, lin_all[fi, tp])  # (M, 3, 3)
+    g0 = np.where(from_root[:, None], base_q, qg_all[fi, tp])  # (M, 4), not renormalised
+    r0 = rot.q_to_r(g0)  # (M, 3, 3) the parent's rotation
+    sel = real[ci]  # (M, n)
+    cq = np.where(sel[..., None], q[fi[:, None], jj[ci]], rot.q_identity())  # (M, n, 4)
     if local_pos is not None:
-        ct = np.asarray(local_pos, np.float64)[:, jj]
+        ct = np.asarray(local_pos, np.float64)[fi[:, None], jj[ci]]
     else:
-        ct = np.broadcast_to(np.asarray(skeleton.offsets, np.float64)[jj], (f, nc, n, 3))
-    ct = np.where(real[None, :, :, None], ct, 0.0)
-    cs = np.where(real[:, :, None], np.asarray(skeleton.rest_scale, np.float64)[jj], 1.0)  # (C, n, 3)
+        ct = np.asarray(skeleton.offsets, np.float64)[jj[ci]]
+    ct = np.where(sel[..., None], ct, 0.0)  # (M, n, 3)
+    is_root = ji[ci] == 0  # (M, n); joint 0 takes root_pos
+    if is_root.any():
+        ct[is_root] = root_pos[fi[is_root.any(axis=1)]]
+    cs = np.where(real[:, :, None], np.asarray(skeleton.rest_scale, np.float64)[jj], 1.0)[ci]  # (M, n, 3)
+    unscaled = bool(np.all(cs[:, :-1] == 1.0)) and np.allclose(l0, r0, rtol=0.0, atol=1e-12)
 
     def place(cq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """World positions (F, C, n, 3) and rotations (F, C, n, 4) of the slots."""
-        m = rot.q_to_r(cq) * cs[:, :, None, :]  # (F, C, n, 3, 3)
-        cp, cg = np.empty((f, nc, n, 3)), np.empty((f, nc, n, 4))
-        pp, lp, gq = p0, l0, q0g
+        """World positions (M, n, 3) of the slots and the world rotations (M, n-1, 3, 3)
+        of the slots' parents."""
+        mr = rot.q_to_r(cq[:, :-1])  # (M, n-1, 3, 3); the end's own rotation moves nothing here
+        ms = mr if unscaled else mr * cs[:, :-1, None, :]
+        cp = np.empty((m_pairs, n, 3))
+        gp = np.empty((m_pairs, n - 1, 3, 3))
+        pp, lp, gr = p0, l0, r0
         for k in range(n):
-            cp[:, :, k] = pp + (lp @ ct[:, :, k, :, None])[..., 0]
-            lp = lp @ m[:, :, k]
-            cg[:, :, k] = gq = rot.q_mul(gq, cq[:, :, k])
-            pp = cp[:, :, k]
-        return cp, cg
+            cp[:, k] = pp = pp + (lp @ ct[:, k, :, None])[..., 0]
+            if k == n - 1:
+                break
+            gp[:, k] = gr
+            lp = lp @ ms[:, k]
+            gr = lp if unscaled else gr @ mr[:, k]
+        return cp, gp
 
-    cp, cg = place(cq)
-    g_end = rot.q_normalize(cg[:, :, -1])  # (F, C, 4)
+    cp, gp = place(cq)
+    g_end = rot.q_normalize(qg_all[fi, ji[ci, -1]])  # (M, 4) the end keeps this world rotation
     lengths = np.array([np.mean(np.sum(np.linalg.norm(np.diff(pos_all[active[c]][:, list(ch)], axis=1), axis=-1),
                                        axis=1)) if active[c].any() else 0.0 for c, ch in enumerate(chains)])  # (C,)
-    lam2 = (damping * np.maximum(lengths, 1e-9)) ** 2
-    eye = np.eye(3)
-    tgt = targets.transpose(1, 0, 2)  # (F, C, 3)
-    on = active.T[..., None]  # (F, C, 1)
+    lam2 = ((damping * np.maximum(lengths, 1e-9)) ** 2)[ci]  # (M,)
+    tgt = targets[ci, fi]  # (M, 3)
+    mover = sel[:, :-1, None]  # (M, n-1, 1) real joints that turn
     todo = active.any(axis=1)  # (C,) limbs still being solved
     for _ in range(iters):
-        r = np.where(on, tgt - cp[:, :, -1], 0.0)  # (F, C, 3)
-        todo &= np.max(np.linalg.norm(r, axis=-1), axis=0) > tol * lengths
+        r = tgt - cp[:, -1]  # (M, 3)
+        worst = np.zeros(nc)
+        np.maximum.at(worst, ci, np.linalg.norm(r, axis=-1))
+        todo &= worst > tol * lengths
         if not todo.any():
             break
-        arm = np.where(real[None, :, :-1, None], cp[:, :, -1:] - cp[:, :, :-1], 0.0)  # (F, C, n-1, 3)
-        jf = (-_skew(arm)).transpose(0, 1, 3, 2, 4).reshape(f, nc, 3, -1)  # (F, C, 3, 3(n-1))
-        a = jf @ jf.transpose(0, 1, 3, 2) + lam2[:, None, None] * eye
-        w = (jf.transpose(0, 1, 3, 2) @ np.linalg.solve(a, r[..., None]))[..., 0].reshape(f, nc, n - 1, 3)
-        gp = rot.q_normalize(np.concatenate([q0g[:, :, None], cg[:, :, :-2]], axis=2))  # (F, C, n-1, 4) parents
-        new = rot.q_mul(rot.q_conj(gp), rot.q_mul(rot.a_to_q(w), rot.q_mul(gp, cq[:, :, :-1])))
-        upd = (real[:, :-1] & todo[:, None])[None, :, :, None]  # (1, C, n-1, 1)
-        cq[:, :, :-1] = np.where(upd, new, cq[:, :, :-1])
-        cp, cg = place(cq)
-    cq[:, :, -1] = rot.q_mul(rot.q_conj(rot.q_normalize(cg[:, :, -2])), g_end)  # the end keeps its world rotation
+        arm = np.where(mover, cp[:, -1:] - cp[:, :-1], 0.0)  # (M, n-1, 3) lever arms
+        a = -np.einsum("mki,mkj->mij", arm, arm)  # J J^T + lam2 I, J = [-[a_1]x ... -[a_n-1]x]
+        a[:, [0, 1, 2], [0, 1, 2]] += (np.einsum("mki,mki->m", arm, arm) + lam2)[:, None]
+        y = np.linalg.solve(a, r[..., None])[..., 0]  # (M, 3)
+        w = np.cross(arm, y[:, None])  # (M, n-1, 3) = J^T y, world rotation vectors
+        w_par = np.einsum("mkji,mkj->mki", gp, w)  # in each joint's parent frame
+        new = rot.q_mul(rot.a_to_q(w_par), cq[:, :-1])
+        upd = todo[ci][:, None, None] & mover
+        cq[:, :-1] = np.where(upd, new, cq[:, :-1])
+        cp, gp = place(cq)
+    g = g0
+    for k in range(n - 1):  # the end's parent's world rotation, as fk_state multiplies it
+        g = rot.q_mul(g, cq[:, k])
+    cq[:, -1] = rot.q_mul(rot.q_conj(rot.q_normalize(g)), g_end)
     cq = rot.q_normalize(cq)
-    for c, ch in enumerate(chains):
-        idx = list(ch)
-        q[:, idx] = np.where(active[c][:, None, None], cq[:, c, n - len(ch):], q0[:, idx])
+    rows, cols = np.broadcast_to(fi[:, None], (m_pairs, n))[sel], ji[ci][sel]
+    q[rows, cols] = cq[sel]
     return q
 
 
