@@ -300,16 +300,17 @@ def chains_ik(skeleton, local_rot: np.ndarray, root_pos: np.ndarray, chains, tar
     cs = np.where(real[:, :, None], np.asarray(skeleton.rest_scale, np.float64)[jj], 1.0)[ci]  # (M, n, 3)
     unscaled = bool(np.all(cs[:, :-1] == 1.0)) and np.allclose(l0, r0, rtol=0.0, atol=1e-12)
 
-    def place(cq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """World positions (M, n, 3) of the slots and the world rotations (M, n-1, 3, 3)
-        of the slots' parents."""
-        mr = rot.q_to_r(cq[:, :-1])  # (M, n-1, 3, 3); the end's own rotation moves nothing here
-        ms = mr if unscaled else mr * cs[:, :-1, None, :]
-        cp = np.empty((m_pairs, n, 3))
-        gp = np.empty((m_pairs, n - 1, 3, 3))
-        pp, lp, gr = p0, l0, r0
+    def place(live: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """World positions (m, n, 3) of the slots of the pairs ``live`` and the world
+        rotations (m, n-1, 3, 3) of the slots' parents."""
+        mr = rot.q_to_r(cq[live, :-1])  # (m, n-1, 3, 3); the end's own rotation moves nothing here
+        ms = mr if unscaled else mr * cs[live, :-1, None, :]
+        t = ct[live]
+        cp = np.empty((len(live), n, 3))
+        gp = np.empty((len(live), n - 1, 3, 3))
+        pp, lp, gr = p0[live], l0[live], r0[live]
         for k in range(n):
-            cp[:, k] = pp = pp + (lp @ ct[:, k, :, None])[..., 0]
+            cp[:, k] = pp = pp + np.einsum("mij,mj->mi", lp, t[:, k])
             if k == n - 1:
                 break
             gp[:, k] = gr
@@ -317,7 +318,8 @@ def chains_ik(skeleton, local_rot: np.ndarray, root_pos: np.ndarray, chains, tar
             gr = lp if unscaled else gr @ mr[:, k]
         return cp, gp
 
-    cp, gp = place(cq)
+    live = np.arange(m_pairs)  # the pairs of the limbs still being solved
+    cp, gp = place(live)
     g_end = rot.q_normalize(qg_all[fi, ji[ci, -1]])  # (M, 4) the end keeps this world rotation
     lengths = np.array([np.mean(np.sum(np.linalg.norm(np.diff(pos_all[active[c]][:, list(ch)], axis=1), axis=-1),
                                        axis=1)) if active[c].any() else 0.0 for c, ch in enumerate(chains)])  # (C,)
@@ -326,22 +328,23 @@ def chains_ik(skeleton, local_rot: np.ndarray, root_pos: np.ndarray, chains, tar
     mover = sel[:, :-1, None]  # (M, n-1, 1) real joints that turn
     todo = active.any(axis=1)  # (C,) limbs still being solved
     for _ in range(iters):
-        r = tgt - cp[:, -1]  # (M, 3)
+        r = tgt[live] - cp[:, -1]  # (m, 3)
         worst = np.zeros(nc)
-        np.maximum.at(worst, ci, np.linalg.norm(r, axis=-1))
-        todo &= worst > tol * lengths
-        if not todo.any():
+        np.maximum.at(worst, ci[live], np.linalg.norm(r, axis=-1))
+        todo &= worst > tol * lengths  # a limb stops when every one of its frames is close
+        keep = todo[ci[live]]
+        if not keep.all():
+            live, r, cp, gp = live[keep], r[keep], cp[keep], gp[keep]
+        if not len(live):
             break
-        arm = np.where(mover, cp[:, -1:] - cp[:, :-1], 0.0)  # (M, n-1, 3) lever arms
-        a = -np.einsum("mki,mkj->mij", arm, arm)  # J J^T + lam2 I, J = [-[a_1]x ... -[a_n-1]x]
-        a[:, [0, 1, 2], [0, 1, 2]] += (np.einsum("mki,mki->m", arm, arm) + lam2)[:, None]
-        y = np.linalg.solve(a, r[..., None])[..., 0]  # (M, 3)
-        w = np.cross(arm, y[:, None])  # (M, n-1, 3) = J^T y, world rotation vectors
-        w_par = np.einsum("mkji,mkj->mki", gp, w)  # in each joint's parent frame
-        new = rot.q_mul(rot.a_to_q(w_par), cq[:, :-1])
-        upd = todo[ci][:, None, None] & mover
-        cq[:, :-1] = np.where(upd, new, cq[:, :-1])
-        cp, gp = place(cq)
+        arm = np.where(mover[live], cp[:, -1:] - cp[:, :-1], 0.0)  # (m, n-1, 3) lever arms
+        a = -(arm.transpose(0, 2, 1) @ arm)  # J J^T + lam2 I, J = [-[a_1]x ... -[a_n-1]x]
+        a[:, [0, 1, 2], [0, 1, 2]] += (np.einsum("mki,mki->m", arm, arm) + lam2[live])[:, None]
+        y = np.linalg.solve(a, r[..., None])[..., 0]  # (m, 3)
+        w = np.cross(arm, y[:, None])  # (m, n-1, 3) = J^T y, world rotation vectors (0 on padding)
+        w_par = (w[:, :, None, :] @ gp)[:, :, 0]  # (m, n-1, 3) in each joint's parent frame (gp^T w)
+        cq[live, :-1] = rot.q_mul(rot.a_to_q(w_par), cq[live, :-1])
+        cp, gp = place(live)
     g = g0
     for k in range(n - 1):  # the end's parent's world rotation, as fk_state multiplies it
         g = rot.q_mul(g, cq[:, k])
