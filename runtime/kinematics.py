@@ -300,17 +300,16 @@ def chains_ik(skeleton, local_rot: np.ndarray, root_pos: np.ndarray, chains, tar
     cs = np.where(real[:, :, None], np.asarray(skeleton.rest_scale, np.float64)[jj], 1.0)[ci]  # (M, n, 3)
     unscaled = bool(np.all(cs[:, :-1] == 1.0)) and np.allclose(l0, r0, rtol=0.0, atol=1e-12)
 
-    def place(live: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """World positions (m, n, 3) of the slots of the pairs ``live`` and the world
-        rotations (m, n-1, 3, 3) of the slots' parents."""
-        mr = rot.q_to_r(cq[live, :-1])  # (m, n-1, 3, 3); the end's own rotation moves nothing here
-        ms = mr if unscaled else mr * cs[live, :-1, None, :]
-        t = ct[live]
-        cp = np.empty((len(live), n, 3))
-        gp = np.empty((len(live), n - 1, 3, 3))
-        pp, lp, gr = p0[live], l0[live], r0[live]
+    def place(cq, p0, l0, r0, ct, cs) -> tuple[np.ndarray, np.ndarray]:
+        """World positions (m, n, 3) of the slots of m pairs and the world rotations
+        (m, n-1, 3, 3) of the slots' parents."""
+        mr = rot.q_to_r(cq[:, :-1])  # (m, n-1, 3, 3); the end's own rotation moves nothing here
+        ms = mr if unscaled else mr * cs[:, :-1, None, :]
+        cp = np.empty((len(cq), n, 3))
+        gp = np.empty((len(cq), n - 1, 3, 3))
+        pp, lp, gr = p0, l0, r0
         for k in range(n):
-            cp[:, k] = pp = pp + np.einsum("mij,mj->mi", lp, t[:, k])
+            cp[:, k] = pp = pp + np.einsum("mij,mj->mi", lp, ct[:, k])
             if k == n - 1:
                 break
             gp[:, k] = gr
@@ -318,8 +317,6 @@ def chains_ik(skeleton, local_rot: np.ndarray, root_pos: np.ndarray, chains, tar
             gr = lp if unscaled else gr @ mr[:, k]
         return cp, gp
 
-    live = np.arange(m_pairs)  # the pairs of the limbs still being solved
-    cp, gp = place(live)
     g_end = rot.q_normalize(qg_all[fi, ji[ci, -1]])  # (M, 4) the end keeps this world rotation
     lengths = np.array([np.mean(np.sum(np.linalg.norm(np.diff(pos_all[active[c]][:, list(ch)], axis=1), axis=-1),
                                        axis=1)) if active[c].any() else 0.0 for c, ch in enumerate(chains)])  # (C,)
@@ -327,24 +324,33 @@ def chains_ik(skeleton, local_rot: np.ndarray, root_pos: np.ndarray, chains, tar
     tgt = targets[ci, fi]  # (M, 3)
     mover = sel[:, :-1, None]  # (M, n-1, 1) real joints that turn
     todo = active.any(axis=1)  # (C,) limbs still being solved
+    # the pairs of the limbs still being solved, compacted when a limb stops (rows ``live``)
+    live, cq_all = np.arange(m_pairs), cq
+    batch = [cq, p0, l0, r0, ct, cs, tgt, lam2, mover, ci]
+    cp, gp = place(*batch[:6])
     for _ in range(iters):
-        r = tgt[live] - cp[:, -1]  # (m, 3)
+        r = batch[6] - cp[:, -1]  # (m, 3)
         worst = np.zeros(nc)
-        np.maximum.at(worst, ci[live], np.linalg.norm(r, axis=-1))
+        np.maximum.at(worst, batch[9], np.linalg.norm(r, axis=-1))
         todo &= worst > tol * lengths  # a limb stops when every one of its frames is close
-        keep = todo[ci[live]]
+        keep = todo[batch[9]]
         if not keep.all():
+            cq_all[live] = batch[0]
             live, r, cp, gp = live[keep], r[keep], cp[keep], gp[keep]
+            batch = [x[keep] for x in batch]
         if not len(live):
             break
-        arm = np.where(mover[live], cp[:, -1:] - cp[:, :-1], 0.0)  # (m, n-1, 3) lever arms
+        cq, lam2_m, mover_m = batch[0], batch[7], batch[8]
+        arm = np.where(mover_m, cp[:, -1:] - cp[:, :-1], 0.0)  # (m, n-1, 3) lever arms
         a = -(arm.transpose(0, 2, 1) @ arm)  # J J^T + lam2 I, J = [-[a_1]x ... -[a_n-1]x]
-        a[:, [0, 1, 2], [0, 1, 2]] += (np.einsum("mki,mki->m", arm, arm) + lam2[live])[:, None]
+        a[:, [0, 1, 2], [0, 1, 2]] += (np.einsum("mki,mki->m", arm, arm) + lam2_m)[:, None]
         y = np.linalg.solve(a, r[..., None])[..., 0]  # (m, 3)
         w = np.cross(arm, y[:, None])  # (m, n-1, 3) = J^T y, world rotation vectors (0 on padding)
         w_par = (w[:, :, None, :] @ gp)[:, :, 0]  # (m, n-1, 3) in each joint's parent frame (gp^T w)
-        cq[live, :-1] = rot.q_mul(rot.a_to_q(w_par), cq[live, :-1])
-        cp, gp = place(live)
+        cq[:, :-1] = rot.q_mul(rot.a_to_q(w_par), cq[:, :-1])
+        cp, gp = place(*batch[:6])
+    cq_all[live] = batch[0]
+    cq = cq_all
     g = g0
     for k in range(n - 1):  # the end's parent's world rotation, as fk_state multiplies it
         g = rot.q_mul(g, cq[:, k])
