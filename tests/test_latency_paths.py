@@ -109,3 +109,82 @@ def test_stylizer_is_the_stylize_path_and_caches_prompts():
     assert not np.allclose(a[0].local_rot, a[1].local_rot)
     st.generate(Prompt.text("a proud lion"), frames=24, steps=2)
     assert len(calls) == 2
+
+
+def _scaled_rig(rng, frames: int = 30):
+    """A generated skeleton whose chain 0-1-2-3 starts at the root, with non-unit rest
+    scales on it, a rotated and scaled base, a side branch 1-4-5, and animated joint
+    translations: the cases the bundles' characters do not have."""
+    from motions_runtime import rotations as rot
+    from motions_runtime.skeleton import Skeleton
+
+    base = np.eye(4)
+    base[:3, :3] = 1.7 * rot.q_to_r(rot.a_to_q(np.array([0.3, -0.4, 0.2])))
+    base[:3, 3] = [0.5, 0.1, -0.2]
+    sk = Skeleton(names=tuple(f"j{i}" for i in range(6)), parents=np.array([-1, 0, 1, 2, 1, 4]),
+                  offsets=np.array([[0, 1, 0], [0, -0.4, 0.1], [0.05, -0.45, 0], [0, -0.4, 0.05], [0.3, 0, 0],
+                                    [0.2, 0.1, 0]], float),
+                  rest_scale=np.array([[1, 1, 1], [1.2, 0.9, 1.1], [0.8, 1.0, 1.3], [1, 1, 1], [1, 1, 1], [1, 1, 1]],
+                                      float), base=base)
+    q = rot.q_normalize(rng.normal(0, 0.3, (frames, 6, 3)) @ np.eye(3, 4) + [0, 0, 0, 1])
+    root = rng.normal(0, 0.1, (frames, 3)) + [0, 1, 0]
+    lp = np.broadcast_to(sk.offsets, (frames, 6, 3)) + rng.normal(0, 0.02, (frames, 6, 3))
+    return sk, q, root, lp
+
+
+def test_chain_ik_from_the_root_with_scales_equals_the_reference():
+    rng = np.random.default_rng(1)
+    sk, q, root, lp = _scaled_rig(rng)
+    chain = (0, 1, 2, 3)
+    end = kinematics.fk(sk, q, root, local_pos=lp)[0][:, 3]
+    target = end + rng.normal(0, 0.15, end.shape)
+    got = kinematics.chain_ik(sk, q, root, chain, target, local_pos=lp)
+    want = ref.chain_ik(sk, q, root, chain, target, local_pos=lp)
+    assert np.abs(got - want).max() <= 1e-9
+    after = kinematics.fk(sk, got, root, local_pos=lp)[0][:, 3]
+    assert np.linalg.norm(after - target, axis=-1).mean() < 0.2 * np.linalg.norm(end - target, axis=-1).mean()
+    assert np.array_equal(got[:, 4:], q[:, 4:])  # the side branch keeps its locals
+
+
+def test_chains_ik_on_limbs_that_share_joints_solves_them_in_turn():
+    rng = np.random.default_rng(2)
+    sk, q, root, lp = _scaled_rig(rng)
+    chains = [(1, 2, 3), (0, 1, 4, 5)]  # both turn joint 1
+    f = len(q)
+    active = rng.random((2, f)) < 0.7
+    pos = kinematics.fk(sk, q, root, local_pos=lp)[0]
+    targets = np.stack([pos[:, ch[-1]] + rng.normal(0, 0.1, (f, 3)) for ch in chains])
+    want = np.array(q)
+    for c, ch in enumerate(chains):
+        on = active[c]
+        want[on] = ref.chain_ik(sk, want[on], root[on], ch, targets[c, on], local_pos=lp[on])
+    got = kinematics.chains_ik(sk, q, root, chains, targets, active, local_pos=lp)
+    assert np.abs(got - want).max() <= 1e-9
+    assert np.abs(got - q).max() > 1e-2
+
+
+def test_skeleton_cached_computes_once_per_skeleton_and_forgets_it():
+    import gc
+
+    from motions_runtime import contacts
+    from motions_runtime.skeleton import Skeleton
+
+    calls = []
+
+    @contacts.skeleton_cached
+    def joints_plus(sk, k):
+        calls.append(k)
+        return sk.num_joints + k
+
+    sk = read_gltf(CHARACTERS["wuson-walk"]).skeleton
+    assert joints_plus(sk, 1) == joints_plus(sk, 1) == sk.num_joints + 1
+    assert joints_plus(sk, 2) == sk.num_joints + 2
+    assert calls == [1, 2]
+    twin = Skeleton(sk.names, sk.parents, sk.offsets, sk.rest_rot, sk.rest_scale, sk.base, sk.unit)
+    joints_plus(twin, 1)  # another skeleton object: found again
+    assert calls == [1, 2, 1]
+    assert contacts.ground_joints(twin) == contacts.ground_joints.__wrapped__(twin) != ()
+    held = len(contacts._PER_SKELETON)
+    del twin
+    gc.collect()
+    assert len(contacts._PER_SKELETON) == held - 1
