@@ -7,7 +7,9 @@
   sampling, planting, writing the glb);
 - warm: ``stylizer.Stylizer`` on ``models/bundles/wuson-walk`` (denoiser with ORT intra-op 1),
   one clip per call after a first call, at 60 / 240 / 960 frames, with and without feet
-  planted (p50, p95 over the repeats), and the planting alone (``footplant.finish_clip``);
+  planted (p50, p95 over the repeats), the planting alone (``footplant.finish_clip``), and
+  one denoiser step through ONNX Runtime alone (times the bundle's steps: the floor of the
+  warm figure, since the sampler settings are the bundle's);
 - GenMM (``matching.genmm_clips``) on the Wuson's training clip, the same length and fps,
   in the same run.
 
@@ -68,6 +70,20 @@ def cold_cli(reps: int) -> dict:
     return _pct(ts)
 
 
+def denoiser_step(st, frames: int, reps: int) -> dict:
+    """One denoiser call of the Stylizer's session on a (1, frames, D) batch (random
+    features, the bundle's first style code shape), ``_pct`` of (wall, CPU) times."""
+    rng = np.random.default_rng(0)
+    feeds = {}
+    for spec in st.denoiser.inputs:
+        shape = [1 if d == "batch" else frames if d == "frames" else int(d) for d in spec.shape]
+        feeds[spec.name] = rng.standard_normal(shape).astype(spec.dtype)
+    feeds["s"] = np.full(feeds["s"].shape, 500.0, np.float32)
+    feeds["alpha"] = np.ones(feeds["alpha"].shape, np.float32)
+    st.denoiser.run(**feeds)
+    return _pct(_timed(lambda: st.denoiser.run(**feeds), reps))
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--frames", type=int, nargs="+", default=[60, 240, 960])
@@ -96,6 +112,7 @@ def main(argv: list[str] | None = None) -> int:
     prompt = Prompt.text(PROMPT)
     st.generate(prompt, frames=60)  # encodes the prompt (cached from here on), warms the session
     example = character.animations[st.manifest.character["animation"]]
+    steps = st.manifest.sampler_defaults.steps
     rows = []
     for f in args.frames:
         reps = max(2, args.reps if f <= 240 else args.reps // 2)
@@ -110,15 +127,19 @@ def main(argv: list[str] | None = None) -> int:
         genmm = _timed(lambda: genmm_clips(example, f, 1, 0, fps=st.fps), reps)
         g = genmm_clips(example, f, 1, 0, fps=st.fps)[0]
         genmm_planted = _timed(lambda: finish_clip(g), reps)
+        step = denoiser_step(st, f, 3 * reps)
         row = {"frames": f, "warm_no_plant": _pct(no_plant), "warm_planted": _pct(planted),
-               "plant_only": _pct(plant_only), "genmm": _pct(genmm), "genmm_plant": _pct(genmm_planted)}
+               "plant_only": _pct(plant_only), "denoiser_step": step, "steps": steps,
+               "denoiser_floor_cpu_s": steps * step["cpu_p50_s"],
+               "genmm": _pct(genmm), "genmm_plant": _pct(genmm_planted)}
         row["genmm_over_warm_planted"] = row["genmm"]["p50_s"] / row["warm_planted"]["p50_s"]
         rows.append(row)
         row["genmm_over_warm_planted_cpu"] = row["genmm"]["cpu_p50_s"] / row["warm_planted"]["cpu_p50_s"]
         print(f"{f:4d} frames: warm {row['warm_no_plant']['p50_s'] * 1e3:.0f} ms, planted "
               f"{row['warm_planted']['p50_s'] * 1e3:.0f} ms (p95 {row['warm_planted']['p95_s'] * 1e3:.0f}, CPU "
               f"{row['warm_planted']['cpu_p50_s'] * 1e3:.0f}), planting {row['plant_only']['p50_s'] * 1e3:.0f} ms "
-              f"(CPU {row['plant_only']['cpu_p50_s'] * 1e3:.0f}); GenMM {row['genmm']['p50_s'] * 1e3:.0f} ms "
+              f"(CPU {row['plant_only']['cpu_p50_s'] * 1e3:.0f}), {steps} denoiser steps alone "
+              f"{row['denoiser_floor_cpu_s'] * 1e3:.0f} (CPU); GenMM {row['genmm']['p50_s'] * 1e3:.0f} ms "
               f"(CPU {row['genmm']['cpu_p50_s'] * 1e3:.0f}; {row['genmm_over_warm_planted']:.2f}x)", flush=True)
     res["warm"] = rows
     res["load_avg_start"] = list(load0)
