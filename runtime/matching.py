@@ -55,7 +55,7 @@ The engine (``motions-runtime stylize`` when no bundle fits the character, or wi
 
 numpy only (no torch); one clip of a few hundred frames takes well under a second on one
 core (docs/evaluation.md, "GenMM on its own"; "Matching engine (no training)" there times the
-whole engine on every bundled character: 0.2-1.1 s per clip).
+whole engine on every bundled character: 0.2-0.8 s per clip on 2026-12-22).
 """
 
 from __future__ import annotations
