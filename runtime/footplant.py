@@ -235,7 +235,8 @@ def plant_feet(motion: Motion, *, root_motion: RootMotion | str = RootMotion.KEE
         raise MotionsError("plant_feet needs unscaled leg joints (glTF node scale 1)")
     feet = tuple(ch[-1] for ch in chains)
     legs = _leg_lengths(sk, chains)
-    pos0 = motion.positions()
+    lp0 = motion.local_translations() if motion.translated else None
+    pos0, *turns = fk_state(sk, motion.local_rot, motion.root_pos, local_pos=lp0)
     if ground is not None:
         low = pos0[:, list(feet), 1].min(axis=0)
         ground = np.minimum([ground.get(c, low[k]) for k, c in enumerate(feet)], low)
@@ -243,10 +244,12 @@ def plant_feet(motion: Motion, *, root_motion: RootMotion | str = RootMotion.KEE
     travel = contact_travel(motion, feet, c0, positions=pos0, ground=ground)
     planted = add_travel(motion, travel)
     contact = np.zeros((f, len(feet)), bool)
-    for _ in range(passes):
+    for i in range(passes):
         moving = planted
         lp = moving.local_translations() if moving.translated else None
-        state = fk_state(sk, moving.local_rot, moving.root_pos, local_pos=lp)  # the IK starts from it too
+        # the IK starts from this state too; the first round's clip is the input moved by
+        # the travel, whose joints turn as the input's do
+        state = fk_state(sk, moving.local_rot, moving.root_pos, local_pos=lp, rotations=turns if i == 0 else None)
         pos = state[0]
         steps = clean_contacts(foot_contacts(moving, feet, height_tol, speed_tol, ground=ground, positions=pos),
                                min_frames=min_frames)  # (F, K)

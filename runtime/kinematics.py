@@ -74,11 +74,16 @@ def _translations(skeleton, root_pos: np.ndarray, lead: tuple[int, ...], local_p
 
 
 def fk_state(skeleton, local_rot: np.ndarray, root_pos: np.ndarray, world: bool = True,
-             local_pos: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+             local_pos: np.ndarray | None = None,
+             rotations: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``fk`` with everything it accumulates, for solvers that start from part of the tree
     (``chains_ik``).
 
-    Args: as ``fk``. Returns:
+    Args: as ``fk``; ``rotations``: ``(rotations, linear maps)`` of an ``fk_state`` of the
+    same ``local_rot`` and ``world`` (they do not depend on the translations): only the
+    positions are placed, as the full call places them (e.g. a clip whose root was moved).
+
+    Returns:
         positions (..., J, 3), rotations (..., J, 4) (not renormalised: ``fk`` normalises
         them) and the linear maps (..., J, 3, 3) (rotation times scale) of every joint.
     """
@@ -87,21 +92,27 @@ def fk_state(skeleton, local_rot: np.ndarray, root_pos: np.ndarray, world: bool 
     lead = local_rot.shape[:-2]
     j = skeleton.num_joints
     pos = np.zeros(lead + (j, 3))
-    qg = np.zeros(lead + (j, 4))
-    lin = np.zeros(lead + (j, 3, 3))  # accumulated rotation * scale, for scaled hierarchies
     base_lin, base_t, base_q = _base(skeleton, world)
     t = _translations(skeleton, root_pos, lead, local_pos)  # (..., J, 3)
-    m_local = rot.q_to_r(local_rot) * np.asarray(skeleton.rest_scale, np.float64)[:, None, :]  # (..., J, 3, 3)
+    placed = rotations is not None
+    if placed:
+        qg, lin = rotations
+    else:
+        qg = np.zeros(lead + (j, 4))
+        lin = np.zeros(lead + (j, 3, 3))  # accumulated rotation * scale, for scaled hierarchies
+        m_local = rot.q_to_r(local_rot) * np.asarray(skeleton.rest_scale, np.float64)[:, None, :]  # (..., J, 3, 3)
     for idx, par in depth_levels(skeleton):
         if par[0] < 0:  # the roots
             pos[..., idx, :] = t[..., idx, :] @ base_lin.T + base_t
-            lin[..., idx, :, :] = base_lin @ m_local[..., idx, :, :]
-            qg[..., idx, :] = rot.q_mul(base_q, local_rot[..., idx, :])
+            if not placed:
+                lin[..., idx, :, :] = base_lin @ m_local[..., idx, :, :]
+                qg[..., idx, :] = rot.q_mul(base_q, local_rot[..., idx, :])
         else:
             lp = lin[..., par, :, :]  # (..., n, 3, 3)
             pos[..., idx, :] = pos[..., par, :] + (lp @ t[..., idx, :, None])[..., 0]
-            lin[..., idx, :, :] = lp @ m_local[..., idx, :, :]
-            qg[..., idx, :] = rot.q_mul(qg[..., par, :], local_rot[..., idx, :])
+            if not placed:
+                lin[..., idx, :, :] = lp @ m_local[..., idx, :, :]
+                qg[..., idx, :] = rot.q_mul(qg[..., par, :], local_rot[..., idx, :])
     return pos, qg, lin
 
 
@@ -322,7 +333,7 @@ def chains_ik(skeleton, local_rot: np.ndarray, root_pos: np.ndarray, chains, tar
                                        axis=1)) if active[c].any() else 0.0 for c, ch in enumerate(chains)])  # (C,)
     lam2 = ((damping * np.maximum(lengths, 1e-9)) ** 2)[ci]  # (M,)
     tgt = targets[ci, fi]  # (M, 3)
-    mover = sel[:, :-1, None]  # (M, n-1, 1) real joints that turn
+    mover = sel[:, :-1, None].astype(np.float64)  # (M, n-1, 1) 1 for the real joints that turn
     todo = active.any(axis=1)  # (C,) limbs still being solved
     # the pairs of the limbs still being solved, compacted when a limb stops (rows ``live``)
     live, cq_all = np.arange(m_pairs), cq
@@ -341,12 +352,12 @@ def chains_ik(skeleton, local_rot: np.ndarray, root_pos: np.ndarray, chains, tar
         if not len(live):
             break
         cq, lam2_m, mover_m = batch[0], batch[7], batch[8]
-        arm = np.where(mover_m, cp[:, -1:] - cp[:, :-1], 0.0)  # (m, n-1, 3) lever arms
+        arm = (cp[:, -1:] - cp[:, :-1]) * mover_m  # (m, n-1, 3) lever arms, 0 on padding
         a = -(arm.transpose(0, 2, 1) @ arm)  # J J^T + lam2 I, J = [-[a_1]x ... -[a_n-1]x]
         a[:, [0, 1, 2], [0, 1, 2]] += (np.einsum("mki,mki->m", arm, arm) + lam2_m)[:, None]
         y = np.linalg.solve(a, r[..., None])[..., 0]  # (m, 3)
         w = np.cross(arm, y[:, None])  # (m, n-1, 3) = J^T y, world rotation vectors (0 on padding)
-        w_par = (w[:, :, None, :] @ gp)[:, :, 0]  # (m, n-1, 3) in each joint's parent frame (gp^T w)
+        w_par = np.einsum("mkji,mkj->mki", gp, w)  # (m, n-1, 3) in each joint's parent frame (gp^T w)
         cq[:, :-1] = rot.q_mul(rot.a_to_q(w_par), cq[:, :-1])
         cp, gp = place(*batch[:6])
     cq_all[live] = batch[0]

@@ -42,6 +42,16 @@ def test_batched_fk_equals_the_per_joint_fk(clip):
         assert np.abs(q1 - q0).max() <= 1e-12
 
 
+def test_fk_state_with_the_rotations_given_places_a_moved_root_exactly(clip):
+    lp = clip.local_translations() if clip.translated else None
+    _, qg, lin = kinematics.fk_state(clip.skeleton, clip.local_rot, clip.root_pos, local_pos=lp)
+    moved = clip.root_pos + np.linspace(0.0, 3.0, clip.num_frames)[:, None] * [1.0, 0.0, -0.5]
+    full = kinematics.fk_state(clip.skeleton, clip.local_rot, moved, local_pos=lp)
+    again = kinematics.fk_state(clip.skeleton, clip.local_rot, moved, local_pos=lp, rotations=(qg, lin))
+    for a, b in zip(full, again):
+        assert np.array_equal(a, b)
+
+
 @pytest.mark.parametrize("mode", ["keep", "bake", "in-place"])
 def test_planted_feet_equal_the_reference(clip, mode):
     new = footplant.plant_feet(clip, root_motion=mode)
