@@ -68,6 +68,10 @@ def _parser() -> argparse.ArgumentParser:
                         "of the bundle's training clip, partly noised (keeps its rhythm; docs/notebook.md)")
     s.add_argument("--strength", type=float, default=None,
                    help="with --init matching: how far the variation is noised, in (0, 1] (default 0.5)")
+    s.add_argument("--motion-traits", choices=["transfer", "nearest"], default="transfer",
+                   help="matching engine, --style-motion: carry the clip's own measured traits onto a biped "
+                        "(transfer, default; needs a bank with a trait table: --bundle of a non-commercial bundle) "
+                        "or take the style its lookup reached (nearest)")
     s.add_argument("--seed", type=int, default=0, help="random seed (same seed, same output bytes; default 0)")
     s.add_argument("--variations", type=int, default=1, help="how many clips to add (default 1)")
     s.add_argument("--name", default=None, help="animation base name; clips are NAME_0, NAME_1, ... "
@@ -213,7 +217,7 @@ def _stylize_in_scope(args) -> int:
                           plant_feet=args.plant_feet, root_motion=args.root_motion, loop=args.loop,
                           on_style=lambda code: _print_style(prompt, code), engine=args.engine, clip=args.clip,
                           on_engine=lambda choice: print(choice.describe(), flush=True), init=args.init,
-                          strength=args.strength)
+                          strength=args.strength, motion_traits=args.motion_traits)
     finally:
         for bar in bars:
             bar.close()

@@ -42,7 +42,10 @@ The engine (``motions-runtime stylize`` when no bundle fits the character, or wi
    text, image and video through the shipped encoders, motion through the style encoder)
    and the lookup in the style bank of a shipped bundle whose every style has a profile
    (:func:`style_bank_bundle`: the permissive bank); the heaviest style of the lookup
-   (``LookupReport.styles[0]``) is the profile;
+   (``LookupReport.styles[0]``) is the profile; a motion prompt, with a bank that has a
+   trait table (the non-commercial bundles') and a biped character, carries its own
+   measured traits instead: the profile fitted so that the clip changes as the prompt
+   differs from the normal takes (:func:`prompt_style`, ``style_profiles.transfer_profile``);
 3. the profile is applied to the example in the character's own body parts
    (``char_styles.stylize_character`` at intensity ``alpha``), once;
 4. GenMM makes ``variations`` clips of ``frames`` frames of the styled example, variation
@@ -77,8 +80,8 @@ from motions_runtime.motion import Motion
 
 log = logging.getLogger(__name__)
 
-__all__ = ["CLIP_WORDS", "ENGINES", "GenMMError", "MatchingStyle", "gait_phase", "genmm_clips", "genmm_generate",
-           "is_loop", "match_and_blend",
+__all__ = ["CLIP_WORDS", "ENGINES", "GenMMError", "MEASURED_STYLE", "MOTION_TRAITS", "MatchingStyle", "gait_phase",
+           "genmm_clips", "genmm_generate", "is_loop", "match_and_blend", "transfer_style",
            "matching_motions", "nearest_patch_distance", "pick_clip", "prompt_style", "pyramid_lengths",
            "resample_time", "style_bank_bundle"]
 
@@ -416,15 +419,28 @@ class MatchingStyle:
     code: object  # prompt_encoding.StyleCode
     bank: Path
     profile: object = None  # char_styles.StyleProfile from the bank's style_profiles.json, or None: PROFILES[style]
+    transfer: object = None  # style_profiles.TraitTransfer: a motion prompt's own traits, carried over
+
+
+#: How the matching engine turns a motion prompt into a profile (``stylize --motion-traits``):
+#: "transfer" fits one to the prompt's own measured traits against the normal takes of the
+#: bank's trait table, on the character's clip (``style_profiles.transfer_profile``), where the
+#: bank has a table and the character is a biped; "nearest" takes the profile of the style
+#: the lookup reached (the labelled style the traits recognise, else the style encoder's).
+MOTION_TRAITS = ("transfer", "nearest")
+#: the profile name of a transferred motion prompt
+MEASURED_STYLE = "measured"
 
 
 def prompt_style(prompt, encoders_dir: str | os.PathLike | None = None, *, bank_dir: str | os.PathLike | None = None,
-                 optimization=None) -> MatchingStyle:
+                 optimization=None, example: Motion | None = None, motion_traits: str = "transfer") -> MatchingStyle:
     """A prompt (``prompt_encoding.Prompt``: text, image, video or motion) → the profile
     the engine applies (module docstring, step 2).
 
     ``bank_dir``: the bundle whose bank to use (default :func:`style_bank_bundle`); it is
-    verified (sha256 of every file) before any graph is loaded.
+    verified (sha256 of every file) before any graph is loaded. ``example``: the character's
+    clip; with ``motion_traits="transfer"`` (:data:`MOTION_TRAITS`) a motion prompt's own
+    measured traits become the profile (:data:`MEASURED_STYLE`), fitted on it.
 
     Raises:
         GenMMError: the bank has a style without a profile, or no style at all was reached;
@@ -435,10 +451,16 @@ def prompt_style(prompt, encoders_dir: str | os.PathLike | None = None, *, bank_
     from motions_runtime.onnx_session import Optimization
     from motions_runtime.prompt_encoding import PromptEncoder
 
+    if motion_traits not in MOTION_TRAITS:
+        raise GenMMError(f"motion_traits must be one of {list(MOTION_TRAITS)}, got {motion_traits!r}")
     path = Path(bank_dir) if bank_dir is not None else style_bank_bundle()
     manifest = verify_bundle(path)
-    code = PromptEncoder(manifest, encoders_dir,
-                         optimization=Optimization.ALL if optimization is None else optimization).encode(prompt)
+    encoder = PromptEncoder(manifest, encoders_dir, optimization=Optimization.ALL if optimization is None else optimization)
+    code = encoder.encode(prompt)
+    if motion_traits == "transfer" and example is not None and code.traits is not None:
+        carried = transfer_style(code, encoder.bank.traits, example, path)
+        if carried is not None:
+            return carried
     ranked = [s for s, _ in (code.report.styles if code.report is not None else ())]
     if not ranked:
         raise GenMMError(f"{path}: the prompt {prompt.describe()} reached no style of the bank")
@@ -456,6 +478,31 @@ def prompt_style(prompt, encoders_dir: str | os.PathLike | None = None, *, bank_
     log.info("matching engine: %s -> profile %r%s (bank %s)", prompt.describe(), ranked[0],
              " (fitted to real mocap)" if ranked[0] in fitted else "", path)
     return MatchingStyle(ranked[0], code, path, fitted.get(ranked[0]))
+
+
+def transfer_style(code, table, example: Motion, bank: Path) -> MatchingStyle | None:
+    """The :data:`MEASURED_STYLE` of a motion prompt's ``code`` (``prompt_encoding.StyleCode``
+    with ``traits``) on ``example`` with ``table`` (``style_bank.TraitTable``) of the ``bank``
+    bundle (:func:`prompt_style`), or None where
+    its traits cannot be carried: no trait table in the bank, or a character that is not a
+    biped (a quadruped's torso and hands are not a person's; the lookup's style stands)."""
+    from motions_runtime.char_styles import character_frame
+    from motions_runtime.style_profiles import transfer_profile
+
+    if table is None:
+        return None
+    if character_frame(example.skeleton).standing_arms:
+        log.info("matching engine: a motion prompt's traits are carried onto bipeds only; %r stands on its arms, "
+                 "so the lookup's style is used", example.name)
+        return None
+    try:
+        t = transfer_profile(code.traits, table, example.resample(CANONICAL_FPS))
+    except MotionsError as e:
+        log.info("matching engine: the motion prompt's traits are not carried over (%s)", e)
+        return None
+    log.info("matching engine: the motion prompt's traits against the normal %s takes: %s; fitted %s "
+             "(residual %.2f SD)", t.content, t.describe(top=8), t.profile, t.residual)
+    return MatchingStyle(MEASURED_STYLE, code, bank, t.profile, transfer=t)
 
 
 def matching_motions(example: Motion, style: str, *, frames: int, variations: int, seed: int,

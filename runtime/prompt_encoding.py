@@ -135,6 +135,7 @@ class StyleCode:
     z: np.ndarray | None = None
     nearest: tuple[tuple[str, float], ...] = field(default=())
     report: LookupReport | None = None
+    traits: np.ndarray | None = None  # a motion prompt's measured traits (style_traits.TRAIT_NAMES), if any
 
     def __post_init__(self) -> None:
         for name in ("f_p", "mu", "sigma"):
@@ -340,9 +341,11 @@ class PromptEncoder:
             log.info("%s: nearest bank styles %s (match %.2f%s)", path, report.describe(), report.match,
                      ", weak" if report.weak else "")
         table = self.bank.traits
+        measured = None
         if table is not None:
             try:
-                found = table.report(traits(canon).vector())
+                measured = traits(canon).vector()
+                found = table.report(measured)
             except MotionsError as e:  # no legs / zero height: the encoder's code stands
                 log.info("%s: no traits measured (%s)", path, e)
                 found = None
@@ -354,8 +357,8 @@ class PromptEncoder:
                 report = replace(found, match=match, weak_below=WEAK_MOTION_MATCH, typical=TYPICAL_MOTION_MATCH)
                 log.info("%s: recognised by its traits as %s (%.2f SD from the nearest labelled takes)", path,
                          report.describe(), report.distance)
-                return StyleCode(f_p, mu, sigma, z=z, report=report)
-        return StyleCode(out["f_p"][0], out["mu"][0], out["sigma"][0], report=report)
+                return StyleCode(f_p, mu, sigma, z=z, report=report, traits=measured)
+        return StyleCode(out["f_p"][0], out["mu"][0], out["sigma"][0], report=report, traits=measured)
 
     def _report(self, z: np.ndarray, **bounds: float) -> LookupReport:
         sb = self.manifest.style_bank

@@ -18,9 +18,12 @@ from typing import Sequence
 
 import numpy as np
 
+from motions_runtime import rotations as rot
 from motions_runtime.char_styles import StyleProfile, stylize_character
 from motions_runtime.errors import FormatError, MotionsError
+from motions_runtime.kinematics import fk
 from motions_runtime.motion import Motion
+from motions_runtime.skeleton import Skeleton
 from motions_runtime.style_traits import traits
 
 log = logging.getLogger(__name__)
@@ -50,6 +53,41 @@ def _field(p: StyleProfile, k: str) -> float:
 #: so its effect on ``hip_bounce`` is nearly quadratic at 0: a wide step sees its secant.
 _STEPS = {"tempo": 0.05, "amp_arms": 0.1, "amp_legs": 0.1, "amp_torso": 0.2, "torso_pitch": 4.0,
           "head_pitch": 4.0, "arm_raise": 6.0, "bounce": 0.02, "stride": 0.1}
+
+
+def fitting_form(motion: Motion) -> Motion:
+    """The take as ``stylize_character`` needs it, with the same world joint positions:
+
+    - a static joint 0 (constant rotation and translation) whose only child is the animated
+      pelvis (Bandai-Namco's ``joint_Root`` above ``Hips``) is folded into that child, so
+      the root translation is the pelvis's and ``stride`` acts on it;
+    - the rest pose becomes the clip's mean pose (per joint, the normalised mean of the
+      hemisphere-aligned local rotations), so the character's rest directions
+      (``char_styles.character_frame``) are those of a standing body.
+    """
+    sk = motion.skeleton
+    q, p = np.asarray(motion.local_rot), np.asarray(motion.root_pos)
+    kids = sk.children(0)
+    if (len(sk.roots) == 1 and len(kids) == 1 and kids[0] in motion.translated and np.ptp(q[:, 0], axis=0).max() < 1e-9
+            and np.ptp(p, axis=0).max() < 1e-9):
+        c = kids[0]
+        lp = motion.local_translations()
+        pos, grot = fk(sk, q, p, world=False, local_pos=lp)
+        keep = list(range(1, sk.num_joints))                            # new index = old - 1
+        parents = np.array([-1 if j == c else int(sk.parents[j]) - 1 for j in keep])
+        sk2 = Skeleton(tuple(sk.names[j] for j in keep), parents, sk.offsets[keep], sk.rest_rot[keep],
+                       sk.rest_scale[keep], sk.base, sk.unit)
+        q2 = np.array(q[:, keep])
+        q2[:, 0] = grot[:, c]
+        old = [j for j in motion.translated if j != c]
+        jp = lp[:, old] if old else None
+        motion = Motion(sk2, q2, pos[:, c], motion.fps, motion.name, tuple(j - 1 for j in old), jp)
+        sk, q = sk2, q2
+    mean = rot.q_normalize(rot.q_continuous(q, axis=0).mean(axis=0))       # (J, 4)
+    offsets = np.array(sk.offsets)
+    offsets[0] = motion.root_pos[0]
+    rest = Skeleton(sk.names, sk.parents, offsets, mean, sk.rest_scale, sk.base, sk.unit)
+    return motion.replace(skeleton=rest)
 
 
 def profile_change(sources: Sequence[Motion], profile: StyleProfile, name: str = "fitted") -> np.ndarray:
@@ -155,3 +193,59 @@ def read_profiles(path: str | os.PathLike) -> dict[str, StyleProfile]:
     except MotionsError as e:
         raise FormatError(p, str(e)) from None
     return {s: dataclasses.replace(f, standing=standing_posture(f)) for s, f in fitted.items()}
+
+
+# --------------------------------------------------------------------------- a motion prompt's own traits
+#: Gauss-Newton rounds of :func:`transfer_profile` (a profile per motion prompt, at run time).
+TRANSFER_ROUNDS = 3
+
+
+@dataclasses.dataclass(frozen=True)
+class TraitTransfer:
+    """A motion prompt's measured change carried onto a character (:func:`transfer_profile`):
+    ``profile`` the fitted ``StyleProfile`` (with its quadruped posture), ``content`` the
+    labelled content whose normal takes the prompt was compared with, ``target`` (T,) the
+    prompt's traits minus theirs, ``reached`` (T,) what the profile does to the reference
+    clip, ``scale`` (T,) the table's per-trait SD, ``residual`` |reached − target| in it."""
+
+    profile: StyleProfile
+    content: str
+    target: np.ndarray
+    reached: np.ndarray
+    scale: np.ndarray
+    residual: float
+
+    def describe(self, top: int = 3) -> str:
+        """The ``top`` largest changes asked for, e.g. ``torso_pitch +2.1 SD, cadence +1.3 SD``."""
+        from motions_runtime.style_traits import TRAIT_NAMES
+
+        sd = self.target / self.scale
+        order = np.argsort(-np.abs(sd))[:top]
+        return ", ".join(f"{TRAIT_NAMES[i]} {sd[i]:+.1f} SD" for i in order)
+
+
+def transfer_profile(prompt_traits: np.ndarray, table, reference: Motion, *, neutral: str = "normal",
+                     rounds: int = TRANSFER_ROUNDS) -> TraitTransfer:
+    """The profile that makes ``reference`` (a biped clip: the character's own, in any rest
+    pose) change as the prompt differs from a normal take: the prompt's traits (T,) minus
+    the mean traits of ``table``'s (``style_bank.TraitTable``) ``neutral`` takes of the
+    content nearest to the prompt, fitted by :func:`fit_profile` on ``fitting_form(reference)``
+    in the table's per-trait SD. What a prompt of a style nobody labelled does, it asks of the
+    character (docs/evaluation.md, "Motion prompts by their traits").
+
+    Raises:
+        MotionsError: the table has no ``neutral`` takes, or the reference has no traits
+            (no legs or torso: ``style_traits.traits``).
+    """
+    t = np.asarray(prompt_traits, np.float64).reshape(-1)
+    rows = [i for i, s in enumerate(table.styles) if s == neutral]
+    if not rows:
+        raise MotionsError(f"trait table: no {neutral!r} takes to compare a motion prompt with")
+    d = table.distances(t)
+    k = rows[int(np.argmin(d[rows]))]
+    target = t - table.mean[k]
+    ref = fitting_form(reference)
+    profile, residual = fit_profile([ref], target, table.scale, rounds=rounds)
+    reached = profile_change([ref], profile)
+    profile = dataclasses.replace(profile, standing=standing_posture(profile))
+    return TraitTransfer(profile, table.contents[k], target, reached, np.asarray(table.scale, np.float64), residual)

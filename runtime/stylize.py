@@ -118,6 +118,7 @@ class EngineChoice:
     clip: str | None = None
     style: str | None = None
     fallback: bool = False
+    detail: str | None = None  # a motion prompt's carried traits (matching.MEASURED_STYLE)
 
     def describe(self) -> str:
         """The one line the CLI prints."""
@@ -125,8 +126,10 @@ class EngineChoice:
             return f"engine: diffusion (trained bundle {self.bundle.name if self.bundle else '?'})"
         why = "no trained bundle fits this character" if self.fallback else "as asked"
         bank = f", styles of {self.bundle.name}'s bank" if self.bundle is not None and not self.fallback else ""
-        return (f"engine: matching ({why}; GenMM variations of its clip {self.clip!r} in the {self.style!r} "
-                f"profile{bank}, no training); to train its diffusion model: {self.train}")
+        profile = (f"the style prompt's own measured traits ({self.detail})" if self.detail is not None
+                   else f"the {self.style!r} profile")
+        return (f"engine: matching ({why}; GenMM variations of its clip {self.clip!r} in {profile}{bank}, "
+                f"no training); to train its diffusion model: {self.train}")
 
 
 # --------------------------------------------------------------------------- bundles
@@ -474,7 +477,7 @@ def stylize(character_path: str | os.PathLike, bundle_dir: str | os.PathLike | N
             root_motion: str = "keep", loop: bool = False,
             on_style: Callable[[StyleCode], None] | None = None, engine: str = "auto", clip: str | None = None,
             on_engine: Callable[[EngineChoice], None] | None = None, init: str = "noise",
-            strength: float | None = None) -> list[Motion]:
+            strength: float | None = None, motion_traits: str = "transfer") -> list[Motion]:
     """Stylize a character with a prompt (module docstring).
 
     ``init`` / ``strength``: how the diffusion engine's chains start (``stylizer.Stylizer.generate``:
@@ -519,6 +522,9 @@ def stylize(character_path: str | os.PathLike, bundle_dir: str | os.PathLike | N
         clip: the character's clip the matching engine varies (default
             ``matching.pick_clip``'s).
         on_engine: called once with the :class:`EngineChoice` before any clip is made.
+        motion_traits: how the matching engine reads a motion prompt (``matching.MOTION_TRAITS``):
+            "transfer" carries its own measured traits onto a biped character (with a bank
+            that has a trait table), "nearest" takes the style its lookup reached.
 
     Returns:
         ``variations`` Motions on the character's skeleton at the bundle's fps (matching:
@@ -568,7 +574,7 @@ def stylize(character_path: str | os.PathLike, bundle_dir: str | os.PathLike | N
                                  variations=variations, seed=seed, alpha=alpha, in_place=in_place,
                                  encoders_dir=encoders_dir, optimization=optimization, plant_feet=plant_feet,
                                  mode=mode, clip=clip, on_style=on_style, on_engine=on_engine,
-                                 fallback=engine == "fallback", bank_dir=bundle_dir)
+                                 fallback=engine == "fallback", bank_dir=bundle_dir, motion_traits=motion_traits)
     if clip is not None:
         raise StylizeError("a clip is chosen by the matching engine only (a bundle was trained on its own)")
     manifest = _resolve_bundle(character, character_path, bundle_dir, expect_bundle_sha256)
@@ -608,7 +614,7 @@ def _stylize_matching(character, character_path: Path, prompt: Prompt, *, frames
                       encoders_dir: str | os.PathLike | None, optimization: Optimization, plant_feet: bool,
                       mode: RootMotion, clip: str | None, on_style: Callable[[StyleCode], None] | None,
                       on_engine: Callable[[EngineChoice], None] | None, fallback: bool,
-                      bank_dir: str | os.PathLike | None = None) -> list[Motion]:
+                      bank_dir: str | os.PathLike | None = None, motion_traits: str = "transfer") -> list[Motion]:
     """The matching engine's path of :func:`stylize` (``motions_runtime.matching``); its
     styles come from ``bank_dir``'s bank and fitted profiles (``--engine matching --bundle``),
     else from the permissive bank (``matching.style_bank_bundle``)."""
@@ -632,10 +638,12 @@ def _stylize_matching(character, character_path: Path, prompt: Prompt, *, frames
                            f"{4 * limits.MAX_OUTPUT_FRAMES} frames in one batch (docs/reliability.md)")
     # --engine matching --bundle B: B's bank (and its fitted profiles); else the permissive bank
     style = matching.prompt_style(prompt, encoders_dir, optimization=optimization,
-                                  bank_dir=bank_dir)
+                                  bank_dir=bank_dir, example=example, motion_traits=motion_traits)
     if on_engine is not None:
+        t = style.transfer
+        detail = None if t is None else f"{t.describe()} against the normal {t.content} takes"
         on_engine(EngineChoice("matching", style.bank, train_commands(character_path, example.name),
-                               clip=example.name, style=style.style, fallback=fallback))
+                               clip=example.name, style=style.style, fallback=fallback, detail=detail))
     if on_style is not None:
         on_style(style.code)
     base = default_name(prompt)

@@ -40,17 +40,14 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-from motions_runtime import rotations as rot
 from motions_runtime.errors import FormatError, MotionsError
 from motions_runtime.formats.bvh import read_bvh
-from motions_runtime.kinematics import fk
 from motions_runtime.motion import Motion
 from motions_runtime.paths import project_path, shared_data_dir
-from motions_runtime.skeleton import Skeleton
 from motions_runtime.style_traits import TRAIT_NAMES, traits
 
 from motions_runtime.style_profiles import (FIT_FIELDS, PROFILES_FORMAT, STANDING_POSTURE_GAIN, _field,  # noqa: F401
-                                            _profile, fit_profile, profile_change, profile_from_dict,
+                                            _profile, fit_profile, fitting_form, profile_change, profile_from_dict,
                                             profile_to_dict, read_profiles, standing_posture)
 from motions_training.char_styles import StyleProfile, stylize_character
 
@@ -230,41 +227,6 @@ def rank_of_style(ours: np.ndarray, real_by_style: dict[str, np.ndarray], scale:
 
 
 # --------------------------------------------------------------------------- fitting
-def fitting_form(motion: Motion) -> Motion:
-    """The take as ``stylize_character`` needs it, with the same world joint positions:
-
-    - a static joint 0 (constant rotation and translation) whose only child is the animated
-      pelvis (Bandai-Namco's ``joint_Root`` above ``Hips``) is folded into that child, so
-      the root translation is the pelvis's and ``stride`` acts on it;
-    - the rest pose becomes the clip's mean pose (per joint, the normalised mean of the
-      hemisphere-aligned local rotations), so the character's rest directions
-      (``char_styles.character_frame``) are those of a standing body.
-    """
-    sk = motion.skeleton
-    q, p = np.asarray(motion.local_rot), np.asarray(motion.root_pos)
-    kids = sk.children(0)
-    if (len(sk.roots) == 1 and len(kids) == 1 and kids[0] in motion.translated and np.ptp(q[:, 0], axis=0).max() < 1e-9
-            and np.ptp(p, axis=0).max() < 1e-9):
-        c = kids[0]
-        lp = motion.local_translations()
-        pos, grot = fk(sk, q, p, world=False, local_pos=lp)
-        keep = list(range(1, sk.num_joints))                            # new index = old - 1
-        parents = np.array([-1 if j == c else int(sk.parents[j]) - 1 for j in keep])
-        sk2 = Skeleton(tuple(sk.names[j] for j in keep), parents, sk.offsets[keep], sk.rest_rot[keep],
-                       sk.rest_scale[keep], sk.base, sk.unit)
-        q2 = np.array(q[:, keep])
-        q2[:, 0] = grot[:, c]
-        old = [j for j in motion.translated if j != c]
-        jp = lp[:, old] if old else None
-        motion = Motion(sk2, q2, pos[:, c], motion.fps, motion.name, tuple(j - 1 for j in old), jp)
-        sk, q = sk2, q2
-    mean = rot.q_normalize(rot.q_continuous(q, axis=0).mean(axis=0))       # (J, 4)
-    offsets = np.array(sk.offsets)
-    offsets[0] = motion.root_pos[0]
-    rest = Skeleton(sk.names, sk.parents, offsets, mean, sk.rest_scale, sk.base, sk.unit)
-    return motion.replace(skeleton=rest)
-
-
 def real_profiles(path: str | os.PathLike | None = None) -> dict[str, StyleProfile]:
     """The profiles fitted to the real styles (style -> ``StyleProfile``), read from
     ``PROFILES_FILE`` (derived from CC BY-NC 4.0 data: non-commercial), each with its

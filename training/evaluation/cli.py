@@ -106,6 +106,9 @@ def real_style_main(argv: list[str]) -> int:
                     help="also measure the bundle's denoiser started from matching-engine variations of its training "
                          "clip (stylize --init matching); repeat for several")
     ap.add_argument("--seeds", type=int, default=4, help="variations per prompt (default 4)")
+    ap.add_argument("--motion-traits", choices=["transfer", "nearest"], default="transfer",
+                    help="matching rows: a motion prompt carries its own measured traits (transfer, stylize's "
+                         "default) or takes the style its lookup reached (nearest)")
     ap.add_argument("--styles", nargs="+", default=None, choices=R.SCORED_STYLES, help="default: all six")
     ap.add_argument("--frames", type=int, default=None, help="output length (default: the bundle's)")
     ap.add_argument("--steps", type=int, default=None, help="sampler steps (default: the bundle's)")
@@ -129,7 +132,8 @@ def real_style_main(argv: list[str]) -> int:
                  + [R.parse_bundle_arg(b, "matching-init") for b in args.matching_init])
         cfg = R.SectionConfig(seeds=args.seeds, styles=tuple(args.styles or R.SCORED_STYLES), frames=args.frames,
                               steps=args.steps, plant_feet=not args.no_plant_feet,
-                              retrieval_contents=args.retrieval_contents and tuple(args.retrieval_contents))
+                              retrieval_contents=args.retrieval_contents and tuple(args.retrieval_contents),
+                              motion_traits=args.motion_traits)
         bar = tqdm(desc="real styles", unit="prompt", dynamic_ncols=True, disable=None)
 
         def progress(done: int, total: int) -> None:

@@ -54,7 +54,7 @@ import numpy as np
 
 from motions_runtime.errors import FormatError, MotionsError
 from motions_runtime.motion import Motion
-from motions_runtime.prompt_encoding import Prompt, PromptEncoder, StyleCode
+from motions_runtime.prompt_encoding import Prompt, PromptEncoder, PromptKind, StyleCode
 from motions_runtime.style_traits import TRAIT_NAMES, traits
 
 from motions_training.real_styles import (NEAREST_PROFILE, NEUTRAL_STYLE, RealChange, StyleRecord, default_folder,
@@ -127,6 +127,8 @@ class SectionConfig:
         plant_feet: finish clips with planted feet, as ``motions-runtime stylize`` does.
         retrieval_contents: contents of the held-out takes used as retrieval prompts (None: all).
         sheets: write the contact sheets.
+        motion_traits: how the matching engine reads motion prompts
+            (``matching.MOTION_TRAITS``; "transfer", stylize's default, or "nearest").
     """
 
     seeds: int = 4
@@ -136,8 +138,13 @@ class SectionConfig:
     plant_feet: bool = True
     retrieval_contents: tuple[str, ...] | None = None
     sheets: bool = True
+    motion_traits: str = "transfer"
 
     def __post_init__(self) -> None:
+        from motions_runtime.matching import MOTION_TRAITS
+
+        if self.motion_traits not in MOTION_TRAITS:
+            raise RealStyleSectionError(f"motion_traits must be one of {list(MOTION_TRAITS)}, got {self.motion_traits!r}")
         bad = [s for s in self.styles if s not in SCORED_STYLES]
         if bad or not self.styles:
             raise RealStyleSectionError(f"styles must be some of {list(SCORED_STYLES)}, got {list(self.styles)}")
@@ -245,6 +252,19 @@ class _MatchingSampler(_Sampler):
         if any(x in REAL_STYLES for x in self.encoder.bank.styles):
             self.profiles.update(real_profiles())
         self.frames = cfg.frames or 2 * int(self.manifest.character.get("source_frames") or self.source.num_frames)
+        self.motion_traits, self.spec_path, self._carried_cache = cfg.motion_traits, spec.path, {}
+
+    def _carried(self, prompt: Prompt, code: StyleCode):
+        """``matching.MatchingStyle`` of a motion prompt's carried traits (``stylize
+        --motion-traits transfer``, cached per prompt), or None (a text prompt, no trait
+        table, a quadruped, or ``SectionConfig.motion_traits == "nearest"``)."""
+        from motions_runtime.matching import transfer_style
+
+        if self.motion_traits != "transfer" or prompt.kind is not PromptKind.MOTION or code.traits is None:
+            return None
+        if prompt not in self._carried_cache:
+            self._carried_cache[prompt] = transfer_style(code, self.encoder.bank.traits, self.source, self.spec_path)
+        return self._carried_cache[prompt]
 
     def sample(self, prompt: Prompt) -> list[Motion]:
         from motions_runtime.footplant import RootMotion, finish_clip
@@ -254,7 +274,10 @@ class _MatchingSampler(_Sampler):
         code = self.code(prompt)
         style = code.report.styles[0][0] if code.report is not None and code.report.styles else NEUTRAL_STYLE
         profile = self.profiles.get(style)
-        if style == NEUTRAL_STYLE or profile is None:       # normal (the source's own style) or no profile
+        carried = self._carried(prompt, code)
+        if carried is not None:                             # a motion prompt's own traits (stylize's default)
+            style, profile, intensity = carried.style, carried.profile, 1.0
+        elif style == NEUTRAL_STYLE or profile is None:     # normal (the source's own style) or no profile
             style, profile, intensity = "neutral", None, 0.0
         else:
             intensity = 1.0
@@ -488,6 +511,14 @@ def _yes(p: bool) -> str:
     return "pass" if p else "**fail**"
 
 
+def _motion_traits_note(how: str) -> str:
+    if how == "transfer":
+        return ("each take carries its own measured traits, a profile fitted on the training clip to the take's "
+                "traits minus the normal takes' (`--motion-traits transfer`, stylize's default; where the bank has "
+                "a trait table and the character is a biped)")
+    return "the profile of the style the take's lookup reached (`--motion-traits nearest`)"
+
+
 def section_markdown(res: dict) -> str:
     """The ``## Real styles`` section of ``results.md`` from ``res`` (``results.json``'s
     ``real_style``, header fields included)."""
@@ -505,7 +536,8 @@ def section_markdown(res: dict) -> str:
          f"prompts and seeds of traits(output) − traits(source), the source being the bundle's training clip; a "
          f"style scores the cosine of ours with its real change and the rank of that cosine among the six styles' "
          f"(1 = nearest the right style). Text prompts: the style's first training phrase and its held-out "
-         f"paraphrases; motion prompts: its held-out walk takes as `--style-motion` reads them. Retrieval: is a "
+         f"paraphrases; motion prompts: its held-out walk takes as `--style-motion` reads them (the matching rows: "
+         f"{_motion_traits_note(res['config'].get('motion_traits', 'nearest'))}). Retrieval: is a "
          f"held-out take's (or paraphrase's) style the top-1 style of the prompt's lookup report (only the real "
          f"styles are read from a bank that has them; an operator bank hits on the operator the real style "
          f"replaces or stands nearest to: elderly→old, exhausted→sad, active→energetic, youthful→bouncy, "
