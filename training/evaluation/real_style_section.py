@@ -571,23 +571,29 @@ def section_markdown(res: dict) -> str:
                      f"{mo.get('cosine', float('nan')):.2f} | {mo.get('rank', '–')} | "
                      + ", ".join(f"{k} {real[k]:+.1f}" for k in top) + " | "
                      + ", ".join(f"{k} {t['ours_sd'][k]:+.1f}" for k in top) + " |")
-        L += ["", "Per prompt (cosine / rank): " + "; ".join(
-            f"{style}: " + ", ".join(f"{p!r} {v['cosine']:.2f}/{v['rank']}" for p, v in t["per_prompt"].items())
-            for style, t in b["text"].items()) + ".", ""]
+        missed = [f"{p!r} ({style}) {v['cosine']:.2f}/{v['rank']}" for style, t in b["text"].items()
+                  for p, v in t["per_prompt"].items() if v["rank"] != 1]
+        L += ["", "Text prompts not ranked first (cosine / rank; every prompt is in results.json): "
+              + ("; ".join(missed) if missed else "none") + ".", ""]
         L += ["Neutral: " + "; ".join(f"{p!r} largest change {v['max_sd']:.2f} SD ({v['worst']}, "
                                       f"{'within' if v['within'] else 'outside'})" for p, v in b["neutral"].items())
               + ".", ""]
         mr, tr = b["retrieval"]["motion"], b["retrieval"]["text"]
         contents = sorted({t["content"] for t in mr["takes"]})
+        missing = sorted({t["style"] for t in mr["takes"] if not t["hit"]})
         L += [f"Retrieval: {mr['hits']} of {mr['total']} held-out takes reach their style (top-1 style of the "
-              f"lookup report per take; – none):", "",
-              "| style | hits | " + " | ".join(contents) + " |", "|---|---|" + "---|" * len(contents)]
-        for style in sorted({t["style"] for t in mr["takes"]}):
-            mine = [t for t in mr["takes"] if t["style"] == style]
-            cells = [", ".join(str(t["reached"] or "–") for t in mine if t["content"] == c) for c in contents]
-            L.append(f"| {style} | {sum(t['hit'] for t in mine)}/{len(mine)} | " + " | ".join(cells) + " |")
-        L += ["", f"Held-out paraphrases: {tr['phrases_hit']} of {tr['phrases']} reach their style ("
-              + "; ".join(f"{d['text']!r} → {d['reached'] or '–'}" for d in tr["detail"]) + ").", ""]
+              f"lookup report per take" + ("; the styles with a miss, what each take reached, – none):" if missing
+                                           else ")."), ""]
+        if missing:
+            L += ["| style | hits | " + " | ".join(contents) + " |", "|---|---|" + "---|" * len(contents)]
+            for style in missing:
+                mine = [t for t in mr["takes"] if t["style"] == style]
+                cells = [", ".join(str(t["reached"] or "–") for t in mine if t["content"] == c) for c in contents]
+                L.append(f"| {style} | {sum(t['hit'] for t in mine)}/{len(mine)} | " + " | ".join(cells) + " |")
+            L.append("")
+        wrong = [d for d in tr["detail"] if not d["hit"]]
+        L += [f"Held-out paraphrases: {tr['phrases_hit']} of {tr['phrases']} reach their style; the others: "
+              + ("; ".join(f"{d['text']!r} → {d['reached'] or '–'}" for d in wrong) if wrong else "none") + ".", ""]
         for style, png in b["sheets"].items():
             L += [f"{style}: ![{name} {style}]({png})", ""]
     return "\n".join(L).rstrip() + "\n"
