@@ -3,7 +3,7 @@
     motions-train style --out RUN [--config cpu|paper|tiny] [--steps N] [--data DIR ...] [--resume]
     motions-train style-eval RUN [--doc docs/style-embedding.md]
     motions-train character CHAR --out RUN [--bundle BUNDLE] [--animation NAME] [--style-model RUN]
-                  [--config cpu|paper|tiny] [--steps N] [--resume]
+                  [--config cpu|paper|tiny] [--steps N] [--init-from MODEL ...] [--max-cpu-minutes M] [--resume]
                                      train (and with --bundle export) a character; prints progress, the
                                      clip it chose, a quick motion probe and the stylize command
     motions-train sample RUN (--style TEXT | --style-motion FILE) -o OUT.glb|OUT.bvh [--frames N] [--variations N]
@@ -121,6 +121,13 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--batch", type=int, default=None)
     c.add_argument("--seed", type=int, default=0)
     c.add_argument("--max-minutes", type=float, default=None, help="wall-clock budget: stop and save when spent")
+    c.add_argument("--max-cpu-minutes", type=float, default=None,
+                   help="CPU-time budget of the training loop (every thread): stop and save when spent")
+    c.add_argument("--snapshot-cpu-minutes", type=float, nargs="+", default=None, metavar="M",
+                   help="also save the EMA weights as RUN/snap-cpuM.safetensors at M CPU minutes (learning curves)")
+    c.add_argument("--init-from", type=Path, action="append", default=None, metavar="MODEL",
+                   help="warm start: copy the shared (not per-skeleton) tensors of another character's trained "
+                        "model.safetensors of the same preset; repeat for their element-wise mean")
     c.add_argument("--no-tet", action="store_true", help="ablation: no topology-encoded tokens")
     c.add_argument("--no-gcl", action="store_true", help="ablation: TETs without the graph convolution")
     c.add_argument("--clip-style", action="store_true", help="ablation: MotionCLIP-style, no f_p in the decoder keys")
@@ -335,6 +342,9 @@ def _cmd_character(args, argv) -> int:
         style_path = recorded
         cfg = CharacterTrainConfig.from_dict(info["train"] | ({"steps": args.steps} if args.steps else {}))
         src = info["source"]
+        init_from = [paths.project_path(p) for p in info.get("init_from", [])]
+        if args.init_from:
+            raise CharacterTrainError(f"{run}: --init-from starts a run; --resume continues it from its checkpoint")
         if bundle is None and info.get("bundle"):
             bundle = paths.project_path(info["bundle"])  # re-export where the run was shipped
         motion = load_motion(paths.project_path(src["file"]), src["animation"])
@@ -349,6 +359,10 @@ def _cmd_character(args, argv) -> int:
             over["batch"] = args.batch
         if args.max_minutes is not None:
             over["max_minutes"] = args.max_minutes
+        if args.max_cpu_minutes is not None:
+            over["max_cpu_minutes"] = args.max_cpu_minutes
+        if args.snapshot_cpu_minutes is not None:
+            over["snapshot_cpu_minutes"] = args.snapshot_cpu_minutes
         if args.nu_tr is not None:
             over["nu_tr"] = args.nu_tr
         if args.resize is not None:
@@ -365,6 +379,10 @@ def _cmd_character(args, argv) -> int:
         if args.canonical:
             src["canonical"] = True
         motion = choice.motion
+        init_from = list(args.init_from or [])
+        for p in init_from:
+            if not p.is_file():
+                raise CharacterTrainError(f"{p}: --init-from needs a trained model.safetensors; no such file")
     if bundle is not None:
         _check_bundle_target(bundle, replace=args.resume)  # before any training
     if src.get("canonical"):
@@ -388,11 +406,14 @@ def _cmd_character(args, argv) -> int:
               "command": "motions-train " + shlex.join(argv or sys.argv[1:])}
     if bundle is not None:
         config["bundle"] = _portable(bundle)
+    if init_from:
+        config["init_from"] = [_portable(p) for p in init_from]
     RunWriter(run, dist, log=False).write_config(config)
     progress = TrainProgress(f"training {Path(src['file']).stem}", cfg.steps, every=max(1, min(100, cfg.steps // 20)),
                              tty=None if dist.main else False)
     try:
-        final = train_character(run, motion, style_path, cfg, source=src, resume=args.resume, progress=progress)
+        final = train_character(run, motion, style_path, cfg, source=src, resume=args.resume, init_from=init_from,
+                                progress=progress)
     finally:
         progress.close()
     print(f"wrote {final} ({progress.cpu_minutes():.1f} CPU min)")

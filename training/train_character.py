@@ -35,6 +35,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
+import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Callable
@@ -72,7 +73,7 @@ log = logging.getLogger(__name__)
 LEGACY_TRAIN_FIELDS: dict[str, object] = {
     "nu_amp": 0.0, "nu_vel": 0.0, "cyclic": False, "nu_foot": 0.0,
     "root_weight": 1.0, "foot_weighting": "uniform", "foot_grad": "all", "style_set": "operators",
-    "qna_window": None, "qna_blocks": None,
+    "qna_window": None, "qna_blocks": None, "max_cpu_minutes": None, "snapshot_cpu_minutes": (),
 }
 
 
@@ -124,8 +125,17 @@ class CharacterTrainConfig:
     checkpoint_every: int = 250
     log_every: int = 25
     max_minutes: float | None = None  # stop (and save) when the wall-clock budget is spent
+    # stop (and save) when the loop's process CPU time (time.process_time, every thread) is spent
+    max_cpu_minutes: float | None = None
+    # also save the EMA weights as snap-cpu{M}.safetensors when the loop's CPU time passes M minutes
+    snapshot_cpu_minutes: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "snapshot_cpu_minutes", tuple(float(m) for m in self.snapshot_cpu_minutes))
+        if any(not (np.isfinite(m) and m > 0) for m in self.snapshot_cpu_minutes):
+            raise MotionsError(f"snapshot_cpu_minutes must be positive numbers, got {list(self.snapshot_cpu_minutes)}")
+        if self.max_cpu_minutes is not None and not (np.isfinite(self.max_cpu_minutes) and self.max_cpu_minutes > 0):
+            raise MotionsError(f"max_cpu_minutes must be a positive number, got {self.max_cpu_minutes}")
         if self.style_set not in STYLE_SETS:
             raise MotionsError(f"style_set must be one of {STYLE_SETS}, got {self.style_set!r}")
         if self.style_target not in STYLE_TARGETS:
@@ -693,6 +703,77 @@ def load_character_model(path: Path, style_model: StyleModel) -> tuple[TSDModel,
     return model, ck
 
 
+def snapshot_name(cpu_minutes: float) -> str:
+    """The file of the EMA weights saved at ``cpu_minutes`` of training CPU time."""
+    return f"snap-cpu{cpu_minutes:g}.safetensors"
+
+
+# ----------------------------------------------------------------------------- warm start
+#: The TSD model's per-skeleton tensors: names, or prefixes ending in "." (``TSDModel``): the
+#: character's TET tokens and graph, the per-joint heads and detail head, the QnA encoder's
+#: input projection and the root net's first and last layers (over ``char_dim``). Their
+#: shapes follow the skeleton; a warm start (:func:`warm_start`) leaves them as initialised.
+PER_SKELETON: tuple[str, ...] = ("decoder.tet.tokens", "decoder.tet.gcl.adjacency", "decoder.heads.", "detail.",
+                                 "encoder.in_proj.", "root_net.convs.0.")
+
+
+def is_per_skeleton(name: str, config: TSDConfig) -> bool:
+    """Whether the tensor ``name`` of a TSD model of ``config`` belongs to its skeleton
+    (:data:`PER_SKELETON`, plus the root net's last layer, ``root_net.convs.{L-1}``)."""
+    names = PER_SKELETON + (f"root_net.convs.{config.root_conv_layers - 1}.",)
+    return any(name == p or (p.endswith(".") and name.startswith(p)) for p in names)
+
+
+def shared_tensor_names(model: TSDModel) -> list[str]:
+    """The trained tensors every skeleton's model of one preset has alike (QnA blocks, time
+    embeddings, decoder layers, GCL linear, style conditioning): the trainable parameters
+    that are not :func:`is_per_skeleton`. The frozen D and the prompt bank's reference
+    statistics (buffers) are not among them."""
+    return [n for n, p in model.named_parameters() if p.requires_grad and not is_per_skeleton(n, model.config)]
+
+
+def warm_start(model: TSDModel, sources: list[Path]) -> dict[str, list[str]]:
+    """Copy into ``model`` the shared tensors (:func:`shared_tensor_names`) of the trained
+    character checkpoints ``sources`` (``model.safetensors`` of other characters, format
+    ``motions-tsd/2``): one source's values, or the element-wise mean over several. The
+    per-skeleton tensors keep their fresh initialisation.
+
+    Raises:
+        CharacterTrainError: naming the file, for a checkpoint that is not a TSD model, or
+            whose shared tensors do not match the model's names and shapes (another preset
+            or ablation).
+
+    Returns:
+        ``{"copied": names, "fresh": the trainable names left as initialised}``.
+    """
+    if not sources:
+        raise CharacterTrainError("warm start: no checkpoint given")
+    names = shared_tensor_names(model)
+    own = dict(model.named_parameters())
+    total = {n: torch.zeros_like(own[n], dtype=torch.float64) for n in names}
+    for path in sources:
+        _, config, _, state = read_safetensors(Path(path), (TSD_FORMAT,))
+        theirs = {n for n in state if not n.startswith("canonical.") and not is_per_skeleton(n, TSDConfig.from_dict(config))
+                  and n not in ("style_mu_ref", "style_sigma_ref")}
+        missing, extra = sorted(set(names) - theirs), sorted(theirs - set(names))
+        bad = [n for n in names if n in state and tuple(state[n].shape) != tuple(own[n].shape)]
+        if missing or extra or bad:
+            what = (f"shape {tuple(state[bad[0]].shape)} of {bad[0]} where this run has {tuple(own[bad[0]].shape)}"
+                    if bad else f"missing {missing[:2]}, unexpected {extra[:2]}")
+            raise CharacterTrainError(f"{path}: not a model of this run's size (dim {model.config.dim}, "
+                                      f"{model.config.qna.blocks} QnA blocks): {what}")
+        for n in names:
+            total[n] += state[n].to(torch.float64)
+    with torch.no_grad():
+        for n in names:
+            own[n].copy_((total[n] / len(sources)).to(own[n].dtype))
+    fresh = [n for n, p in model.named_parameters() if p.requires_grad and n not in set(names)]
+    log.info("warm start from %s: %d shared tensors copied%s; %d per-skeleton tensors left fresh: %s",
+             ", ".join(str(p) for p in sources), len(names), " (their mean)" if len(sources) > 1 else "", len(fresh),
+             ", ".join(fresh))
+    return {"copied": names, "fresh": fresh}
+
+
 def _check_clip(frames: int, fps: float) -> None:
     if frames < MIN_FRAMES:
         raise CharacterTrainError(f"the clip has {frames} frames at {fps:g} fps; at least {MIN_FRAMES} are needed")
@@ -778,8 +859,19 @@ def _paper_objective(cfg: CharacterTrainConfig, prompts: PromptSet, style_model:
 
 def train_character(run: Path, motion: Motion, style_model_path: Path, cfg: CharacterTrainConfig, *,
                     prompts: PromptSet | None = None, source: dict | None = None, resume: bool = False,
+                    init_from: Path | str | list[Path | str] | tuple = (),
                     progress: Callable[[int, int, dict], None] | None = None) -> Path:
     """Train (or resume) a character's TSD model in ``run``; returns ``model.safetensors``.
+
+    ``init_from``: trained models of other characters (``model.safetensors``) to warm-start
+    from (:func:`warm_start`: their shared tensors, the mean of several; the per-skeleton
+    ones fresh); recorded in the checkpoints' header (``init_from``). A resumed run
+    continues from its checkpoint and ignores it.
+
+    ``cfg.max_cpu_minutes`` stops the loop when its process CPU time is spent, and
+    ``cfg.snapshot_cpu_minutes`` saves the EMA weights as ``snap-cpu{M:g}.safetensors``
+    when it passes each M (the clock of ``log.jsonl``'s ``cpu``: the run writer's, made
+    just before the loop; a resumed run's clock starts again at 0).
 
     Under ``torchrun`` every process trains on its share of the global batch
     ``cfg.batch`` (:class:`motions_training.loop.Dist`) and rank 0 writes the run.
@@ -807,15 +899,20 @@ def train_character(run: Path, motion: Motion, style_model_path: Path, cfg: Char
     ckpt = run / "checkpoint.safetensors"
     step = 0
     rng = np.random.default_rng(cfg.seed)
+    init_from = [Path(p) for p in ([init_from] if isinstance(init_from, (str, Path)) else init_from)]
     if resume and ckpt.exists():
         model, prev = load_character_model(ckpt, style_model)
         step = prev.step
         rng = np.random.default_rng([cfg.seed, step])
+        if init_from:
+            log.info("resuming from %s: the warm start (init_from) was applied when the run began", ckpt)
     else:
         tsd = tsd_config(cfg.model, sk.num_joints, canonical_dim=style_model.decoder.config.dim,
                          **cfg.tsd_overrides(layout))
         model = TSDModel(tsd, sk.adjacency(), style_model.decoder)
         model.set_style_reference(prompts.bank.mu.mean(0), prompts.bank.sigma.mean(0))
+        if init_from:
+            warm_start(model, init_from)
     stepper = L.Stepper(model, model.trainable_parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay,
                         warmup=cfg.warmup, steps=cfg.steps, ema=cfg.ema)
     if resume:
@@ -840,19 +937,33 @@ def train_character(run: Path, motion: Motion, style_model_path: Path, cfg: Char
     writer = L.RunWriter(run, dist)
     budget = L.TimeBudget(cfg.max_minutes, dist)
     sl = dist.share(cfg.batch)
+    provenance = {"init_from": [str(p) for p in init_from]} if init_from else {}
+    # CPU minutes since the writer was made (log.jsonl's clock) → the snapshots still to save
+    snaps = sorted(m for m in cfg.snapshot_cpu_minutes if not (run / snapshot_name(m)).exists())
     model.train()
 
     def _checkpoint(step: int) -> bool:
-        """Save when due; True when the time budget is spent (the loop stops)."""
-        out_of_time = budget.spent()
+        """Save when due; True when the wall-clock or CPU budget is spent (the loop stops)."""
+        cpu_min = (time.process_time() - writer.cpu0) / 60            # rank 0's decides (Dist.agree)
+        out_of_cpu = dist.agree(cfg.max_cpu_minutes is not None and cpu_min >= cfg.max_cpu_minutes)
+        out_of_time = budget.spent() or out_of_cpu
+        ck = dataclasses.replace(header, step=step)
+        while snaps and dist.agree(cpu_min >= snaps[0]):
+            writer.save_tensors(snapshot_name(snaps[0]), _tensors(model, stepper.ema),
+                                L.checkpoint_meta(TSD_FORMAT, model.config.to_dict(),
+                                                  ck.to_extra(ema=cfg.ema, cpu_minutes=round(cpu_min, 3), **provenance)))
+            log.info("step %d: %.2f CPU minutes, saved %s", step, cpu_min, snapshot_name(snaps.pop(0)))
         if step % cfg.checkpoint_every == 0 or step == cfg.steps or out_of_time:
-            ck = dataclasses.replace(header, step=step)
             writer.save_tensors(ckpt.name, _tensors(model, None),
-                                L.checkpoint_meta(TSD_FORMAT, model.config.to_dict(), ck.to_extra()))
+                                L.checkpoint_meta(TSD_FORMAT, model.config.to_dict(), ck.to_extra(**provenance)))
             writer.save_tensors("model.safetensors", _tensors(model, stepper.ema),
-                                L.checkpoint_meta(TSD_FORMAT, model.config.to_dict(), ck.to_extra(ema=cfg.ema)))
+                                L.checkpoint_meta(TSD_FORMAT, model.config.to_dict(),
+                                                  ck.to_extra(ema=cfg.ema, **provenance)))
             writer.save_optimizer(stepper.opt)
-        if out_of_time:
+        if out_of_cpu:
+            log.warning("stopping at step %d of %d: the %.1f-CPU-minute budget is spent", step, cfg.steps,
+                        cfg.max_cpu_minutes)
+        elif out_of_time:
             log.warning("stopping at step %d of %d: the %.1f-minute budget is spent", step, cfg.steps,
                         cfg.max_minutes)
         return out_of_time
