@@ -28,8 +28,9 @@ wanted 0.6–1.5 would fall out of it by its own small undershoot):
   an arm that stands on the ground (a quadruped's foreleg) takes ``STANDING_ARM_POSTURE``
   of both, so that it still carries the body;
 - ``stride``: the root's horizontal travel is scaled; ``bounce`` / ``sway``: a vertical
-  bob at twice the gait frequency / a slow lateral sway of the root, in character lengths,
-  with a torso roll (``roll``, degrees) in phase;
+  bob at twice the gait frequency, in step with the clip's own bob (:func:`_bob`) / a slow
+  lateral sway of the root, in character lengths, with a torso roll (``roll``, degrees) in
+  phase;
 - ``hold``: stepped timing (every pose held ``hold`` frames), ``limp``: the right leg's
   swing shrinks by that fraction;
 - ``ear_pitch`` / ``ear_droop`` (degrees): each ear (``CharacterFrame.ears``) turns about
@@ -323,6 +324,23 @@ def gait_period(motion: Motion) -> float:
     return float(lags[peaks[0]]) if peaks else float(f)
 
 
+#: A root whose height swings less than this (character lengths, peak to peak) at the step
+#: rate has no bob of its own to fall in step with (the Wuson's and the horse's walks).
+OWN_BOB_MIN = 0.005
+
+
+def _bob(motion: Motion, ph: np.ndarray, up: np.ndarray) -> np.ndarray:
+    """The added bob (F,) in [0, 1], two per cycle of phase ``ph``, in step with the clip's
+    own: its peaks where the root's world height, at the step rate (the cycle's second
+    harmonic), peaks; a root that does not bob gets ``0.5 - 0.5 cos 2ph``. Out of step, a
+    bounce would cancel the walk's own bob instead of adding to it."""
+    h = motion.positions()[:, 0] @ up / character_length(motion.skeleton)
+    c = np.sum((h - h.mean()) * np.exp(-2j * ph))
+    amp = 4.0 * abs(c) / max(len(h), 1)                                 # peak to peak of that harmonic
+    shift = -float(np.angle(c)) if amp >= OWN_BOB_MIN else np.pi     # h ~ cos(2ph - shift)
+    return 0.5 + 0.5 * np.cos(2 * ph - shift)
+
+
 def _scale_about_mean(q: np.ndarray, factor: float) -> np.ndarray:
     """(F, 4) rotations with their axis-angle deviation from the chordal mean scaled."""
     sign = np.where(np.sum(q * q[:1], -1, keepdims=True) < 0, -1.0, 1.0)
@@ -483,7 +501,7 @@ def stylize_character(motion: Motion, style: str, intensity: float = 1.0, frame:
     # through the base's rotation when there is one
     base = np.eye(3) if sk.base is None else np.linalg.inv(np.asarray(sk.base, np.float64)[:3, :3])
     if p.bounce:
-        r = r + np.outer(p.bounce * i * unit * (0.5 - 0.5 * np.cos(2 * ph)), base @ fr.up)
+        r = r + np.outer(p.bounce * i * unit * _bob(motion, ph, fr.up), base @ fr.up)
     if p.sway:
         t = np.arange(f) / motion.fps
         lat = p.sway * i * unit * (np.sin(2 * np.pi * 0.35 * t) + 0.4 * np.sin(2 * np.pi * 0.21 * t + 1.3))

@@ -285,3 +285,27 @@ def test_the_ears_and_what_zombie_and_old_do_to_them(which, ears, request):
             else:
                 out_dir = fr.left * np.sign((pos[j] - pos[0]) @ fr.left)
                 assert moved @ (out_dir - fr.up) > 0.15
+
+
+def test_bounce_falls_in_step_with_the_clips_own_bob():
+    """The 0 A.D. spearman's walk bobs (its hip rises and falls twice a stride): a bounce added
+    at an arbitrary phase cancelled part of it (hip bounce -0.3 SD with the exhausted profile's
+    2.3 % of a character length); in step it adds to it. A root that does not bob (the horse)
+    gets the bob as before."""
+    import dataclasses
+
+    from motions_runtime.char_styles import StyleProfile, _bob, gait_period, stylize_character
+    from motions_runtime.features import character_length
+    from motions_runtime.formats import load_motion
+
+    def bob(m):   # the root's peak-to-peak height at the step rate, in character lengths
+        h = m.positions()[:, 0, 1] / character_length(m.skeleton)
+        ph = 2 * np.pi * np.arange(m.num_frames) / gait_period(m)
+        return 4 * abs(np.sum((h - h.mean()) * np.exp(-2j * ph))) / len(h)
+
+    walk = load_motion(REPO / "data/characters/zeroad/human_male_spearman.glb", "walk").resample(30.0)
+    p = dataclasses.replace(StyleProfile(), bounce=0.02)
+    assert bob(stylize_character(walk, "bouncing", profile=p)) > bob(walk) + 0.015
+    horse = load_motion(REPO / "data/characters/zeroad/horse.glb", "walk")
+    ph = 2 * np.pi * np.arange(horse.num_frames) / gait_period(horse)
+    np.testing.assert_allclose(_bob(horse, ph, np.array([0.0, 1.0, 0.0])), 0.5 - 0.5 * np.cos(2 * ph), atol=1e-9)
