@@ -8,6 +8,7 @@
     motions-runtime info BUNDLE            what a bundle is for, its skeleton, files, parity
     motions-runtime preview FILE [--clip NAME] -o sheet.png|anim.gif   look at clips
     motions-runtime view FILE.glb          a local page playing every clip (three.js, no network)
+    motions-runtime web [--build DIR]      stylize in the browser (onnxruntime-web; docs/web.md)
 
 Every subcommand parses its arguments and calls one documented function; only this module
 prints.
@@ -116,6 +117,14 @@ def _parser() -> argparse.ArgumentParser:
     w.add_argument("file", type=Path, help="a .glb file (e.g. what stylize wrote)")
     w.add_argument("--port", type=int, default=0, help="port (default: a free one)")
     w.add_argument("--no-browser", action="store_true", help="do not open a browser, only print the address")
+    web = sub.add_parser("web", help="a page that stylizes a character in the browser (onnxruntime-web; no network)",
+                         description="Serve the web app (clients/web) on 127.0.0.1: pick a bundled character or drop "
+                                     "a .glb, type a prompt, watch source and result side by side, download the .glb. "
+                                     "Everything runs in the page (docs/web.md). Ctrl-C stops it.")
+    web.add_argument("--port", type=int, default=8765, help="port (default 8765; 0: a free one)")
+    web.add_argument("--no-browser", action="store_true", help="do not open a browser, only print the address")
+    web.add_argument("--build", type=Path, default=None, metavar="DIR",
+                     help="instead of serving, copy the site into DIR (new or empty) for any static host")
     return p
 
 
@@ -462,6 +471,9 @@ def main(argv: list[str] | None = None) -> int:
             return _cmd_preview(args)
         if args.command == "view":
             return _cmd_view(args)
+        if args.command == "web":  # the subcommand's handler: motions_runtime.web.command
+            from motions_runtime.web import command
+            return command(args)
     except MotionsError as e:
         print(f"motions-runtime: error: {_one_line(e)}{_environment_note(str(e))}", file=sys.stderr)
         return 2
