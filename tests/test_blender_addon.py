@@ -193,6 +193,12 @@ def _zip_addon(dst: Path) -> Path:
 @pytest.mark.skipif(shutil.which("blender") is None, reason="blender is not installed (Debian: apt-get install blender)")
 def test_blender_stylize_action(tmp_path, wuson):
     cv, _ = _addon()
+    v = subprocess.run(["blender", "-b", "--factory-startup", "--python-expr",
+                        "import sys; print('PYTHON', *sys.version_info[:2])"], capture_output=True, text=True, timeout=60)
+    theirs = next((ln.split()[1:] for ln in v.stdout.splitlines() if ln.startswith("PYTHON ")), None)
+    if theirs != [str(x) for x in sys.version_info[:2]]:
+        pytest.skip(f"Blender's Python is {'.'.join(theirs or ['?'])}, this venv's {sys.version_info[0]}.{sys.version_info[1]}: "
+                    f"the venv's packages cannot serve it")
     noise: list[np.ndarray] = []
     ref = stylize(WUSON, None, Prompt.text(PROMPT), seed=SEED, alpha=ALPHA, on_noise=noise.append)[0]
     np.save(tmp_path / "x_t.npy", noise[0])
