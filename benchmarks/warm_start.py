@@ -4,6 +4,7 @@ left out of the pool: quality (the motion probe) against the training loop's CPU
 
     OMP_NUM_THREADS=1 python benchmarks/warm_start.py [--out runs/warm] [--json benchmarks/results/warm_start.json]
         [--skeletons fox camel hawk elephant] [--arms cold warm-nearest warm-mean] [--jobs 2] [--minutes 1 2.5 5]
+    python benchmarks/warm_start.py --table     # the markdown table of the JSON
 
 The pool: the committed models of four characters (``POOL``: chicken, horse, spearman,
 Wuson). Per held-out skeleton and arm, one ``motions-train character`` run of the default
@@ -108,6 +109,17 @@ def probe_snapshots(run: Path, minutes: list[float], seeds: int, style_model: Pa
                "frame_separation": round(s["style_separation"], 3)}
         row["passes"] = passes(row)
         rows.append(row)
+    if not (run / snapshot_name(max(minutes))).exists():
+        # the run's steps ended before its last CPU mark: its final weights, at the CPU time spent
+        logged = [json.loads(x) for x in (run / "log.jsonl").read_text().splitlines() if x.strip()]
+        s, _ = probe_run(run, style_model, dif.DEFAULT_GUIDANCE, seeds, dif.DEFAULT_DDIM_STEPS, prompts=PROMPTS)
+        row = {"cpu_minutes": round(logged[-1]["cpu"] / 60, 2), "final": True, "step": s["step"],
+               "speed_ratio": round(s["speed_ratio"], 3), "spread_ratio": round(s["spread_ratio"], 3),
+               "seed_distance": round(s["seed_distance"], 3),
+               "posture_separation": round(s["style_separation_posture"], 3),
+               "frame_separation": round(s["style_separation"], 3)}
+        row["passes"] = passes(row)
+        rows.append(row)
     return rows
 
 
@@ -169,6 +181,21 @@ def write_json(args, results: dict) -> None:
     atomic_write_text(args.json, json.dumps(doc, indent=1) + "\n")
 
 
+def table(doc: dict) -> str:
+    """The markdown table of a results file: one row per run and checkpoint."""
+    out = ["| skeleton | start | CPU min | step | speed | spread | seed dist. | posture sep. | bar |",
+           "|---|---|---|---|---|---|---|---|---|"]
+    for r in sorted(doc["runs"], key=lambda r: (list(HELD_OUT).index(r["skeleton"]), ARMS.index(r["arm"]))):
+        start = r["arm"] if r["arm"] == "cold" else (f"warm: {doc['nearest'][r['skeleton']]}" if r["arm"] == "warm-nearest"
+                                                     else "warm: mean of 4")
+        for c in r["checkpoints"]:
+            mins = f"{c['cpu_minutes']:g}" + (" (end)" if c.get("final") else "")
+            out.append(f"| {r['skeleton']} | {start} | {mins} | {c['step']} | {c['speed_ratio']:.2f} | "
+                       f"{c['spread_ratio']:.2f} | {c['seed_distance']:.2f} | {c['posture_separation']:.2f} | "
+                       f"{'pass' if c['passes'] else 'miss'} |")
+    return "\n".join(out)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", type=Path, default=REPO / "runs" / "warm")
@@ -179,8 +206,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--style-model", type=Path, default=REPO / "models" / "style" / "model.safetensors")
+    ap.add_argument("--table", action="store_true", help="print the markdown table of --json and stop")
     ap.add_argument("--probe-one", type=Path, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.table:
+        print(table(json.loads(args.json.read_text())))
+        return 0
     args.argv = list(sys.argv[1:] if argv is None else argv)
     if args.probe_one is not None:
         rows = probe_snapshots(args.probe_one, sorted(args.minutes), args.seeds, args.style_model)
