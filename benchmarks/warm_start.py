@@ -4,7 +4,7 @@ left out of the pool: quality (the motion probe) against the training loop's CPU
 
     OMP_NUM_THREADS=1 python benchmarks/warm_start.py [--out runs/warm] [--json benchmarks/results/warm_start.json]
         [--skeletons fox camel hawk elephant] [--arms cold warm-nearest warm-mean] [--jobs 2] [--minutes 1 2.5 5]
-    python benchmarks/warm_start.py --table     # the markdown table of the JSON
+    python benchmarks/warm_start.py --table     # add the logged training loss to the JSON; its markdown table
 
 The pool: the committed models of four characters (``POOL``: chicken, horse, spearman,
 Wuson). Per held-out skeleton and arm, one ``motions-train character`` run of the default
@@ -181,16 +181,31 @@ def write_json(args, results: dict) -> None:
     atomic_write_text(args.json, json.dumps(doc, indent=1) + "\n")
 
 
+def add_train_loss(doc: dict, out: Path, window: int = 250) -> None:
+    """Each checkpoint's ``train_loss``: the mean logged loss of the ``window`` steps before it
+    (the run's ``log.jsonl`` in ``out``)."""
+    for r in doc["runs"]:
+        log = out / f"{r['skeleton']}-{r['arm']}" / "log.jsonl"
+        if not log.exists():
+            continue
+        rows = [json.loads(x) for x in log.read_text().splitlines() if x.strip()]
+        for c in r["checkpoints"]:
+            vals = [x["loss"] for x in rows if c["step"] - window < x["step"] <= c["step"]]
+            if vals:
+                c["train_loss"] = round(sum(vals) / len(vals), 4)
+
+
 def table(doc: dict) -> str:
     """The markdown table of a results file: one row per run and checkpoint."""
-    out = ["| skeleton | start | CPU min | step | speed | spread | seed dist. | posture sep. | bar |",
-           "|---|---|---|---|---|---|---|---|---|"]
+    out = ["| skeleton | start | CPU min | step | loss | speed | spread | seed dist. | posture sep. | bar |",
+           "|---|---|---|---|---|---|---|---|---|---|"]
     for r in sorted(doc["runs"], key=lambda r: (list(HELD_OUT).index(r["skeleton"]), ARMS.index(r["arm"]))):
         start = r["arm"] if r["arm"] == "cold" else (f"warm: {doc['nearest'][r['skeleton']]}" if r["arm"] == "warm-nearest"
                                                      else "warm: mean of 4")
         for c in r["checkpoints"]:
             mins = f"{c['cpu_minutes']:g}" + (" (end)" if c.get("final") else "")
-            out.append(f"| {r['skeleton']} | {start} | {mins} | {c['step']} | {c['speed_ratio']:.2f} | "
+            loss = f"{c['train_loss']:.3f}" if "train_loss" in c else "-"
+            out.append(f"| {r['skeleton']} | {start} | {mins} | {c['step']} | {loss} | {c['speed_ratio']:.2f} | "
                        f"{c['spread_ratio']:.2f} | {c['seed_distance']:.2f} | {c['posture_separation']:.2f} | "
                        f"{'pass' if c['passes'] else 'miss'} |")
     return "\n".join(out)
@@ -210,7 +225,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--probe-one", type=Path, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.table:
-        print(table(json.loads(args.json.read_text())))
+        from motions_runtime.fileio import atomic_write_text
+
+        doc = json.loads(args.json.read_text())
+        add_train_loss(doc, args.out)
+        atomic_write_text(args.json, json.dumps(doc, indent=1) + "\n")
+        print(table(doc))
         return 0
     args.argv = list(sys.argv[1:] if argv is None else argv)
     if args.probe_one is not None:
