@@ -77,26 +77,31 @@ def wall_time_table(jobs: list[dict], methods: list[str]) -> list[str]:
 
 
 def probe_tables(probe: dict) -> list[str]:
-    """Markdown lines: the probe of the protocol's methods per (source, prompt), then the
-    probe study (committed bundles, default-preset species)."""
-    head = ["| character | method | prompt | speed × | spread × | travel × | seed distance | style separation (frames) "
+    """Markdown lines: the probe of the protocol's methods, then the probe study (committed
+    bundles, default-preset species), a row per (character, method): the median over its
+    prompts of each ratio with their range, and the style separations (every prompt's
+    figures stay in results.json's ``probe``)."""
+    head = ["| character | method | prompts | speed × | spread × | travel × | seed distance | style separation (frames) "
             "| style separation (posture) |", "|---|---|---|---|---|---|---|---|---|"]
 
-    def rows(name: str, method: str, g: dict, targets: bool = False) -> list[str]:
-        out = []
-        for i, (pk, f) in enumerate(g["prompts"].items()):
-            sep = [_fmt(g["style_separation"]), _fmt(g.get("style_separation_posture"))]
-            if targets:
-                sep.append(_fmt(g.get("style_separation_targets")))
-            out.append(f"| {name} | {method} | {pk} | {_fmt(f['speed_ratio'])} | {_fmt(f['spread_ratio'])} | "
-                       f"{_fmt(f.get('travel_ratio'))} | {_fmt(f['seed_distance'])} | "
-                       + (" | ".join(sep) if i == 0 else " | " * (len(sep) - 1)) + " |")
-        return out
+    def spread(g: dict, key: str) -> str:
+        v = [f.get(key) for f in g["prompts"].values()]
+        v = np.array([x for x in v if x is not None and np.isfinite(x)], dtype=np.float64)
+        if not v.size:
+            return "–"
+        return f"{np.median(v):.2f}" + (f" ({v.min():.2f}–{v.max():.2f})" if v.size > 1 and np.ptp(v) >= 0.005 else "")
 
-    lines = ["### Protocol samples (α = 1)", ""] + head
+    def row(name: str, method: str, g: dict, targets: bool = False) -> str:
+        sep = [_fmt(g["style_separation"]), _fmt(g.get("style_separation_posture"))]
+        if targets:
+            sep.append(_fmt(g.get("style_separation_targets")))
+        return (f"| {name} | {method} | {len(g['prompts'])} | {spread(g, 'speed_ratio')} | {spread(g, 'spread_ratio')} | "
+                f"{spread(g, 'travel_ratio')} | {spread(g, 'seed_distance')} | " + " | ".join(sep) + " |")
+
+    lines = ["### Protocol samples (α = 1)", "", "Median over the prompts (range).", ""] + head
     for s_key, by_m in probe.get("methods", {}).items():
         for m, g in by_m.items():
-            lines += rows(s_key, m, g)
+            lines.append(row(s_key, m, g))
     if probe.get("study"):
         lines += ["", "### Probe study: committed bundles and default-preset species (text prompts, default α)", "",
                   "The last column is the frame-aligned separation of the training targets themselves, with the "
@@ -105,7 +110,7 @@ def probe_tables(probe: dict) -> list[str]:
                   head[0].replace("| method |", "| model |") + " style separation of the targets (frames) |",
                   head[1] + "---|"]
         for name, g in probe["study"].items():
-            lines += rows(name, g["kind"], g, targets=True)
+            lines.append(row(name, g["kind"], g, targets=True))
     return lines
 
 
