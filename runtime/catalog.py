@@ -41,6 +41,13 @@ def _head(p: Path, n: int = 200) -> bytes:
         return f.read(n)
 
 
+def _is_deepmimic(p: Path) -> bool:
+    """Whether a .json / .txt file looks like a DeepMimic clip: a JSON object with a
+    ``"Frames"`` key near its start (``{"Loop": ..., "Frames": [[...], ...]}``)."""
+    head = _head(p, 4096)
+    return head.lstrip().startswith(b"{") and b'"Frames"' in head
+
+
 def list_data(root: Path | None = None, skipped: list[tuple[str, str]] | None = None) -> list[ClipInfo]:
     """Every readable motion in ``root`` (default: ``bundled_data_dir()``). Files that are
     not motions (licenses, model eggs without tables, URDFs) are skipped; a motion file
@@ -59,8 +66,8 @@ def list_data(root: Path | None = None, skipped: list[tuple[str, str]] | None = 
             continue
         rel = str(p.relative_to(root))
         try:
-            if p.suffix == ".json" and not _head(p).lstrip().startswith(b"{") or p.name.endswith(("characters.json", "clips.json")):
-                continue
+            if _suffix(p) in (".json", ".txt") and not _is_deepmimic(p) or p.name.endswith(("characters.json", "clips.json")):
+                continue    # a description, a table of traits or profiles: not a DeepMimic clip
             clips = load_motions(p)
         except (MotionsError, OSError) as e:
             log.info("skipping %s: %s", p, e)

@@ -20,6 +20,20 @@ def test_bundled_data_lists_every_family():
     assert len({r.file for r in rows if r.file.startswith("characters/zeroad/")}) == 13
 
 
+def test_descriptions_and_trait_tables_are_not_read_as_clips(tmp_path):
+    """A character's .txt description and the real styles' JSON tables are not DeepMimic
+    clips: skipped without a word, while a broken DeepMimic clip is still reported."""
+    skipped = []
+    list_data(skipped=skipped)
+    assert not [f for f, _ in skipped if f.startswith("real_styles/") or f.endswith("BCN_Epileptic.txt")]
+    (tmp_path / "notes.txt").write_text("a character made of three meshes\n")
+    (tmp_path / "table.json").write_text('{"format": "motions-real-traits/1", "styles": []}')
+    (tmp_path / "broken.txt").write_text('{"Loop": "wrap", "Frames": [[0.1, 1.0]]}')
+    skipped = []
+    assert list_data(tmp_path, skipped=skipped) == []
+    assert [f for f, _ in skipped] == ["broken.txt"]
+
+
 def test_data_cli_prints_a_table(capsys):
     assert main(["data"]) == 0
     out = capsys.readouterr().out
