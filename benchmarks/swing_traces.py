@@ -1,5 +1,5 @@
 """Joint swings over time: what a trained character run generates against its source and
-its style target (docs/training.md, "Crops that wrap and the swing amplitude").
+its style target (docs/training.md, "Crops that wrap, and the swing amplitude").
 
     python benchmarks/swing_traces.py runs/horse-walk --joints l_thigh r_thigh l_upperarm \
         --style old --out docs/swing-horse.png [--sampler dpmpp_2m --steps 10]
