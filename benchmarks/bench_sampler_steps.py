@@ -65,6 +65,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", type=Path, default=RESULTS)
     ap.add_argument("--quick", action="store_true", help="2 configs, 1 seed set of 2, 32 frames: checks the script")
+    ap.add_argument("--dpm-steps", type=int, nargs="+", default=[], metavar="K",
+                    help="also DPM-Solver++(2M) at these step counts (e.g. 2 3 4 5 6 8)")
     args = ap.parse_args(argv)
 
     from motions_runtime import diffusion as dif
@@ -75,7 +77,7 @@ def main(argv=None) -> int:
     from motions_runtime.stylize import SampleSettings, sample_motions
     from motions_training import probe as P
 
-    configs = CONFIGS[:2] if args.quick else CONFIGS
+    configs = (CONFIGS[:2] if args.quick else CONFIGS) + [("dpmpp_2m", k) for k in args.dpm_steps]
     sets, per_set = (2, 2) if args.quick else (SETS, PER_SET)
     man = verify_bundle(BUNDLE)
     den = Graph.from_manifest_entry(man.path, man.graphs["denoiser"], threads=THREADS)
@@ -89,7 +91,8 @@ def main(argv=None) -> int:
     sk = char.skeleton if char.skeleton.names == bundle_sk.names else bundle_sk
     scale = P.half_clip_self_distance(source)
 
-    res = {"command": " ".join(["python", "benchmarks/bench_sampler_steps.py"] + (["--quick"] if args.quick else [])),
+    res = {"command": " ".join(["python", "benchmarks/bench_sampler_steps.py"] + (["--quick"] if args.quick else [])
+                               + (["--dpm-steps", *map(str, args.dpm_steps)] if args.dpm_steps else [])),
            "started": _now(), "bundle": os.fspath(BUNDLE.relative_to(REPO)), "frames": frames, "prompts": PROMPTS,
            "sets": sets, "per_set": per_set, "half_clip_self_distance": scale, "rows": []}
     clips: dict = {}
