@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""Long clips in bounded memory (issue 13): peak RSS and time per frame per step of the
+"""Long clips in bounded memory (DESIGN §11): peak RSS and time per frame per step of the
 torch-free sampling path at 240 / 960 / 3840 frames, with the denoiser session as
 ``motions_runtime.stylize`` opens it (``onnx_session.session_options``: CPU arena, no memory
 pattern) and, for comparison, with ORT's memory pattern on (its default, which plans and

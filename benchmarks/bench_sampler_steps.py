@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""Fewer sampling steps at the same motion (issue 13): the motion probe's figures
+"""Fewer sampling steps at the same motion (DESIGN §11): the motion probe's figures
 (``motions_training.probe``: angular speed ratio, pose spread ratio, seed distance, style
 separation) of the Wuson bundle's clips for DPM-Solver++(2M) at 10 / 15 / 20 / 50 steps
 (and DDIM at 15 / 20) against 50-step DDIM, the current default.

@@ -1,6 +1,6 @@
 #!/usr/bin/env python
 """Per-step speed of our denoiser against a SinMDM-sized QnA denoiser, in one run
-(issue 13, DESIGN §11 "one denoiser step ≥ 1.0× the speed of a QnA denoiser at SinMDM's
+(DESIGN §11 "one denoiser step ≥ 1.0× the speed of a QnA denoiser at SinMDM's
 published sizes").
 
 The reference is built with our own code: ``motions_training.sinmdm.SinMDMModel`` (the

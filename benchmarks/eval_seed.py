@@ -1,6 +1,6 @@
 #!/usr/bin/env python
 """The Table-1 protocol with one method retrained at another training seed: how far the
-training seed alone moves a method's rank (session 6: `motions` at seed 1 against the
+training seed alone moves a method's rank (`motions` at seed 1 against the
 ablations, docs/results-discussion.md).
 
 Every other method's samples are reused from a copy of the evaluation's work folder, so only

@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""Game-ready clips (issue 15): foot skating before/after ``--plant-feet``, what planting
+"""Game-ready clips (docs/game-ready.md): foot skating before/after ``--plant-feet``, what planting
 does to the style, and loop seams, on the Wuson, the horse and the spearman with their
 committed bundles.
 

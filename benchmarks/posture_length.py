@@ -1,4 +1,4 @@
-"""Style separation against the length of the sampled clips (issue 10; docs/training.md,
+"""Style separation against the length of the sampled clips (docs/training.md,
 "Quadruped postures, stronger"): does the posture reading need longer clips, and which
 joints make two seeds of one prompt differ?
 

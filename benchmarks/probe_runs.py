@@ -1,4 +1,4 @@
-"""The motion probe of trained character runs with text prompts (issue 10), plus a contact
+"""The motion probe of trained character runs with text prompts, plus a contact
 sheet per run to look at.
 
     python benchmarks/probe_runs.py runs/wuson-bp runs/horse-bp [--guidance 1 2] [--json out.json]

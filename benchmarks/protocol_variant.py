@@ -3,21 +3,21 @@
 protocol's own models of the same sources (ours and ``no_tet``), each measured by the same call.
 
 Variants:
-- ``--nu-foot W`` (session 11, docs/training.md "Feet that stay planted"): the stance-foot
-  term at weight W (``CharacterTrainConfig.nu_foot``; the protocol's models of session 10
-  were trained without it);
-- ``--foot-weighting uniform|signal`` (session 12, docs/training.md "Feet that stay planted,
+- ``--nu-foot W`` (docs/training.md "Feet that stay planted"): the stance-foot
+  term at weight W (``CharacterTrainConfig.nu_foot``; the protocol's models of
+  runs/eval-s10 were trained without it);
+- ``--foot-weighting uniform|signal`` (docs/training.md "Feet that stay planted,
   without holding the root back"): how the stance-foot term weighs a sample by its noise
-  level (``CharacterTrainConfig.foot_weighting``; the protocol's models of session 11 were
-  trained with "uniform");
-- ``--foot-grad joints|all``, ``--root-weight R`` (session 12, the same section): whether the
+  level (``CharacterTrainConfig.foot_weighting``; the protocol's models of
+  runs/eval-s11 were trained with "uniform");
+- ``--foot-grad joints|all``, ``--root-weight R`` (the same section): whether the
   term's gradient reaches the root, and the x0-MSE's weight of the root channels
-  (``CharacterTrainConfig.foot_grad``, ``root_weight``; session 11's models: "all", 1). A
+  (``CharacterTrainConfig.foot_grad``, ``root_weight``; runs/eval-s11's models: "all", 1). A
   flag left out takes today's default, so give all three to repeat a row of that section;
-- ``--variant highpass`` (session 10, docs/training.md "Where the frame-to-frame roughness
+- ``--variant highpass`` (docs/training.md "Where the frame-to-frame roughness
   comes from"): the detail head high-passed (its own stride-k low-pass removed, by an
   in-process patch of ``TSDModel._canonical``); ``--variant lowpass``: a 5-tap binomial
-  filter over its frames instead (session 11).
+  filter over its frames instead.
 
     python benchmarks/protocol_variant.py horse_walk human_walk [--work runs/eval-s10]
         [--out runs/s10/hp] [--nu-foot 1 | --variant lowpass]
@@ -153,7 +153,7 @@ def main(argv: list[str] | None = None) -> int:
                                                                          "root_weight"))
                 T.TSDModel._canonical = variant_detail if detail_variant else plain
                 run = args.out / key / meth
-                # the protocol's budget with the protocol model's own foot term (0 before session 11)
+                # the protocol's budget with the protocol model's own foot term (0 in the models of runs/eval-s10)
                 saved = protocol[1].train
                 nu_foot = saved.get("nu_foot", 0.0) if args.nu_foot is None else args.nu_foot
                 tc = dataclasses.replace(train_config(EvalConfig(), meth), nu_foot=nu_foot)

@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """How far the root travels: the evaluation's samples and style targets of the travelling
 (human) sources, and optionally models sampled at α = 0 and α = 1 (docs/training.md, "Feet
-that stay planted, without holding the root back", session 12).
+that stay planted, without holding the root back").
 
     python benchmarks/root_travel.py --work runs/eval-s10 runs/eval-s11 [--methods motions sinmdm_star]
         [--models runs/eval-s11/models/human_run/motions/model/model.safetensors ...]

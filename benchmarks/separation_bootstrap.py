@@ -1,6 +1,6 @@
 """How sure is the probe study's posture separation? A bootstrap over the sampled clips of
 an evaluation work folder (docs/training.md, "The three bundles retrained with the root
-weight (session 13)").
+weight").
 
 For each probe-study group (the committed bundles, the default-preset species) the two
 prompts' clips are resampled by seed index with replacement, the same indices for both

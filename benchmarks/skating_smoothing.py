@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""Where foot skating comes from (session 11, docs/training.md "Feet that stay planted"):
+"""Where foot skating comes from (docs/training.md "Feet that stay planted"):
 the evaluation's own samples measured as sampled, with the joint rotations smoothed over
 time, and with the root's path smoothed over time (a Gaussian of ``--sigma`` frames,
 ``style_ops.smooth``; rotations renormalised). Fast noise would leave with either

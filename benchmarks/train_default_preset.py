@@ -1,8 +1,8 @@
 #!/usr/bin/env python
 """Train one protocol source (``motions-eval``'s, e.g. the canonical human run) with the
 default preset (``CharacterTrainConfig()``, 6000 steps), optionally with another
-``root_weight``: what a user's travelling clip gets from the default training (session 12,
-docs/training.md "Feet that stay planted, without holding the root back"). Measure the run
+``root_weight``: what a user's travelling clip gets from the default training
+(docs/training.md "Feet that stay planted, without holding the root back"). Measure the run
 with ``benchmarks/root_travel.py --models OUT/model.safetensors``.
 
     python benchmarks/train_default_preset.py human_run --out runs/s12/run-default-rw10 [--root-weight 1]

@@ -12,7 +12,7 @@ from pathlib import Path
 from conftest import REPO
 
 #: Where the project's own text lives (what a reader of the repository reads).
-SCANNED = ("runtime", "training", "export", "tests", "docs", "README.md")
+SCANNED = ("runtime", "training", "export", "tests", "docs", "benchmarks", "clients", "README.md")
 
 #: Files another rewrite owns right now (2026-12-21); their lines are left to it. Empty this
 #: set as each one is rewritten; the test then holds them too.
@@ -27,7 +27,8 @@ def _text_files() -> list[Path]:
     files: list[Path] = []
     for name in SCANNED:
         p = REPO / name
-        files += [p] if p.is_file() else sorted(f for f in p.rglob("*") if f.is_file() and "__pycache__" not in f.parts)
+        files += [p] if p.is_file() else sorted(f for f in p.rglob("*") if f.is_file() and "__pycache__" not in f.parts
+                                                and "node_modules" not in f.parts)   # npm's, not ours
     return files
 
 
