@@ -105,7 +105,8 @@ def real_style_main(argv: list[str]) -> int:
     ap.add_argument("--matching-init", action="append", default=[], metavar="DIR[:CHARACTER_FILE]",
                     help="also measure the bundle's denoiser started from matching-engine variations of its training "
                          "clip (stylize --init matching); repeat for several")
-    ap.add_argument("--seeds", type=int, default=4, help="variations per prompt (default 4)")
+    ap.add_argument("--seeds", type=int, default=R.SectionConfig.seeds,
+                    help=f"variations per prompt (default {R.SectionConfig.seeds})")
     ap.add_argument("--motion-traits", choices=["transfer", "nearest"], default="transfer",
                     help="matching rows: a motion prompt carries its own measured traits (transfer, stylize's "
                          "default) or takes the style its lookup reached (nearest)")

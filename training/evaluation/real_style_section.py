@@ -131,7 +131,7 @@ class SectionConfig:
             (``matching.MOTION_TRAITS``; "transfer", stylize's default, or "nearest").
     """
 
-    seeds: int = 4
+    seeds: int = 8   # with 4, a neutral prompt's mean cadence has a standard error of 0.3 SD (docs/training.md)
     styles: tuple[str, ...] = SCORED_STYLES
     frames: int | None = None
     steps: int | None = None
