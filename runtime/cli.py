@@ -357,21 +357,9 @@ def _cmd_preview(args) -> int:
 
 
 def _cmd_view(args) -> int:
-    import webbrowser
+    from motions_runtime.view import ViewServer, serve_until_interrupted
 
-    from motions_runtime.view import ViewServer
-
-    server = ViewServer(args.file, port=args.port)
-    print(f"serving {args.file} at {server.url}  (Ctrl-C to stop)", flush=True)
-    if not args.no_browser:
-        webbrowser.open(server.url)
-    try:
-        server.serve_forever()
-    except KeyboardInterrupt:
-        pass
-    finally:
-        server.close()
-    return 0
+    return serve_until_interrupted(ViewServer(args.file, port=args.port), str(args.file), not args.no_browser)
 
 
 def _cmd_data(args) -> int:

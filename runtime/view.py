@@ -39,8 +39,64 @@ _TYPES = {".html": "text/html; charset=utf-8", ".js": "text/javascript; charset=
 _MAX_LOG = 64 * 1024
 
 
-class ViewServer:
+class LocalServer:
+    """What the local page servers share (``ViewServer`` here, ``web.WebServer``): a
+    ``ThreadingHTTPServer`` in ``self._httpd`` (the subclass makes it), its URL, serving in a
+    background thread (``start``, or ``with``) or in this one (``serve_forever``), ``close``."""
+
+    _httpd: ThreadingHTTPServer
+    _thread: threading.Thread | None = None
+    thread_name = "motions-server"
+
+    @property
+    def url(self) -> str:
+        host, port = self._httpd.server_address[:2]
+        return f"http://{host}:{port}/"
+
+    def start(self):
+        """Serve in a background thread."""
+        self._thread = threading.Thread(target=self._httpd.serve_forever, name=self.thread_name, daemon=True)
+        self._thread.start()
+        return self
+
+    def serve_forever(self) -> None:
+        """Serve in this thread until interrupted."""
+        self._httpd.serve_forever()
+
+    def close(self) -> None:
+        if self._thread is not None:
+            self._httpd.shutdown()
+            self._thread.join(timeout=5)
+        self._httpd.server_close()
+
+    def __enter__(self):
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def serve_until_interrupted(server: LocalServer, what: str, open_browser: bool) -> int:
+    """The CLI's loop for ``motions-runtime view`` / ``web``: say where ``what`` is served,
+    open a browser unless told not to, serve until Ctrl-C, close. Returns 0."""
+    import webbrowser
+
+    print(f"serving {what} at {server.url}  (Ctrl-C to stop)", flush=True)
+    if open_browser:
+        webbrowser.open(server.url)
+    try:
+        server.serve_forever()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        server.close()
+    return 0
+
+
+class ViewServer(LocalServer):
     """A page for one glTF file (module docstring). ``with ViewServer(p) as s: s.url``."""
+
+    thread_name = "motions-view"
 
     def __init__(self, path: str | os.PathLike, host: str = "127.0.0.1", port: int = 0):
         self.path = Path(path)
@@ -104,35 +160,8 @@ class ViewServer:
 
         self._httpd = ThreadingHTTPServer((host, int(port)), Handler)
         self._httpd.daemon_threads = True
-        self._thread: threading.Thread | None = None
-
-    @property
-    def url(self) -> str:
-        host, port = self._httpd.server_address[:2]
-        return f"http://{host}:{port}/"
-
-    def start(self) -> "ViewServer":
-        """Serve in a background thread."""
-        self._thread = threading.Thread(target=self._httpd.serve_forever, name="motions-view", daemon=True)
-        self._thread.start()
-        return self
-
-    def serve_forever(self) -> None:
-        """Serve in this thread until interrupted."""
-        self._httpd.serve_forever()
-
-    def close(self) -> None:
-        if self._thread is not None:
-            self._httpd.shutdown()
-            self._thread.join(timeout=5)
-        self._httpd.server_close()
 
     def errors(self) -> list[str]:
         with self._lock:
             return [str(r.get("message")) for r in self.reports if r.get("kind") == "error"]
 
-    def __enter__(self) -> "ViewServer":
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.close()

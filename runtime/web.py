@@ -32,14 +32,13 @@ import logging
 import os
 import shutil
 import tempfile
-import threading
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from urllib.parse import unquote, urlsplit
 
 from motions_runtime import paths
 from motions_runtime.errors import MotionsError, read_json_file
-from motions_runtime.view import VIEWER_DIR
+from motions_runtime.view import VIEWER_DIR, LocalServer, serve_until_interrupted
 
 log = logging.getLogger(__name__)
 
@@ -171,9 +170,11 @@ def build_site(out_dir: str | os.PathLike) -> tuple[Path, dict[str, Path]]:
     return out, files
 
 
-class WebServer:
+class WebServer(LocalServer):
     """The site (module docstring) on ``host``:``port`` (0: a free port the system picks).
     ``with WebServer() as s: s.url``."""
+
+    thread_name = "motions-web"
 
     def __init__(self, host: str = "127.0.0.1", port: int = 0):
         files = site_files()
@@ -215,57 +216,18 @@ class WebServer:
                                f"free one)") from None
             raise WebError(f"{host}:{port}: cannot serve: {e.strerror or e}") from None
         self._httpd.daemon_threads = True
-        self._thread: threading.Thread | None = None
 
-    @property
-    def url(self) -> str:
-        host, port = self._httpd.server_address[:2]
-        return f"http://{host}:{port}/"
-
-    def start(self) -> "WebServer":
-        """Serve in a background thread."""
-        self._thread = threading.Thread(target=self._httpd.serve_forever, name="motions-web", daemon=True)
-        self._thread.start()
-        return self
-
-    def serve_forever(self) -> None:
-        """Serve in this thread until interrupted."""
-        self._httpd.serve_forever()
-
-    def close(self) -> None:
-        if self._thread is not None:
-            self._httpd.shutdown()
-            self._thread.join(timeout=5)
-        self._httpd.server_close()
-
-    def __enter__(self) -> "WebServer":
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.close()
 
 
 def command(args) -> int:
     """``motions-runtime web``'s handler (``runtime/cli.py`` parses, this prints): serve the site
     (``--port``, a browser opened unless ``--no-browser``) or, with ``--build DIR``, copy it."""
-    import webbrowser
-
     if args.build is not None:
         out, files = build_site(args.build)
         print(f"wrote {out}: {len(files)} files, {site_size(files) / 1e6:.1f} MB downloaded for one character; "
               f"copy the folder to any static host")
         return 0
-    server = WebServer(port=args.port)
-    print(f"serving the web app at {server.url}  (Ctrl-C to stop)", flush=True)
-    if not args.no_browser:
-        webbrowser.open(server.url)
-    try:
-        server.serve_forever()
-    except KeyboardInterrupt:
-        pass
-    finally:
-        server.close()
-    return 0
+    return serve_until_interrupted(WebServer(port=args.port), "the web app", not args.no_browser)
 
 
 def check_port(port: int, where: str = "--port") -> int:
