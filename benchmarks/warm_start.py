@@ -83,6 +83,17 @@ def passes(row: dict) -> bool:
             and row["posture_separation"] >= BAR["posture_separation"])
 
 
+def _row(s: dict, **head) -> dict:
+    """One checkpoint's row: ``head`` (its CPU minutes, ...), the probe's figures of ``s``
+    (``probe_run``'s summary) and whether they meet the bar."""
+    row = {**head, "step": s["step"], "speed_ratio": round(s["speed_ratio"], 3),
+           "spread_ratio": round(s["spread_ratio"], 3), "seed_distance": round(s["seed_distance"], 3),
+           "posture_separation": round(s["style_separation_posture"], 3),
+           "frame_separation": round(s["style_separation"], 3)}
+    row["passes"] = passes(row)
+    return row
+
+
 def probe_snapshots(run: Path, minutes: list[float], seeds: int, style_model: Path) -> list[dict]:
     """The probe of each snapshot of ``run`` (one torch thread)."""
     import torch
@@ -102,24 +113,12 @@ def probe_snapshots(run: Path, minutes: list[float], seeds: int, style_model: Pa
         fmt, _, extra, _ = read_safetensors(run / w, (TSD_FORMAT,))
         s, _ = probe_run(run, style_model, dif.DEFAULT_GUIDANCE, seeds, dif.DEFAULT_DDIM_STEPS, prompts=PROMPTS,
                          weights=w)
-        row = {"cpu_minutes": m, "measured_cpu_minutes": extra.get("cpu_minutes"), "step": s["step"],
-               "speed_ratio": round(s["speed_ratio"], 3), "spread_ratio": round(s["spread_ratio"], 3),
-               "seed_distance": round(s["seed_distance"], 3),
-               "posture_separation": round(s["style_separation_posture"], 3),
-               "frame_separation": round(s["style_separation"], 3)}
-        row["passes"] = passes(row)
-        rows.append(row)
+        rows.append(_row(s, cpu_minutes=m, measured_cpu_minutes=extra.get("cpu_minutes")))
     if not (run / snapshot_name(max(minutes))).exists():
         # the run's steps ended before its last CPU mark: its final weights, at the CPU time spent
         logged = [json.loads(x) for x in (run / "log.jsonl").read_text().splitlines() if x.strip()]
         s, _ = probe_run(run, style_model, dif.DEFAULT_GUIDANCE, seeds, dif.DEFAULT_DDIM_STEPS, prompts=PROMPTS)
-        row = {"cpu_minutes": round(logged[-1]["cpu"] / 60, 2), "final": True, "step": s["step"],
-               "speed_ratio": round(s["speed_ratio"], 3), "spread_ratio": round(s["spread_ratio"], 3),
-               "seed_distance": round(s["seed_distance"], 3),
-               "posture_separation": round(s["style_separation_posture"], 3),
-               "frame_separation": round(s["style_separation"], 3)}
-        row["passes"] = passes(row)
-        rows.append(row)
+        rows.append(_row(s, cpu_minutes=round(logged[-1]["cpu"] / 60, 2), final=True))
     return rows
 
 
